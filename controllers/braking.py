@@ -1,0 +1,133 @@
+"""The braking function every controller shares: target deceleration and Mt* to brake torques.
+
+The study's differential braking system (Fig. 4b, eq. 20) splits the force a target
+deceleration needs between the main gears, shifts it by the yaw moment Mt*, and turns each
+gear's force into a target slip ``s* = kappa F*/F_max s_peak``. Slip controllers on the measured
+wheel speeds then set the brake torques.
+
+Eq. (20) read literally (kappa = 1) maps force to slip linearly, while the tyre curve is steep at
+small slip: the quick model braked at about 4.4 m/s^2 when 2 m/s^2 was asked. Here kappa is one
+common scale for both gears, chosen each period so that the tyre model gives the needed force,
+and trimmed by an integrator on the measured deceleration. Being common, it keeps eq. (20)'s
+allocation: with eq. (13) the peak slip is proportional to mu, so both gears get the same target
+slip on a mu-split. That is what makes the uncontrolled aircraft yaw on a mu-split in the study:
+equal slip gives the high-mu side more force.
+
+Differences from the paper, and why: eq. (20) adds Mt*/c to one gear only, which changes the
+deceleration with Mt*; here +Mt*/(2c) and -Mt*/(2c) go to the two gears so the deceleration
+holds. The adhesion of each side is assumed known, as in the paper (Section 3.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controllers.types import Measurement
+from plant.params import AircraftParams
+from plant.tyre import pure_force
+
+
+@dataclass(frozen=True)
+class BrakingConfig:
+    target_decel_mps2: float
+    mu_left: float  # adhesion under the left main gear, assumed estimated (paper, Section 3.2)
+    mu_right: float
+    control_period_s: float = 0.01
+    slip_bandwidth_radps: float = 5.0  # integral slip loop; the wheel settles in ms, the loop need not
+    slip_proportional: float = 0.3  # share of the slip-to-torque slope used as proportional gain
+    decel_trim_per_s: float = 0.5  # integrator on the relative deceleration error
+    min_slip_speed_mps: float = 3.0  # below this the wheel-speed slip is too coarse to control on
+
+
+@dataclass(frozen=True, slots=True)
+class BrakeCommand:
+    left_Nm: float
+    right_Nm: float
+    target_slip_left: float
+    target_slip_right: float
+
+
+class BrakingFunction:
+    def __init__(self, aircraft: AircraftParams, config: BrakingConfig):
+        self.ac = aircraft
+        self.cfg = config
+        gear = aircraft.main_gear
+        self._curve = gear.longitudinal
+        self._peak0 = gear.longitudinal.peak_slip
+        w = aircraft.mass_kg * aircraft.gravity_mps2
+        # loads expected at the target deceleration (static split plus longitudinal transfer)
+        fz_main = (w * aircraft.nose_to_cg_m - aircraft.mass_kg * config.target_decel_mps2 * aircraft.cg_height_m) / aircraft.wheelbase_m
+        self._fz = 0.5 * fz_main
+        self._fmax_l = config.mu_left * self._fz
+        self._fmax_r = config.mu_right * self._fz
+        self._speak_l = self._peak0 * config.mu_left / gear.longitudinal.mu0  # eq. (13)
+        self._speak_r = self._peak0 * config.mu_right / gear.longitudinal.mu0
+        self._drag_k = 0.5 * aircraft.air_density_kgpm3 * aircraft.drag_coefficient * aircraft.wing_area_m2
+        self._rolling_N = gear.rolling_resistance * w
+        slope = gear.rolling_radius_m * gear.longitudinal.stiffness_per_load * self._fz  # dT/ds, N m
+        self._ki = config.slip_bandwidth_radps * slope
+        self._kp = config.slip_proportional * slope
+        self._int_l = 0.0
+        self._int_r = 0.0
+        self._trim = 0.0
+
+    def _force(self, slip: float, mu: float) -> float:
+        return pure_force(self._curve, slip, self._fz, mu)
+
+    def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
+        cfg = self.cfg
+        r_m = self.ac.main_gear.rolling_radius_m
+        c = self.ac.half_track_m
+        v_ref = meas.nose_wheel_speed_radps * self.ac.nose_gear.rolling_radius_m  # nose wheels are unbraked
+        need = self.ac.mass_kg * cfg.target_decel_mps2 - self._drag_k * v_ref * v_ref - self._rolling_N
+        need = max(need, 0.0)
+        f_l = min(max(0.5 * need + 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_l)
+        f_r = min(max(0.5 * need - 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_r)
+        base_l = f_l / self._fmax_l * self._speak_l  # eq. (20) with kappa = 1
+        base_r = f_r / self._fmax_r * self._speak_r
+
+        kappa = self._kappa(base_l, base_r, need) * (1.0 + self._trim)
+        s_l = min(kappa * base_l, self._speak_l)
+        s_r = min(kappa * base_r, self._speak_r)
+        ff_l = r_m * self._force(s_l, cfg.mu_left)
+        ff_r = r_m * self._force(s_r, cfg.mu_right)
+
+        if v_ref >= cfg.min_slip_speed_mps:
+            dt = cfg.control_period_s
+            decel = -meas.longitudinal_accel_mps2
+            self._trim += cfg.decel_trim_per_s * (cfg.target_decel_mps2 - decel) / cfg.target_decel_mps2 * dt
+            self._trim = min(max(self._trim, -0.5), 1.0)
+            yaw = c * meas.yaw_rate_radps
+            meas_l = 1.0 - meas.left_wheel_speed_radps * r_m / max(v_ref - yaw, 0.5)
+            meas_r = 1.0 - meas.right_wheel_speed_radps * r_m / max(v_ref + yaw, 0.5)
+            e_l, e_r = s_l - meas_l, s_r - meas_r
+            t_max = self.ac.main_gear.max_brake_torque_Nm
+            self._int_l = min(max(self._int_l + self._ki * e_l * dt, -t_max), t_max)
+            self._int_r = min(max(self._int_r + self._ki * e_r * dt, -t_max), t_max)
+            t_l = ff_l + self._kp * e_l + self._int_l
+            t_r = ff_r + self._kp * e_r + self._int_r
+        else:
+            t_l = ff_l + self._int_l
+            t_r = ff_r + self._int_r
+        t_max = self.ac.main_gear.max_brake_torque_Nm
+        return BrakeCommand(
+            left_Nm=min(max(t_l, 0.0), t_max),
+            right_Nm=min(max(t_r, 0.0), t_max),
+            target_slip_left=s_l,
+            target_slip_right=s_r,
+        )
+
+    def _kappa(self, base_l: float, base_r: float, need: float) -> float:
+        """The common slip scale at which the tyre model gives the needed total force."""
+        if need <= 0.0:
+            return 0.0
+        mu_l, mu_r = self.cfg.mu_left, self.cfg.mu_right
+        lo, hi = 0.0, 3.0  # above 1: eq. (20) literally would under-brake (it seldom does)
+        for _ in range(26):
+            mid = 0.5 * (lo + hi)
+            total = self._force(min(mid * base_l, self._speak_l), mu_l) + self._force(min(mid * base_r, self._speak_r), mu_r)
+            if total < need:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)

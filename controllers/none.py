@@ -1,0 +1,39 @@
+"""``none``: the braking function alone, Mt* = 0 and the rudder at neutral (the study's
+uncontrolled aircraft)."""
+
+from __future__ import annotations
+
+from controllers.base import ControllerContext, register
+from controllers.braking import BrakingConfig, BrakingFunction
+from controllers.types import Command, Measurement
+
+
+def braking_for(ctx: ControllerContext) -> BrakingFunction:
+    return BrakingFunction(
+        ctx.aircraft,
+        BrakingConfig(
+            target_decel_mps2=ctx.target_decel_mps2,
+            mu_left=ctx.mu_left,
+            mu_right=ctx.mu_right,
+            control_period_s=ctx.control_period_s,
+        ),
+    )
+
+
+@register("none")
+class NoControl:
+    name = "none"
+
+    def __init__(self, ctx: ControllerContext):
+        self.braking = braking_for(ctx)
+
+    def step(self, t_s: float, meas: Measurement) -> Command:
+        b = self.braking.step(t_s, meas, 0.0)
+        return Command(
+            rudder_cmd_rad=0.0,
+            brake_left_Nm=b.left_Nm,
+            brake_right_Nm=b.right_Nm,
+            yaw_moment_cmd_Nm=0.0,
+            target_slip_left=b.target_slip_left,
+            target_slip_right=b.target_slip_right,
+        )

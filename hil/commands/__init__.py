@@ -1,0 +1,1 @@
+"""One module per ``hil`` subcommand, each with ``add_subparser(subparsers, common)``."""

@@ -1,0 +1,87 @@
+"""``hil bench``: SIL speed figures, medians over repeated runs.
+
+The machine is shared and noisy, so every figure is a median of ``--repeat`` runs, with the
+spread shown. The plant's own cost per physics step is measured apart from the controller by
+re-running the recorded commands through a fresh plant (open loop, same trajectory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+from controllers.base import controller_names
+from hil.errors import ConfigError
+from hil.scenario import load_scenario
+from hil.sil import run_sil
+from plant.aircraft import AircraftPlant, PlantInputs
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "bench",
+        parents=[common],
+        help="measure the SIL real-time factor and per-step costs",
+        description="Run each controller's closed loop --repeat times on --scenario and print the "
+        "median real-time factor (simulated seconds per wall second), the plant's cost per physics "
+        "step and the controller's solve time percentiles.",
+    )
+    p.add_argument("--scenario", default="paper-0.9-0.3", help="scenario name or file (default: paper-0.9-0.3)")
+    p.add_argument("--controllers", default="none", help="comma-separated controller names (default: none)")
+    p.add_argument("--repeat", type=int, default=5, help="runs per controller (default: 5)")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.set_defaults(func=run)
+
+
+def plant_step_cost_us(scenario, series) -> float:
+    """Wall time per physics step of the plant alone, replaying the run's commands."""
+    cfg = scenario.plant
+    steps = round(scenario.control_period_s / cfg.physics_dt_s)
+    plant = AircraftPlant(cfg, steps_per_call=steps)
+    cmds = list(zip(series["rudder_cmd_deg"], series["brake_cmd_left_Nm"], series["brake_cmd_right_Nm"]))[:-1]
+    inputs = [PlantInputs(rudder_cmd_rad=r * 0.017453292519943295, brake_cmd_left_Nm=bl, brake_cmd_right_Nm=brr) for r, bl, brr in cmds]
+    t0 = time.perf_counter()
+    t = 0.0
+    for u in inputs:
+        t = plant.step(t, u).t_s
+    return (time.perf_counter() - t0) / max(len(inputs) * steps, 1) * 1e6
+
+
+def run(args: argparse.Namespace) -> int:
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    for n in names:
+        if n not in controller_names():
+            raise ConfigError("--controllers", "controllers", f"names from {', '.join(controller_names())}", n)
+    if args.repeat < 1:
+        raise ConfigError("--repeat", "repeat", "a whole number >= 1", args.repeat)
+    scenario = load_scenario(args.scenario)
+    report = {"scenario": scenario.name, "repeat": args.repeat, "controllers": {}}
+    for name in names:
+        rtf, plant_us, p50, p99 = [], [], [], []
+        for _ in range(args.repeat):
+            res = run_sil(scenario, name)
+            rtf.append(res.metrics["realtime_factor"])
+            p50.append(res.metrics["solve_time_p50_us"])
+            p99.append(res.metrics["solve_time_p99_us"])
+            plant_us.append(plant_step_cost_us(scenario, res.series))
+        report["controllers"][name] = {
+            "realtime_factor_median": statistics.median(rtf),
+            "realtime_factor_min": min(rtf),
+            "realtime_factor_max": max(rtf),
+            "plant_us_per_physics_step_median": statistics.median(plant_us),
+            "controller_solve_p50_us_median": statistics.median(p50),
+            "controller_solve_p99_us_median": statistics.median(p99),
+            "sim_time_s": res.metrics["sim_time_s"],
+        }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"SIL benchmark, scenario {scenario.name}, median of {args.repeat} runs")
+    print(f"{'controller':12s} {'RTF median':>10s} {'(min-max)':>16s} {'plant us/step':>14s} {'ctrl p50 us':>12s} {'ctrl p99 us':>12s}")
+    for name, r in report["controllers"].items():
+        spread = f"{r['realtime_factor_min']:.0f}-{r['realtime_factor_max']:.0f}"
+        print(f"{name:12s} {r['realtime_factor_median']:10.1f} {spread:>16s} {r['plant_us_per_physics_step_median']:14.2f} "
+              f"{r['controller_solve_p50_us_median']:12.1f} {r['controller_solve_p99_us_median']:12.1f}")
+    return 0

@@ -1,0 +1,52 @@
+"""``hil sil``: one closed loop in one process, no bus, as fast as the machine goes."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from controllers.base import controller_names
+from hil.errors import ConfigError
+from hil.runfolder import write_run
+from hil.scenario import builtin_names, load_scenario
+from hil.sil import run_sil
+
+HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
+            "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "sil",
+        parents=[common],
+        help="run a scenario in one process (software in the loop)",
+        description="Run plant and controller in one process until the aircraft stops, leaves the "
+        "runway by more than a runway width, passes the runway end, or max_time_s. Writes "
+        "metrics.json, timeseries.csv and plot.png into --out.",
+        epilog=f"built-in scenarios: {', '.join(builtin_names())}",
+    )
+    p.add_argument("--scenario", required=True, help="a built-in scenario name or a TOML file")
+    p.add_argument("--controller", default="none", help=f"one of: {', '.join(controller_names())} (default: none)")
+    p.add_argument("--out", type=Path, required=True, help="run folder to write (created if missing)")
+    p.add_argument("--no-plot", action="store_true", help="skip plot.png (faster)")
+    p.set_defaults(func=run)
+
+
+def print_headline(metrics: dict, stream=sys.stdout) -> None:
+    for key in HEADLINE:
+        v = metrics.get(key)
+        print(f"  {key:22s} {v:.3f}" if isinstance(v, float) else f"  {key:22s} {v}", file=stream)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.controller not in controller_names():
+        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    scenario = load_scenario(args.scenario)
+    result = run_sil(scenario, args.controller)
+    files = write_run(result, args.out, plot=not args.no_plot)
+    print(f"{scenario.name} / {args.controller}: {result.end_reason} -> {args.out}")
+    print_headline(result.metrics)
+    for kind, path in files.items():
+        print(f"  {kind:22s} {path}")
+    return 0

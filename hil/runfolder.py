@@ -1,0 +1,43 @@
+"""What a run writes into its folder: metrics.json, timeseries.csv, plot.png."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hil.plot import plot_runs
+from hil.sil import RunResult
+
+
+def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
+    names = list(series)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
+    return path
+
+
+def write_json(data: dict, path: Path) -> Path:
+    Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+    return path
+
+
+def write_run(result: RunResult, out_dir: Path, *, plot: bool = True) -> dict[str, Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        "metrics": write_json(result.metrics, out / "metrics.json"),
+        "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
+    }
+    if plot:
+        files["plot"] = plot_runs(
+            [(result.controller, result.series)],
+            runway_width_m=result.scenario.plant.runway.width_m,
+            title=f"{result.scenario.name}: controller {result.controller}",
+            path=out / "plot.png",
+        )
+    return files

@@ -1,0 +1,135 @@
+"""The software-in-the-loop runner: plant and controller in one process, as fast as possible.
+
+Each control period: sensors -> measurement -> controller.step -> plant.step over the period.
+The controller's solve time is measured here, around ``step``: controllers never read a clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from controllers.base import ControllerContext, make_controller
+from controllers.types import Command, Measurement
+from hil.metrics import compute_metrics
+from hil.scenario import Scenario
+from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs, Sensors
+
+COLUMNS = (
+    "t_s", "x_m", "y_m", "heading_deg", "sideslip_deg", "speed_mps", "vx_mps", "vy_mps",
+    "yaw_rate_degps", "ax_mps2", "ay_mps2", "rudder_cmd_deg", "rudder_deg", "yaw_moment_cmd_Nm",
+    "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "brake_cmd_left_Nm", "brake_cmd_right_Nm",
+    "brake_left_Nm", "brake_right_Nm", "slip_nose", "slip_left", "slip_right", "target_slip_left",
+    "target_slip_right", "fz_nose_N", "fz_left_N", "fz_right_N", "left_main_y_m", "right_main_y_m",
+    "left_main_vy_mps", "right_main_vy_mps", "distance_m", "mode", "solve_time_us",
+)  # fmt: skip
+
+
+def ideal_measurement(sensors: Sensors) -> Measurement:
+    return Measurement(
+        nose_wheel_speed_radps=sensors.nose_wheel_speed_radps,
+        left_wheel_speed_radps=sensors.left_wheel_speed_radps,
+        right_wheel_speed_radps=sensors.right_wheel_speed_radps,
+        yaw_rate_radps=sensors.yaw_rate_radps,
+        longitudinal_accel_mps2=sensors.longitudinal_accel_mps2,
+        lateral_accel_mps2=sensors.lateral_accel_mps2,
+        lateral_position_m=sensors.lateral_position_m,
+        heading_rad=sensors.heading_rad,
+        ground_speed_mps=sensors.ground_speed_mps,
+    )
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    controller: str
+    series: dict[str, np.ndarray]
+    metrics: dict
+    end_reason: str
+
+
+def end_reason(out: PlantOutputs, scenario: Scenario) -> str | None:
+    """Why a run stops here, or None: stopped, far off the runway, past its end, out of time."""
+    rw = scenario.plant.runway
+    if out.speed_mps < 1.0:
+        return "stopped"
+    if abs(out.state.y_m) > rw.width_m:
+        return "off_runway"
+    if out.state.x_m > rw.length_m:
+        return "overran_end"
+    if out.t_s >= scenario.max_time_s - 1e-9:
+        return "max_time"
+    return None
+
+
+def _row(out: PlantOutputs, cmd: Command, solve_s: float) -> tuple:
+    s = out.state
+    deg = math.degrees
+    return (
+        out.t_s, s.x_m, s.y_m, deg(s.heading_rad), deg(out.sideslip_rad), out.speed_mps, s.vx_mps,
+        s.vy_mps, deg(s.yaw_rate_radps), s.ax_mps2, s.ay_mps2, deg(cmd.rudder_cmd_rad),
+        deg(s.rudder_rad), cmd.yaw_moment_cmd_Nm, out.brake_yaw_moment_Nm, out.rudder_yaw_moment_Nm,
+        cmd.brake_left_Nm, cmd.brake_right_Nm, s.brake_left_Nm, s.brake_right_Nm, out.slip_nose,
+        out.slip_left, out.slip_right, cmd.target_slip_left, cmd.target_slip_right, out.fz_nose_N,
+        out.fz_left_N, out.fz_right_N, out.left_main_y_m, out.right_main_y_m, out.left_main_vy_mps,
+        out.right_main_vy_mps, s.distance_m, int(cmd.mode), solve_s * 1e6,
+    )  # fmt: skip
+
+
+def controller_context(scenario: Scenario) -> ControllerContext:
+    p = scenario.plant
+    return ControllerContext(
+        aircraft=p.aircraft,
+        mu_left=p.runway.mu_left,
+        mu_right=p.runway.mu_right,
+        target_decel_mps2=scenario.target_decel_mps2,
+        control_period_s=scenario.control_period_s,
+    )
+
+
+def run_sil(
+    scenario: Scenario,
+    controller: str,
+    *,
+    measure: Callable[[Sensors], Measurement] = ideal_measurement,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Run one closed loop to its end; ``measure`` turns sensor readings into what the
+    controller sees (the DBC codec's quantisation, noise, faults)."""
+    cfg = scenario.plant
+    steps = round(scenario.control_period_s / cfg.physics_dt_s)
+    plant = AircraftPlant(cfg, steps_per_call=steps)
+    ctrl = make_controller(controller, controller_context(scenario))
+    clock = time.perf_counter
+    rows: list[tuple] = []
+    out = plant.outputs(0.0)
+    next_progress = 1.0
+    wall0 = clock()
+    while True:
+        meas = measure(out.sensors)
+        t0 = clock()
+        cmd = ctrl.step(out.t_s, meas)
+        solve = clock() - t0
+        rows.append(_row(out, cmd, solve))
+        reason = end_reason(out, scenario)
+        if reason:
+            break
+        out = plant.step(
+            out.t_s,
+            PlantInputs(rudder_cmd_rad=cmd.rudder_cmd_rad, brake_cmd_left_Nm=cmd.brake_left_Nm, brake_cmd_right_Nm=cmd.brake_right_Nm),
+        )
+        if progress and out.t_s >= next_progress:
+            progress(out.t_s)
+            next_progress += 1.0
+    wall = clock() - wall0
+    table = np.array(rows, dtype=float)
+    series = {name: table[:, i] for i, name in enumerate(COLUMNS)}
+    metrics = compute_metrics(
+        series, scenario=scenario.name, controller=controller, runway_width_m=cfg.runway.width_m, wall_time_s=wall
+    )
+    metrics["end_reason"] = reason
+    return RunResult(scenario=scenario, controller=controller, series=series, metrics=metrics, end_reason=reason)
