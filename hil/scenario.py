@@ -198,7 +198,7 @@ def _patches(r: _Reader, raw: Any) -> tuple[SurfacePatch, ...]:
     patches = []
     for i, p in enumerate(raw):
         key = f"surface.patch[{i}]"
-        r.table(p, key, _PATCH_KEYS)
+        r.table(p, key, _PATCH_KEYS, header="[[surface.patch]]")
         start = r.number(p, f"{key}.x_start_m", "[0, inf)")
         end = r.number(p, f"{key}.x_end_m", None)
         if not end > start:
@@ -242,7 +242,9 @@ def _aircraft(r: _Reader, raw: Any) -> AircraftParams:
                 f"'preset' or a numeric field of the aircraft to override (e.g. {', '.join(hints)})",
                 _Said("an unknown key"),
             )
-        overrides[key] = r.number(raw, f"aircraft.{key}", "(0, inf)")
+        # a derivative such as C_Y_beta is negative by nature; every other field is a size
+        signed = getattr(PRESETS[preset], key) < 0.0
+        overrides[key] = r.number(raw, f"aircraft.{key}", "(-inf, 0)" if signed else "(0, inf)")
     return with_overrides(PRESETS[preset], overrides)
 
 
@@ -255,15 +257,15 @@ class _Reader:
     def fail(self, key: str, expected: str, got: object) -> NoReturn:
         raise ConfigError(self.source, key, expected, _shown(got))
 
-    def table(self, raw: Any, key: str, allowed: tuple[str, ...]) -> dict:
+    def table(self, raw: Any, key: str, allowed: tuple[str, ...], header: str = "") -> dict:
         """``raw``, checked to be a table whose keys are all in ``allowed``."""
+        header = header or (f"[{key}]" if key else "the top level")
         if not isinstance(raw, dict):
-            self.fail(key, f"a table, written [{key}]", raw)
+            self.fail(key, f"a table, written {header}", raw)
         prefix = f"{key}." if key else ""
         for k in raw:
             if k not in allowed:
-                where = f"[{key}]" if key else "the top level"
-                self.fail(prefix + k, f"a key of {where} (one of: {', '.join(allowed)})", _Said("an unknown key"))
+                self.fail(prefix + k, f"a key of {header} (one of: {', '.join(allowed)})", _Said("an unknown key"))
         return raw
 
     def number(self, table: dict, key: str, interval: str | None, default: float | _Said = _MISSING) -> float:

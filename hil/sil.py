@@ -107,6 +107,8 @@ def run_sil(
     clock = time.perf_counter
     rows: list[tuple] = []
     out = plant.outputs(0.0)
+    period = scenario.control_period_s
+    k = 0
     next_progress = 1.0
     wall0 = clock()
     while True:
@@ -119,9 +121,10 @@ def run_sil(
         if reason:
             break
         out = plant.step(
-            out.t_s,
+            k * period,  # from the step count, so time does not drift by summed rounding
             PlantInputs(rudder_cmd_rad=cmd.rudder_cmd_rad, brake_cmd_left_Nm=cmd.brake_left_Nm, brake_cmd_right_Nm=cmd.brake_right_Nm),
         )
+        k += 1
         if progress and out.t_s >= next_progress:
             progress(out.t_s)
             next_progress += 1.0

@@ -42,9 +42,9 @@ LONGITUDINAL = curve_with_peak(mu0=0.9, shape_c=1.65, curvature_e=0.0, peak_slip
 # Lateral: the initial slope is [JSB-737]'s FGLGear side-force curve (B 0.06/deg, C 2.8, D = mu)
 # at D = 0.9: 0.06 * 2.8 * 0.9 = 0.1512 per degree. JSBSim's own shape (C 2.8, E 1.03) reverses
 # the side force past about 45 deg of slip, which eq. (13)'s stretch reaches at 15 deg on
-# mu 0.3; C = 2, E = 1 keeps the slope, peaks at 11.9 deg (JSBSim: about 10.5 deg) and never
-# changes sign.
-LATERAL = TyreCurve(mu0=0.9, shape_c=2.0, stiffness_per_load=0.06 * 2.8 * 0.9 * 180.0 / math.pi, curvature_e=1.0)
+# mu 0.3; C = 2, E = 0 keeps the slope, peaks at 11.9 deg (JSBSim: about 10.5 deg) and never
+# changes sign (F/Fz = D 2Bx / (1 + (Bx)^2)).
+LATERAL = TyreCurve(mu0=0.9, shape_c=2.0, stiffness_per_load=0.06 * 2.8 * 0.9 * 180.0 / math.pi, curvature_e=0.0)
 
 # Rudder servo (Fig. 4a). The paper gives no figures. guess: closed loop about 20 rad/s,
 # damping 0.8 (J s^2 + (d + Kd) s + Kp with J 5, d + Kd 160, Kp 2000), integral slow

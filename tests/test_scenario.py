@@ -67,8 +67,8 @@ def test_builtins_are_the_papers_runways(name, mu_right):
 
 def test_the_two_builtins_differ_only_in_mu_right_and_name():
     a, b = (load_scenario(n) for n in BUILTINS)
-    assert dataclasses.replace(b, name=a.name, source=a.source, plant=dataclasses.replace(
-        b.plant, runway=dataclasses.replace(b.plant.runway, mu_right=0.3))) == a
+    b_on_a_runway = dataclasses.replace(b.plant, runway=dataclasses.replace(b.plant.runway, mu_right=0.3))
+    assert dataclasses.replace(b, name=a.name, source=a.source, plant=b_on_a_runway) == a
 
 
 def test_minimal_document_takes_the_defaults():
@@ -218,8 +218,10 @@ RANGES = {
 
 def with_value(dotted: str, value) -> dict:
     table, key = dotted.split(".")
-    extra = {"sim": {"control_period_s": value}} if dotted == "sim.physics_dt_s" else {}
-    return minimal(**{table: {key: value}}, **extra)
+    data = minimal(**{table: {key: value}})
+    if dotted == "sim.physics_dt_s":  # keep the default period out of the way
+        data["sim"]["control_period_s"] = value
+    return data
 
 
 def boundary_cases():
@@ -232,11 +234,9 @@ def boundary_cases():
         yield pytest.param(key, lo + 0.5 * span, True, id=f"{key}=mid")
 
 
-@pytest.mark.parametrize("key, value, ok", boundary_cases())
+@pytest.mark.parametrize("key, value, ok", list(boundary_cases()))
 def test_range_boundaries(key, value, ok):
     data = with_value(key, value)
-    if key == "sim.physics_dt_s" and value <= 0:
-        data["sim"]["control_period_s"] = 0.01
     if ok:
         parse_scenario(data, SRC)
     else:
@@ -279,7 +279,7 @@ def test_crosswind_range(value, ok):
 
 
 @pytest.mark.parametrize("dt, period, ok", [
-    (0.001, 0.003, True),  # 0.003 / 0.001 is 2.9999999999999996 in floats
+    (0.001, 0.043, True),  # 0.043 / 0.001 is 42.99999999999999 in floats
     (0.001, 0.001, True),
     (0.0005, 0.1, True),
     (0.001, 0.0105, False),
@@ -316,6 +316,7 @@ def test_patches_become_surface_patches_in_file_order():
     (patch(x0=-1.0), "surface.patch[0].x_start_m", ">= 0"),
     (patch(x0=100.0, x1=100.0), "surface.patch[0].x_end_m", "greater than x_start_m"),
     (patch(x0=100.0, x1=50.0), "surface.patch[0].x_end_m", "greater than x_start_m"),
+    (patch(x1=math.inf), "surface.patch[0].x_end_m", "a number"),
     (patch(left=1.3), "surface.patch[0].mu_left", "[0.02, 1.2]"),
     (patch(right=0.0), "surface.patch[0].mu_right", "[0.02, 1.2]"),
     (patch(right="ice"), "surface.patch[0].mu_right", "a number"),
@@ -396,10 +397,10 @@ def test_override_must_be_a_positive_number(bad):
 # round trip over random valid documents
 
 
-def in_range(lo, hi, lo_open=False, hi_open=False):
-    return st.floats(lo, hi, exclude_min=lo_open, exclude_max=hi_open, allow_nan=False) | st.integers(
-        math.floor(lo) + (1 if lo_open or math.floor(lo) < lo else 0), math.ceil(hi) - (1 if hi_open or math.ceil(hi) > hi else 0)
-    ).filter(lambda v: (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi))
+def in_range(lo, hi, lo_open=False):
+    """Floats and ints in the range; TOML files write both."""
+    ints = st.integers(math.ceil(lo), math.floor(hi)).filter(lambda v: v > lo or not lo_open)
+    return st.floats(lo, hi, exclude_min=lo_open) | ints
 
 
 mu = in_range(0.02, 1.2)
@@ -421,7 +422,7 @@ def documents(draw):
         "surface": {"mu_left": draw(mu), "mu_right": draw(mu), "patch": patches},
         "initial": {
             "speed_mps": draw(in_range(1, 120, lo_open=True)),
-            "lateral_offset_m": draw(st.floats(-0.499, 0.499)) * width,
+            "lateral_offset_m": draw(st.floats(-0.499, 0.499)),  # of the width, set below
             "heading_deg": draw(in_range(-30, 30)),
         },
         "braking": {"target_decel_mps2": draw(in_range(0, 6, lo_open=True))},
@@ -437,9 +438,14 @@ def documents(draw):
         if table != "surface" and draw(st.booleans()):
             continue
         kept = {k: v for k, v in keys.items() if (table, k) in required or draw(st.booleans())}
-        if table == "sim" and "physics_dt_s" not in kept:
-            kept.pop("control_period_s", None)  # a period chosen for another dt need not fit 0.001
+        if table == "sim":  # a period drawn for one dt need not be a multiple of another
+            if "physics_dt_s" in kept:
+                kept["control_period_s"] = keys["control_period_s"]
+            else:
+                kept.pop("control_period_s", None)
         doc[table] = kept
+    if "lateral_offset_m" in doc.get("initial", {}):
+        doc["initial"]["lateral_offset_m"] *= doc.get("runway", {}).get("width_m", 24.0)
     if doc.get("wind", {}).get("crosswind_mps", 0.0) != 0.0 and "weathercock" not in doc.get("model", {}):
         doc["model"] = {"weathercock": True}
     if draw(st.booleans()):
@@ -482,3 +488,10 @@ def test_round_trip(doc):
     assert p.physics_dt_s == want["sim"]["physics_dt_s"]
     assert s.control_period_s == want["sim"]["control_period_s"]
     assert s.max_time_s == want["sim"]["max_time_s"]
+
+
+def test_negative_derivative_override_keeps_its_sign():
+    sc = parse_scenario({"surface": {"mu_left": 0.9, "mu_right": 0.3}, "aircraft": {"fin_sideforce_per_rad": -0.9}}, "t.toml")
+    assert sc.plant.aircraft.fin_sideforce_per_rad == -0.9
+    with pytest.raises(ConfigError, match="aircraft.fin_sideforce_per_rad"):
+        parse_scenario({"surface": {"mu_left": 0.9, "mu_right": 0.3}, "aircraft": {"fin_sideforce_per_rad": 0.5}}, "t.toml")

@@ -1,0 +1,49 @@
+"""Shared helpers: scenarios built from dicts, and SIL runs cached per session (each whole
+closed loop costs a fraction of a second, and several tests read the same one)."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from hil.scenario import Scenario, load_scenario, parse_scenario
+from hil.sil import RunResult, run_sil
+
+
+def scenario_from(mu_left: float, mu_right: float, **tables) -> Scenario:
+    data = {"surface": {"mu_left": mu_left, "mu_right": mu_right}}
+    for table, values in tables.items():
+        data.setdefault(table, {}).update(values)
+    return parse_scenario(data, source=f"test:{mu_left}/{mu_right}")
+
+
+@functools.lru_cache(maxsize=None)
+def _cached(key: tuple) -> RunResult:
+    kind, controller, *rest = key
+    if kind == "builtin":
+        return run_sil(load_scenario(rest[0]), controller)
+    mu_l, mu_r, frozen = rest
+    tables: dict = {}
+    for table, k, v in frozen:
+        tables.setdefault(table, {})[k] = v
+    return run_sil(scenario_from(mu_l, mu_r, **tables), controller)
+
+
+def run_builtin(name: str, controller: str = "none") -> RunResult:
+    return _cached(("builtin", controller, name))
+
+
+def run_case(mu_left: float, mu_right: float, controller: str = "none", **tables) -> RunResult:
+    frozen = tuple(sorted((t, k, v) for t, kv in tables.items() for k, v in kv.items()))
+    return _cached(("case", controller, mu_left, mu_right, frozen))
+
+
+@pytest.fixture
+def fmt():
+    """Format a metrics subset for assertion messages."""
+
+    def _fmt(metrics: dict, *keys: str) -> str:
+        return ", ".join(f"{k}={metrics[k]!r}" for k in keys)
+
+    return _fmt

@@ -1,0 +1,60 @@
+"""The ``hil`` command line as a user meets it: real child processes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REQUIRED_KEYS = {
+    "scenario", "controller", "left_runway", "exit_distance_m", "max_abs_lateral_m", "rms_lateral_m",
+    "max_abs_heading_deg", "max_abs_sideslip_deg", "max_abs_rudder_deg", "max_abs_yaw_moment_Nm", "min_tlc_s",
+    "stop_distance_m", "stop_time_s", "max_slip_left", "max_slip_right", "sim_time_s", "wall_time_s", "realtime_factor",
+}  # fmt: skip
+
+
+def hil(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hil.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.slow
+def test_sil_writes_a_run_folder(tmp_path):
+    p = hil("sil", "--scenario", "paper-0.9-0.3", "--controller", "none", "--out", str(tmp_path / "run"))
+    assert p.returncode == 0, p.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert REQUIRED_KEYS <= set(metrics), f"missing {REQUIRED_KEYS - set(metrics)}"
+    assert metrics["left_runway"] is True and metrics["controller"] == "none"
+    header = (tmp_path / "run" / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert {"t_s", "x_m", "y_m", "heading_deg", "rudder_deg", "slip_left"} <= set(header)
+    png = (tmp_path / "run" / "plot.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+
+
+def test_bad_scenario_value_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[surface]\nmu_left = "wet"\nmu_right = 0.3\n')
+    p = hil("sil", "--scenario", str(bad), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and "surface.mu_left" in lines[0] and "'wet'" in lines[0], p.stderr
+    assert not (tmp_path / "o").exists(), "a rejected scenario must not leave a run folder"
+
+
+def test_unknown_scenario_and_controller_are_exit_2(tmp_path):
+    p = hil("sil", "--scenario", "no-such-runway", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "paper-0.9-0.3" in p.stderr, p.stderr
+    p = hil("sil", "--scenario", "paper-0.9-0.3", "--controller", "autopilot", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "autopilot" in p.stderr and "none" in p.stderr, p.stderr
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    p = hil("sil", "--debug", "--scenario", "no-such-runway", "--out", str(tmp_path / "o"))
+    assert p.returncode != 0 and "Traceback" in p.stderr
+
+
+def test_help_lists_the_subcommands():
+    p = hil("--help")
+    assert p.returncode == 0 and "sil" in p.stdout and "bench" in p.stdout
