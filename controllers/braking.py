@@ -71,6 +71,23 @@ class BrakingFunction:
         self._int_r = 0.0
         self._trim = 0.0
 
+    def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
+        """(lowest, highest) Mt the split can give at this speed while the total braking force
+        stays what the target deceleration needs: each gear's force within [0, mu Fz]. Where
+        friction cannot give the total, the bounds meet at the moment of both gears at their
+        peak."""
+        need = self.needed_force_N(v_ref_mps)
+        c = self.ac.half_track_m
+        fl, fr = self._fmax_l, self._fmax_r
+        if need >= fl + fr:
+            return c * (fl - fr), c * (fl - fr)
+        return -c * (2.0 * min(fr, need) - need), c * (2.0 * min(fl, need) - need)
+
+    def needed_force_N(self, v_ref_mps: float) -> float:
+        """Braking force of both main gears that gives the target deceleration at this speed."""
+        need = self.ac.mass_kg * self.cfg.target_decel_mps2 - self._drag_k * v_ref_mps * v_ref_mps - self._rolling_N
+        return max(need, 0.0)
+
     def _force(self, slip: float, mu: float) -> float:
         return pure_force(self._curve, slip, self._fz, mu)
 
@@ -79,8 +96,7 @@ class BrakingFunction:
         r_m = self.ac.main_gear.rolling_radius_m
         c = self.ac.half_track_m
         v_ref = meas.nose_wheel_speed_radps * self.ac.nose_gear.rolling_radius_m  # nose wheels are unbraked
-        need = self.ac.mass_kg * cfg.target_decel_mps2 - self._drag_k * v_ref * v_ref - self._rolling_N
-        need = max(need, 0.0)
+        need = self.needed_force_N(v_ref)
         f_l = min(max(0.5 * need + 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_l)
         f_r = min(max(0.5 * need - 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_r)
         base_l = f_l / self._fmax_l * self._speak_l  # eq. (20) with kappa = 1

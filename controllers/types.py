@@ -54,3 +54,4 @@ class Command:
     faults: Fault = Fault.NONE
     target_slip_left: float = 0.0
     target_slip_right: float = 0.0
+    estimated_vy_mps: float = 0.0  # the lateral-velocity estimate behind this command

@@ -9,9 +9,9 @@ from hil.errors import HilError
 
 
 def _commands():
-    from hil.commands import bench, sil
+    from hil.commands import bench, compare, sil, sweep_m
 
-    return [sil, bench]
+    return [sil, compare, sweep_m, bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,7 +25,7 @@ COLUMNS = (
     "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "brake_cmd_left_Nm", "brake_cmd_right_Nm",
     "brake_left_Nm", "brake_right_Nm", "slip_nose", "slip_left", "slip_right", "target_slip_left",
     "target_slip_right", "fz_nose_N", "fz_left_N", "fz_right_N", "left_main_y_m", "right_main_y_m",
-    "left_main_vy_mps", "right_main_vy_mps", "distance_m", "mode", "solve_time_us",
+    "left_main_vy_mps", "right_main_vy_mps", "distance_m", "est_vy_mps", "mode", "solve_time_us",
 )  # fmt: skip
 
 
@@ -76,7 +76,7 @@ def _row(out: PlantOutputs, cmd: Command, solve_s: float) -> tuple:
         cmd.brake_left_Nm, cmd.brake_right_Nm, s.brake_left_Nm, s.brake_right_Nm, out.slip_nose,
         out.slip_left, out.slip_right, cmd.target_slip_left, cmd.target_slip_right, out.fz_nose_N,
         out.fz_left_N, out.fz_right_N, out.left_main_y_m, out.right_main_y_m, out.left_main_vy_mps,
-        out.right_main_vy_mps, s.distance_m, int(cmd.mode), solve_s * 1e6,
+        out.right_main_vy_mps, s.distance_m, cmd.estimated_vy_mps, int(cmd.mode), solve_s * 1e6,
     )  # fmt: skip
 
 
@@ -97,13 +97,14 @@ def run_sil(
     *,
     measure: Callable[[Sensors], Measurement] = ideal_measurement,
     progress: Callable[[float], None] | None = None,
+    controller_options: dict | None = None,
 ) -> RunResult:
     """Run one closed loop to its end; ``measure`` turns sensor readings into what the
     controller sees (the DBC codec's quantisation, noise, faults)."""
     cfg = scenario.plant
     steps = round(scenario.control_period_s / cfg.physics_dt_s)
     plant = AircraftPlant(cfg, steps_per_call=steps)
-    ctrl = make_controller(controller, controller_context(scenario))
+    ctrl = make_controller(controller, controller_context(scenario), **(controller_options or {}))
     clock = time.perf_counter
     rows: list[tuple] = []
     out = plant.outputs(0.0)

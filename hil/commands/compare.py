@@ -1,0 +1,65 @@
+"""``hil compare``: several controllers on one scenario, one figure and one table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from controllers.base import controller_names
+from hil.errors import ConfigError
+from hil.parallel import Case, run_cases
+from hil.plot import plot_runs
+from hil.report import metrics_table
+from hil.runfolder import write_json, write_run
+from hil.scenario import load_scenario
+
+DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "compare",
+        parents=[common],
+        help="run several controllers on one scenario and compare them",
+        description="Run each controller's closed loop (in parallel, one process per core), then "
+        "write DIR/compare.png (the study's Fig. 11 panels, one line per controller), "
+        "DIR/compare.md (a metrics table), DIR/metrics.json, and DIR/<controller>/ run folders.",
+    )
+    p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
+    p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated (default: {DEFAULT})")
+    p.add_argument("--out", type=Path, required=True, help="folder to write")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    p.set_defaults(func=run)
+
+
+def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    known = controller_names()
+    for n in names:
+        if n not in known:
+            raise ConfigError(option, "controller", f"names from {', '.join(known)}", n)
+    if not names:
+        raise ConfigError(option, "controllers", "at least one controller name", text)
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    names = parse_controllers(args.controllers)
+    scenario = load_scenario(args.scenario)
+    results = run_cases([Case(n, scenario, n) for n in names], workers=args.workers)
+    out = Path(args.out)
+    for name, res in results.items():
+        write_run(res, out / name, plot=False)
+    table = metrics_table({n: r.metrics for n, r in results.items()})
+    (out / "compare.md").write_text(f"# {scenario.name}\n\n{table}")
+    write_json({n: r.metrics for n, r in results.items()}, out / "metrics.json")
+    plot_runs(
+        [(n, r.series) for n, r in results.items()],
+        runway_width_m=scenario.plant.runway.width_m,
+        title=f"{scenario.name}: {', '.join(names)}",
+        path=out / "compare.png",
+    )
+    print(f"{scenario.name}: {len(names)} controllers -> {out}")
+    print(table, end="")
+    print(f"figure: {out / 'compare.png'}\ntable:  {out / 'compare.md'}")
+    return 0

@@ -1,0 +1,79 @@
+"""``hil sweep-m``: the study's Fig. 10, minimum time-to-line-crossing against the MPC weight M."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from controllers.mpc_paper import MpcPaperTuning  # noqa: E402
+from hil.errors import ConfigError  # noqa: E402
+from hil.parallel import Case, run_cases  # noqa: E402
+from hil.report import metrics_table  # noqa: E402
+from hil.scenario import load_scenario  # noqa: E402
+
+DEFAULT_VALUES = "0,0.01,0.1,1,10"
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "sweep-m",
+        parents=[common],
+        help="sweep the weighted MPC's parameter M (the study's Fig. 10)",
+        description="Run mpc-paper once per value of M in eq. (34) and write DIR/sweep_m.csv, "
+        "DIR/sweep_m.md and DIR/sweep_m.png (minimum time-to-line-crossing against M).",
+    )
+    p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
+    p.add_argument("--values", default=DEFAULT_VALUES, help=f"comma-separated M >= 0 (default: {DEFAULT_VALUES})")
+    p.add_argument("--out", type=Path, required=True, help="folder to write")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    p.set_defaults(func=run)
+
+
+def parse_values(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError("--values", "values", "comma-separated numbers >= 0", text) from None
+    if not values or any(v < 0 for v in values):
+        raise ConfigError("--values", "values", "comma-separated numbers >= 0", text)
+    return values
+
+
+def sweep(scenario, values: list[float], workers: int | None = None) -> dict[float, dict]:
+    cases = [Case(f"M={m:g}", scenario, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=m)}) for m in values]
+    results = run_cases(cases, workers=workers)
+    return {m: results[f"M={m:g}"].metrics for m in values}
+
+
+def run(args: argparse.Namespace) -> int:
+    values = parse_values(args.values)
+    scenario = load_scenario(args.scenario)
+    rows = sweep(scenario, values, args.workers)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = ("min_tlc_s", "max_abs_lateral_m", "rms_lateral_m", "max_abs_heading_deg", "max_abs_yaw_moment_Nm", "left_runway")
+    with open(out / "sweep_m.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["M", *keys])
+        for m, met in rows.items():
+            w.writerow([m, *(met[k] for k in keys)])
+    table = metrics_table({f"{m:g}": met for m, met in rows.items()}, first_header="M")
+    (out / "sweep_m.md").write_text(f"# {scenario.name}: mpc-paper, minimum TLC against M\n\n{table}")
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    xs = list(range(len(values)))
+    ax.plot(xs, [rows[m]["min_tlc_s"] or 0.0 for m in values], "o-")
+    ax.set_xticks(xs, [f"{m:g}" for m in values])
+    ax.set(xlabel="M (eq. 34)", ylabel="minimum TLC [s]", title=f"{scenario.name}: mpc-paper, Fig. 10")
+    ax.grid(alpha=0.3)
+    fig.savefig(out / "sweep_m.png", dpi=100)
+    plt.close(fig)
+    best = max(values, key=lambda m: rows[m]["min_tlc_s"] or 0.0)
+    print(table, end="")
+    print(f"largest minimum TLC at M = {best:g}; files in {out}")
+    return 0

@@ -1,0 +1,47 @@
+"""Run independent SIL cases in a local process pool, with progress on stderr."""
+
+from __future__ import annotations
+
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+from hil.scenario import Scenario
+from hil.sil import RunResult, run_sil
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str
+    scenario: Scenario
+    controller: str
+    options: dict = field(default_factory=dict)
+
+
+def _run(case: Case) -> tuple[str, RunResult]:
+    return case.label, run_sil(case.scenario, case.controller, controller_options=case.options)
+
+
+def run_cases(cases: list[Case], *, workers: int | None = None, quiet: bool = False) -> dict[str, RunResult]:
+    """Results by label, in the order of ``cases``. ``workers`` defaults to the CPU count."""
+    workers = max(1, min(workers or os.cpu_count() or 1, len(cases)))
+    done: dict[str, RunResult] = {}
+    if workers == 1:
+        for i, case in enumerate(cases, 1):
+            done.update([_run(case)])
+            _report(i, len(cases), case.label, done[case.label], quiet)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run, c) for c in cases]
+            for i, fut in enumerate(as_completed(futures), 1):
+                label, result = fut.result()
+                done[label] = result
+                _report(i, len(cases), label, result, quiet)
+    return {c.label: done[c.label] for c in cases}
+
+
+def _report(i: int, n: int, label: str, result: RunResult, quiet: bool) -> None:
+    if not quiet:
+        m = result.metrics
+        print(f"[{i}/{n}] {label}: {result.end_reason}, max |y| {m['max_abs_lateral_m']:.2f} m", file=sys.stderr, flush=True)

@@ -1,0 +1,41 @@
+"""The study's comparison (Sections 3.3, 4.5, 5.1, 6.1) on the built-in runways."""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.commands.sweep_m import sweep
+from hil.scenario import load_scenario
+from tests.conftest import run_builtin
+
+pytestmark = pytest.mark.slow
+
+
+def test_lqr_stays_on_within_5_m_and_inside_rudder_limits(fmt):
+    m = run_builtin("paper-0.9-0.3", "lqr").metrics
+    assert not m["left_runway"], fmt(m, "left_runway", "exit_distance_m")
+    assert m["max_abs_lateral_m"] <= 5.0, fmt(m, "max_abs_lateral_m")
+    assert m["max_abs_rudder_deg"] < 20.0, fmt(m, "max_abs_rudder_deg")
+
+
+def test_weighted_mpc_halves_the_lqr_deviation_with_smaller_heading_and_sideslip(fmt):
+    lqr = run_builtin("paper-0.9-0.3", "lqr").metrics
+    mpc = run_builtin("paper-0.9-0.3", "mpc-paper").metrics
+    keys = ("max_abs_lateral_m", "max_abs_heading_deg", "max_abs_sideslip_deg")
+    msg = f"lqr: {fmt(lqr, *keys)}; mpc-paper: {fmt(mpc, *keys)}"
+    assert not mpc["left_runway"], msg
+    assert mpc["max_abs_lateral_m"] <= 0.5 * lqr["max_abs_lateral_m"], msg
+    assert mpc["max_abs_heading_deg"] < lqr["max_abs_heading_deg"], msg
+    assert mpc["max_abs_sideslip_deg"] < lqr["max_abs_sideslip_deg"], msg
+
+
+def test_m_sweep_orders_the_other_way_from_the_study():
+    """Known deviation, see README ("The M sweep"): the study finds the largest minimum TLC at
+    M = 0; with faithful equations here it is the smallest, and TLC grows with M. The decaying
+    weights shorten the effective horizon, and over the 0.5 s horizon the frozen-speed model
+    error they are meant to discount is small (the speed falls by 1 m/s). This test pins the
+    finding: if the model changes so that the study's order appears, it fails on purpose."""
+    rows = sweep(load_scenario("paper-0.9-0.3"), [0.0, 0.01, 0.1, 1.0], workers=2)
+    tlc = [rows[m]["min_tlc_s"] for m in (0.0, 0.01, 0.1, 1.0)]
+    assert all(a < b for a, b in zip(tlc, tlc[1:])), f"min TLC for M = 0, 0.01, 0.1, 1: {tlc}"
+    assert all(not r["left_runway"] for r in rows.values())
