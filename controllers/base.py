@@ -42,15 +42,18 @@ def controller_names() -> list[str]:
     return list(_REGISTRY)
 
 
-def make_controller(name: str, ctx: ControllerContext) -> Controller:
+def make_controller(name: str, ctx: ControllerContext, **options) -> Controller:
+    """A controller by name; ``options`` go to its constructor (e.g. ``tuning=``)."""
     _load_all()
     try:
         factory = _REGISTRY[name]
     except KeyError:
         raise KeyError(name) from None
-    return factory(ctx)
+    return factory(ctx, **options)
 
 
 def _load_all() -> None:
     # controllers register themselves on import; importing here keeps the registry complete
+    import controllers.lqr  # noqa: F401
+    import controllers.mpc_paper  # noqa: F401
     import controllers.none  # noqa: F401
