@@ -58,3 +58,33 @@ def test_debug_shows_the_traceback(tmp_path):
 def test_help_lists_the_subcommands():
     p = hil("--help")
     assert p.returncode == 0 and "sil" in p.stdout and "bench" in p.stdout
+
+
+@pytest.mark.slow
+def test_compare_writes_figure_table_and_run_folders(tmp_path):
+    out = tmp_path / "cmp"
+    p = hil("compare", "--scenario", "paper-0.9-0.3", "--controllers", "none,lqr", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    table = (out / "compare.md").read_text().splitlines()
+    rows = [line for line in table if line.startswith("| none") or line.startswith("| lqr")]
+    assert len(rows) == 2, table
+    assert "| none | True |" in rows[0] and "| lqr | False |" in rows[1], rows
+    assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
+    both = json.loads((out / "metrics.json").read_text())
+    assert set(both) == {"none", "lqr"} and (out / "lqr" / "timeseries.csv").exists()
+
+
+def test_compare_rejects_unknown_controller(tmp_path):
+    p = hil("compare", "--controllers", "none,autopilot", "--out", str(tmp_path / "c"))
+    assert p.returncode == 2 and "autopilot" in p.stderr, p.stderr
+
+
+@pytest.mark.slow
+def test_sweep_m_writes_table_and_plot(tmp_path):
+    p = hil("sweep-m", "--values", "0,1", "--out", str(tmp_path / "m"))
+    assert p.returncode == 0, p.stderr
+    csv_rows = (tmp_path / "m" / "sweep_m.csv").read_text().splitlines()
+    assert csv_rows[0].startswith("M,min_tlc_s") and len(csv_rows) == 3, csv_rows
+    assert (tmp_path / "m" / "sweep_m.png").read_bytes()[:4] == b"\x89PNG"
+    p = hil("sweep-m", "--values", "0,-1", "--out", str(tmp_path / "m2"))
+    assert p.returncode == 2 and "--values" in p.stderr
