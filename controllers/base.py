@@ -55,5 +55,7 @@ def make_controller(name: str, ctx: ControllerContext, **options) -> Controller:
 def _load_all() -> None:
     # controllers register themselves on import; importing here keeps the registry complete
     import controllers.lqr  # noqa: F401
+    import controllers.mpc  # noqa: F401
     import controllers.mpc_paper  # noqa: F401
     import controllers.none  # noqa: F401
+    import controllers.pilot  # noqa: F401

@@ -72,16 +72,34 @@ class BrakingFunction:
         self._trim = 0.0
 
     def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
-        """(lowest, highest) Mt the split can give at this speed while the total braking force
-        stays what the target deceleration needs: each gear's force within [0, mu Fz]. Where
-        friction cannot give the total, the bounds meet at the moment of both gears at their
-        peak."""
+        """(lowest, highest) Mt the split gives while the total braking force stays what the
+        target deceleration needs, each gear's force within [0, mu Fz]; widened to include 0.
+
+        Where the low side cannot carry half the force, keeping the deceleration would force a
+        yaw moment toward the dry side: the aircraft would be steered off to keep braking. So
+        0 (symmetric braking, less deceleration) is always allowed; ``split`` gives direction
+        priority over deceleration.
+        """
         need = self.needed_force_N(v_ref_mps)
-        c = self.ac.half_track_m
         fl, fr = self._fmax_l, self._fmax_r
-        if need >= fl + fr:
-            return c * (fl - fr), c * (fl - fr)
-        return -c * (2.0 * min(fr, need) - need), c * (2.0 * min(fl, need) - need)
+        if need <= fl + fr:  # d = F_l - F_r with F_l + F_r = need, both within [0, mu Fz]
+            d_lo, d_hi = max(-need, need - 2.0 * fr), min(need, 2.0 * fl - need)
+        else:  # friction cannot give the need: both at their peak
+            d_lo = d_hi = fl - fr
+        c = self.ac.half_track_m
+        return c * min(d_lo, 0.0), c * max(d_hi, 0.0)
+
+    def split(self, need_N: float, yaw_moment_Nm: float) -> tuple[float, float]:
+        """(left, right) braking force for a total ``need_N`` and a yaw moment c (F_l - F_r).
+
+        The yaw moment comes first: the difference d = Mt/c is clipped to what friction allows,
+        then the total is the need or the largest total that difference leaves, whichever is
+        smaller (but at least |d|, so neither force goes negative)."""
+        fl, fr = self._fmax_l, self._fmax_r
+        d = min(max(yaw_moment_Nm / self.ac.half_track_m, -fr), fl)
+        most = 2.0 * min(fr, fl - d) + d if d >= 0.0 else 2.0 * min(fl, fr + d) - d
+        total = max(min(need_N, most), abs(d))
+        return 0.5 * (total + d), 0.5 * (total - d)
 
     def needed_force_N(self, v_ref_mps: float) -> float:
         """Braking force of both main gears that gives the target deceleration at this speed."""
@@ -97,8 +115,7 @@ class BrakingFunction:
         c = self.ac.half_track_m
         v_ref = meas.nose_wheel_speed_radps * self.ac.nose_gear.rolling_radius_m  # nose wheels are unbraked
         need = self.needed_force_N(v_ref)
-        f_l = min(max(0.5 * need + 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_l)
-        f_r = min(max(0.5 * need - 0.5 * yaw_moment_cmd_Nm / c, 0.0), self._fmax_r)
+        f_l, f_r = self.split(need, yaw_moment_cmd_Nm)
         base_l = f_l / self._fmax_l * self._speak_l  # eq. (20) with kappa = 1
         base_r = f_r / self._fmax_r * self._speak_r
 

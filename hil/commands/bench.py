@@ -13,6 +13,7 @@ import statistics
 import time
 
 from controllers.base import controller_names
+from hil.commands.compare import parse_controllers
 from hil.errors import ConfigError
 from hil.scenario import load_scenario
 from hil.sil import run_sil
@@ -29,7 +30,7 @@ def add_subparser(sub, common) -> None:
         "step and the controller's solve time percentiles.",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="scenario name or file (default: paper-0.9-0.3)")
-    p.add_argument("--controllers", default="none", help="comma-separated controller names (default: none)")
+    p.add_argument("--controllers", default="all", help="comma-separated controller names, or all (default: all)")
     p.add_argument("--repeat", type=int, default=5, help="runs per controller (default: 5)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=run)
@@ -50,10 +51,7 @@ def plant_step_cost_us(scenario, series) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    for n in names:
-        if n not in controller_names():
-            raise ConfigError("--controllers", "controllers", f"names from {', '.join(controller_names())}", n)
+    names = controller_names() if args.controllers == "all" else parse_controllers(args.controllers)
     if args.repeat < 1:
         raise ConfigError("--repeat", "repeat", "a whole number >= 1", args.repeat)
     scenario = load_scenario(args.scenario)

@@ -1,0 +1,243 @@
+"""``mpc``: our constrained model predictive control, a step beyond the study's weighted MPC.
+
+One quadratic programme per control period, solved by OSQP, set up once (its sparsity never
+changes) and only updated and warm-started in the loop. Differences from the paper, and why:
+
+- Prediction along the deceleration profile. The study's LQR and MPC freeze the speed over the
+  horizon, and Section 4.6 blames their errors on it (the weights W(k) of eq. 34 only soften
+  that). Here step k of the horizon uses the reference model at vx - a* t (held at the model's
+  MIN_SPEED_MPS): a linear time-varying prediction, so the horizon is weighted uniformly.
+- Coarse prediction step, exact discretisation. 0.1 s steps over 2 s keep the programme small
+  and see far enough for the slow lateral drift; the step is discretised by a matrix
+  exponential (zero-order hold), not eq. (28)'s Euler, which at 0.1 s is unstable at low speed
+  where the tyres' 1/Vx terms make the model stiff.
+- Known disturbances. The estimator's yaw-moment and side-force disturbances are held constant
+  over the horizon as known inputs, so the plan cancels the mu-split's braking yaw moment at
+  once instead of letting the integral of y build up until it does (the paper has no
+  disturbance model).
+- Move blocking: the inputs are held over blocks of 1, 1, 2, 3, 5, 8 steps, 12 variables in all.
+- Hard limits rather than weights: rudder angle and rate, and Mt within what differential
+  braking can give on this runway while the target deceleration holds.
+- Absolute inputs with the shared ``Weights`` (as ``lqr``), where eq. (35)-(38) optimise
+  increments; a small penalty on the moves keeps the plan from chattering on estimator noise.
+- When OSQP has no solved answer within its own time limit, this period's command is the
+  ``lqr`` law (clipped to the same limits) and Fault.SOLVER_FALLBACK is raised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from controllers.base import ControllerContext, register
+from controllers.estimator import LateralEstimate
+from controllers.lateral import LateralController, Weights
+from controllers.lqr import LqrTuning, finite_horizon_gain
+from controllers.refmodel import C_D, MIN_SPEED_MPS, N_INPUTS, N_STATES
+from controllers.types import Fault
+
+N_DIST = 2  # [yaw moment, side force], as the estimator carries them
+
+
+@dataclass(frozen=True)
+class MpcTuning:
+    step_s: float = 0.1
+    blocks: tuple[int, ...] = (1, 1, 2, 3, 5, 8)  # prediction steps per input block: 2 s
+    # move penalty, as Bryson sizes of one block-to-block change: without it the plan follows
+    # the estimator's noise (total variation of Mt* 3x, of the rudder 5x on paper-0.9-0.3) for
+    # no gain in lateral deviation
+    rudder_move_rad: float = math.radians(5.0)
+    yaw_moment_move_Nm: float = 1.5e5
+    taylor_order: int = 4
+    squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
+    time_limit_s: float = 0.8e-3  # OSQP's own clock, update (refactorisation) included
+    max_iter: int = 1000  # a backstop: at about 1 us an iteration the time limit comes first
+    eps: float = 1e-5  # in the scaled variables: 2e-4 deg of rudder, 3 N m of Mt
+
+
+def _speed_basis(v: np.ndarray) -> np.ndarray:
+    """[1, 1/v, v, v^2]: every entry of the reference model (eq. 22-26) is a combination."""
+    return np.stack([np.ones_like(v), 1.0 / v, v, v * v], axis=-1)
+
+
+@register("mpc")
+class ConstrainedMpc(LateralController):
+    name = "mpc"
+
+    def __init__(
+        self,
+        ctx: ControllerContext,
+        weights: Weights = Weights(),
+        tuning: MpcTuning = MpcTuning(),
+        lqr_tuning: LqrTuning = LqrTuning(),
+        **solver_settings,
+    ):
+        super().__init__(ctx, weights)
+        self.tuning = tuning
+        self.lqr_tuning = lqr_tuning
+        self.decel = ctx.target_decel_mps2
+        self.rudder_rate_radps = ctx.aircraft.rudder.rate_limit_radps
+        self.fallbacks = 0
+        self.last_status = ""
+        h, blocks = tuning.step_s, tuning.blocks
+        self.n_steps = sum(blocks)
+        self.n_blocks = nb = len(blocks)
+        self.n_var = nv = N_INPUTS * nb
+        self.block_of_step = np.repeat(np.arange(nb), blocks)
+        starts = np.concatenate([[0], np.cumsum(blocks)])
+        self._t_mid = (np.arange(self.n_steps) + 0.5) * h  # each step's model at its mid-time speed
+        # Mt bounds: the first block's at the present speed (it goes out now), each later
+        # block's at its end (they change little over a block)
+        self._t_mt_bounds = np.concatenate([[0.0], starts[2:] * h])
+
+        # [Ae | Be | Ee] as a combination of _speed_basis: fitted at four speeds, checked at a
+        # fifth, so the model stays DesignModel.continuous however that is written
+        fit_v = np.array([5.0, 15.0, 35.0, 60.0])
+        coeffs = np.linalg.solve(_speed_basis(fit_v), np.stack([self._continuous(v).ravel() for v in fit_v]))
+        self._coeffs_flat = coeffs
+        check = (_speed_basis(np.array(47.0)) @ coeffs).reshape(N_STATES, -1)
+        assert np.allclose(check, self._continuous(47.0), rtol=1e-9, atol=1e-9), "reference model is not in [1, 1/v, v, v^2]"
+        na = N_STATES + N_INPUTS + N_DIST
+        self._aug = np.zeros((self.n_steps, na, na))
+        self._eye_aug = np.eye(na)
+
+        # cost: Weights on z = [r, y, theta, y_int] each step, on u each step of each block;
+        # variables are scaled by the sizes one accepts, so OSQP sees numbers near 1
+        assert np.array_equal(C_D, np.eye(N_STATES)[1:]), "z is taken as x[1:]"
+        qz = np.diag(weights.qz())
+        self._sqrt_qz = np.sqrt(qz)[:, None]
+        self._scale = np.tile([weights.rudder_rad, weights.yaw_moment_Nm], nb)
+        r = np.diag(weights.r())
+        h_input = np.diag(np.repeat(blocks, N_INPUTS) * np.tile(r, nb))
+        move = np.zeros((nv, nv))  # first differences of each input, the first against u_prev
+        for i in range(nv):
+            move[i, i] = 1.0
+            if i >= N_INPUTS:
+                move[i, i - N_INPUTS] = -1.0
+        lam = np.tile(1.0 / np.square([tuning.rudder_move_rad, tuning.yaw_moment_move_Nm]), nb)
+        self._h_fixed = h_input + move.T @ (lam[:, None] * move)
+        self._move_first = lam[:N_INPUTS]  # q term -lam u_prev on the first block
+        self._cost_norm = 1.0 / self.n_steps
+
+        # response of x_{k+1} to [x0 | U | d], all steps: x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]
+        # makes resp_{k+1} = Phi_k resp_k + drive_k, where drive_k holds Gamma_k's input columns
+        # in step k's block and its disturbance columns
+        n_col = N_STATES + nv + N_DIST
+        self._cols_u = slice(N_STATES, N_STATES + nv)
+        self._cols_d = slice(N_STATES + nv, n_col)
+        self._resp = np.zeros((self.n_steps, N_STATES, n_col))
+        self._drive = np.zeros((self.n_steps, N_STATES, n_col))
+        k, i, j = np.meshgrid(np.arange(self.n_steps), np.arange(N_STATES), np.arange(N_INPUTS), indexing="ij")
+        self._drive_u = np.ravel_multi_index((k, i, N_STATES + N_INPUTS * self.block_of_step[k] + j), self._drive.shape).ravel()
+        self._x0 = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, nv + N_DIST))])
+
+        # constraints: each variable boxed; rudder block-to-block moves within rate x step
+        n_moves = nb - 1
+        a = np.zeros((nv + n_moves, nv))
+        a[:nv, :nv] = np.eye(nv)
+        for j in range(n_moves):
+            a[nv + j, N_INPUTS * (j + 1)] = 1.0
+            a[nv + j, N_INPUTS * j] = -1.0
+        move_lim = self.rudder_rate_radps * h / weights.rudder_rad
+        self._l = np.concatenate([np.zeros(nv), np.full(n_moves, -move_lim)])
+        self._u = np.concatenate([np.zeros(nv), np.full(n_moves, move_lim)])
+        self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
+
+        rows, cols = np.triu_indices(nv)
+        order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
+        self._triu = (rows[order], cols[order])
+        dense_pattern = sp.csc_matrix((np.ones(order.size), (rows[order], cols[order])), shape=(nv, nv))
+        self._solver = osqp.OSQP()
+        settings = dict(
+            verbose=False, warm_starting=True, polishing=False, eps_abs=tuning.eps, eps_rel=tuning.eps,
+            time_limit=tuning.time_limit_s, max_iter=tuning.max_iter,
+        )  # fmt: skip
+        settings.update(solver_settings)
+        self._solver.setup(P=dense_pattern, q=np.zeros(nv), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
+        self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
+
+    def _continuous(self, v: float) -> np.ndarray:
+        ae, be = self.design.continuous(v)
+        ee = np.zeros((N_STATES, N_DIST))  # the estimator's disturbance inputs
+        ee[1, 0] = 1.0 / self.design.yaw_inertia_kgm2
+        ee[0, 1] = 1.0 / self.design.mass_kg
+        return np.hstack([ae, be, ee])
+
+    def discretise(self, vx_mps: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi_k, Gamma_k) of every prediction step along the deceleration profile, stacked:
+        x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]. Zero-order hold by Taylor series of the
+        augmented matrix exponential, with scaling and squaring."""
+        tn = self.tuning
+        v = np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
+        m = self._aug
+        m[:, :N_STATES, :] = (_speed_basis(v) @ self._coeffs_flat).reshape(-1, N_STATES, m.shape[2])
+        m *= tn.step_s / 2**tn.squarings
+        e = m * (1.0 / tn.taylor_order)
+        e += self._eye_aug
+        for k in range(tn.taylor_order - 1, 0, -1):  # Horner: I + M (I + M/2 (I + M/3 (...)))
+            e = m @ e
+            e *= 1.0 / k
+            e += self._eye_aug
+        for _ in range(tn.squarings):
+            e = e @ e
+        return e[:, :N_STATES, :N_STATES], e[:, :N_STATES, N_STATES:]
+
+    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(P, q, l, u) of this period's programme in scaled variables U / scale:
+        min 0.5 U'PU + q'U with l <= A U <= u."""
+        phi, gam = self.discretise(vx_mps)
+        resp, drive = self._resp, self._drive
+        drive.ravel()[self._drive_u] = gam[:, :, :N_INPUTS].ravel()
+        drive[:, :, self._cols_d] = gam[:, :, N_INPUTS:]
+        np.matmul(phi[0], self._x0, out=resp[0])
+        resp[0] += drive[0]
+        for k in range(1, self.n_steps):
+            np.matmul(phi[k], resp[k - 1], out=resp[k])
+            resp[k] += drive[k]
+        zs = (self._sqrt_qz * resp[:, 1:, :]).reshape(-1, resp.shape[2])  # z = x[1:], weighted
+        gram = zs[:, self._cols_u].T @ zs
+        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
+        hess = gram[:, self._cols_u] + self._h_fixed
+        g = gram[:, :N_STATES] @ x + gram[:, self._cols_d] @ d
+        g[:N_INPUTS] -= self._move_first * self.u_prev
+        s = self._scale
+        p = (s[:, None] * hess * s) * self._cost_norm
+        q = (s * g) * self._cost_norm
+
+        lo, hi = self._l.copy(), self._u.copy()
+        nv = self.n_var
+        lo[0:nv:2], hi[0:nv:2] = -self._rudder_box, self._rudder_box
+        step = self.rudder_rate_radps * self.ts  # the first block is what goes out this period
+        lo[0] = max(-self.rudder_limit_rad, self.u_prev[0] - step) / s[0]
+        hi[0] = min(self.rudder_limit_rad, self.u_prev[0] + step) / s[0]
+        for j, t in enumerate(self._t_mt_bounds):
+            mt_lo, mt_hi = self.braking.yaw_moment_bounds_Nm(max(vx_mps - self.decel * t, 0.0))
+            lo[2 * j + 1], hi[2 * j + 1] = mt_lo / s[1], mt_hi / s[1]
+        return p, q, lo, hi
+
+    def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
+        p, q, lo, hi = self.qp(x, vx_mps, est)
+        self._solver.update(Px=p[self._triu], q=q, l=lo, u=hi)
+        res = self._solver.solve(raise_error=False)
+        self.last_status = res.info.status
+        first = self._scale[:N_INPUTS]
+        lim_lo, lim_hi = lo[:N_INPUTS] * first, hi[:N_INPUTS] * first  # this period's limits
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            self.fallbacks += 1
+            u = np.clip(-self.lqr_gain(vx_mps) @ x, lim_lo, lim_hi)
+            return float(u[0]), float(u[1]), Fault.SOLVER_FALLBACK
+        self.plan = (np.array(res.x) * self._scale).reshape(self.n_blocks, N_INPUTS)
+        u = np.clip(self.plan[0], lim_lo, lim_hi)  # ADMM meets bounds to its tolerance; this exactly
+        return float(u[0]), float(u[1]), Fault.NONE
+
+    def lqr_gain(self, vx_mps: float) -> np.ndarray:
+        """``lqr``'s gain at this speed (RecedingHorizonLqr.gain), for the fallback. Computed
+        only when needed: about 0.6 ms, on top of the solve that ran out of time."""
+        ad, bd = self.design.discrete(vx_mps, self.ts)
+        q = self.weights.qx()
+        s = q if self.lqr_tuning.terminal_weight == "q" else np.zeros_like(q)
+        return finite_horizon_gain(ad, bd, q, self.weights.r(), s, self.lqr_tuning.horizon_steps)
