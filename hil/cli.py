@@ -9,9 +9,9 @@ from hil.errors import HilError
 
 
 def _commands():
-    from hil.commands import bench, compare, sil, sweep_m
+    from hil.commands import bench, brake_ecu, busload, compare, controller, plant, record, run, sil, sweep_m
 
-    return [sil, compare, sweep_m, bench]
+    return [run, sil, compare, sweep_m, plant, controller, brake_ecu, record, busload, bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

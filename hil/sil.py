@@ -15,8 +15,10 @@ import numpy as np
 
 from controllers.base import ControllerContext, make_controller
 from controllers.types import Command, Measurement
+from hil.codec import RigCodec
 from hil.metrics import compute_metrics
 from hil.scenario import Scenario
+from hil.signals import WireQuantiser
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs, Sensors
 
 COLUMNS = (
@@ -43,6 +45,10 @@ def ideal_measurement(sensors: Sensors) -> Measurement:
     )
 
 
+def _float_inputs(cmd: Command) -> PlantInputs:
+    return PlantInputs(rudder_cmd_rad=cmd.rudder_cmd_rad, brake_cmd_left_Nm=cmd.brake_left_Nm, brake_cmd_right_Nm=cmd.brake_right_Nm)
+
+
 @dataclass
 class RunResult:
     scenario: Scenario
@@ -66,14 +72,16 @@ def end_reason(out: PlantOutputs, scenario: Scenario) -> str | None:
     return None
 
 
-def _row(out: PlantOutputs, cmd: Command, solve_s: float) -> tuple:
+def row(out: PlantOutputs, cmd: Command, inputs: PlantInputs, solve_s: float) -> tuple:
+    """One time-series row: the plant after a period, what the controller said, and what
+    reached the plant (``inputs``, after the wire)."""
     s = out.state
     deg = math.degrees
     return (
         out.t_s, s.x_m, s.y_m, deg(s.heading_rad), deg(out.sideslip_rad), out.speed_mps, s.vx_mps,
-        s.vy_mps, deg(s.yaw_rate_radps), s.ax_mps2, s.ay_mps2, deg(cmd.rudder_cmd_rad),
+        s.vy_mps, deg(s.yaw_rate_radps), s.ax_mps2, s.ay_mps2, deg(inputs.rudder_cmd_rad),
         deg(s.rudder_rad), cmd.yaw_moment_cmd_Nm, out.brake_yaw_moment_Nm, out.rudder_yaw_moment_Nm,
-        cmd.brake_left_Nm, cmd.brake_right_Nm, s.brake_left_Nm, s.brake_right_Nm, out.slip_nose,
+        inputs.brake_cmd_left_Nm, inputs.brake_cmd_right_Nm, s.brake_left_Nm, s.brake_right_Nm, out.slip_nose,
         out.slip_left, out.slip_right, cmd.target_slip_left, cmd.target_slip_right, out.fz_nose_N,
         out.fz_left_N, out.fz_right_N, out.left_main_y_m, out.right_main_y_m, out.left_main_vy_mps,
         out.right_main_vy_mps, s.distance_m, cmd.estimated_vy_mps, int(cmd.mode), solve_s * 1e6,
@@ -95,16 +103,23 @@ def run_sil(
     scenario: Scenario,
     controller: str,
     *,
-    measure: Callable[[Sensors], Measurement] = ideal_measurement,
+    wire: bool = True,
     progress: Callable[[float], None] | None = None,
     controller_options: dict | None = None,
 ) -> RunResult:
-    """Run one closed loop to its end; ``measure`` turns sensor readings into what the
-    controller sees (the DBC codec's quantisation, noise, faults)."""
+    """Run one closed loop to its end. With ``wire`` (the default) every value the plant and
+    the controller exchange is saturated and quantised as the DBC's frames carry it, so a SIL
+    run and a bus run of the same scenario give the same trajectory; without it they pass as
+    floats (``ideal_measurement``)."""
     cfg = scenario.plant
     steps = round(scenario.control_period_s / cfg.physics_dt_s)
     plant = AircraftPlant(cfg, steps_per_call=steps)
     ctrl = make_controller(controller, controller_context(scenario), **(controller_options or {}))
+    if wire:
+        quantiser = WireQuantiser(RigCodec())
+        measure, actuate = quantiser.measure, quantiser.actuate
+    else:
+        measure, actuate = ideal_measurement, _float_inputs
     clock = time.perf_counter
     rows: list[tuple] = []
     out = plant.outputs(0.0)
@@ -117,14 +132,12 @@ def run_sil(
         t0 = clock()
         cmd = ctrl.step(out.t_s, meas)
         solve = clock() - t0
-        rows.append(_row(out, cmd, solve))
+        inputs = actuate(cmd)
+        rows.append(row(out, cmd, inputs, solve))
         reason = end_reason(out, scenario)
         if reason:
             break
-        out = plant.step(
-            k * period,  # from the step count, so time does not drift by summed rounding
-            PlantInputs(rudder_cmd_rad=cmd.rudder_cmd_rad, brake_cmd_left_Nm=cmd.brake_left_Nm, brake_cmd_right_Nm=cmd.brake_right_Nm),
-        )
+        out = plant.step(k * period, inputs)  # time from the step count: no summed rounding
         k += 1
         if progress and out.t_s >= next_progress:
             progress(out.t_s)

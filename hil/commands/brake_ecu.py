@@ -1,0 +1,28 @@
+"""``hil brake-ecu``: the emulated brake ECU as a bus node."""
+
+from __future__ import annotations
+
+from hil.commands._node_args import add_node_arguments, node_bus
+from hil.ecu_node import BrakeEcuNode
+from hil.scenario import load_scenario
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "brake-ecu",
+        parents=[common],
+        help="run the emulated brake ECU node (what a real brake ECU replaces)",
+        description="Track BRAKE_TORQUE_CMD with hydraulic lag and limits, run anti-skid on wheel "
+        "slip, report BRAKE_STATUS. Holds symmetric braking and reports CMD_TIMEOUT when commands stop.",
+    )
+    add_node_arguments(p, out_help="folder for nodes/becu.json")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    with node_bus(args) as (codec, bus):
+        node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
+        node.node.install_signal_handlers()
+        node.node.announce_ready()
+        return node.run()

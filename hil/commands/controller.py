@@ -1,0 +1,35 @@
+"""``hil controller``: a controller as a bus node."""
+
+from __future__ import annotations
+
+from controllers.base import controller_names
+from hil.commands._node_args import add_node_arguments, node_bus
+from hil.controller_node import ControllerNode
+from hil.errors import ConfigError
+from hil.scenario import load_scenario
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "controller",
+        parents=[common],
+        help="run a controller node: consumes sensor frames, emits commands",
+        description="Estimator, controller and braking function: answer each period's sensor "
+        "frames with RUDDER_CMD and BRAKE_TORQUE_CMD (same alive counter), and CTRL_STATUS every "
+        "100 ms. Goes to the safe state when sensor frames are stale or invalid. The scenario gives "
+        "the aircraft design model, target deceleration and the runway's adhesion.",
+    )
+    add_node_arguments(p, out_help="folder for nodes/ctrl.json (frame counts, solve times)")
+    p.add_argument("--controller", default="mpc", help=f"one of: {', '.join(controller_names())} (default: mpc)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.controller not in controller_names():
+        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    scenario = load_scenario(args.scenario)
+    with node_bus(args) as (codec, bus):
+        node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
+        node.node.install_signal_handlers()
+        node.node.announce_ready()
+        return node.run()

@@ -1,0 +1,67 @@
+"""``hil run``: the rig itself: plant, controller, (brake ECU) and recorder as processes on a bus."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from controllers.base import controller_names
+from hil.bus import parse_bus_spec
+from hil.commands._node_args import MODES
+from hil.commands.sil import print_headline
+from hil.dbc import DEFAULT_DBC
+from hil.errors import ConfigError
+from hil.launcher import RunPlan, launch
+from hil.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
+from hil.scenario import load_scenario
+
+NETNS_MARKER = "HIL_NETNS"
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "run",
+        parents=[common],
+        help="run the rig: plant, controller, brake ECU and recorder as processes on a CAN bus",
+        description="Start the nodes as processes on --bus, wait for the run to end, and write into "
+        "--out: metrics.json (as hil sil), timing.json (frames sent/received/rejected per message, "
+        "period jitter, sensor-to-command latency, deadline misses), bus.log (candump format), "
+        "timeseries.csv, nodes/*.json and logs/*.log. On udp_multicast the run happens inside a "
+        "private network namespace with only loopback (made with unshare -n; needs root).",
+    )
+    p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario name or TOML file (default: paper-0.9-0.3)")
+    p.add_argument("--controller", default="mpc", help=f"one of: {', '.join(controller_names())} (default: mpc)")
+    p.add_argument("--bus", default="auto", help="auto, socketcan:CHANNEL, udp_multicast[:GROUP] (default: auto: vcan0 if up, else udp_multicast)")
+    p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
+    p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
+    p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
+    p.add_argument("--out", type=Path, required=True, help="run folder to write")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.controller not in controller_names():
+        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    load_scenario(args.scenario)  # a bad scenario fails here, before any process starts
+    spec = parse_bus_spec(args.bus)
+    if spec.interface == "virtual":
+        raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
+    if spec.interface == "udp_multicast":
+        if not in_private_netns():
+            return reexec_in_private_netns(sys.argv[1:], env_marker=NETNS_MARKER)
+        setup_loopback_multicast()
+    bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
+    plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration)
+    result = launch(plan)
+    m, t = result["metrics"], result["timing"]
+    print(f"{m['scenario']} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: {m['end_reason']} -> {args.out}")
+    print_headline(m)
+    lat = t.get("sensor_to_command_latency", {})
+    print(f"  {'latency p50/p99/max':22s} {lat.get('p50_ms')} / {lat.get('p99_ms')} / {lat.get('max_ms')} ms")
+    print(f"  {'deadline misses':22s} {t.get('plant_deadline_misses')}")
+    rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
+    print(f"  {'rejected frames':22s} {rejected or 'none'}")
+    for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv"):
+        print(f"  {name:22s} {Path(args.out) / name}")
+    return 0

@@ -1,0 +1,131 @@
+"""A controller as a bus node: ``hil controller``.
+
+Event-driven in both modes: when WHEEL_SPEEDS, INERTIAL and RUNWAY_POSITION of one period (the
+same alive counter) have arrived, it steps the controller and answers with RUDDER_CMD and
+BRAKE_TORQUE_CMD carrying that counter, so the plant can match commands to sensors; every
+tenth period also CTRL_STATUS. Simulated time is counted from the counters (a lost period
+still advances it).
+
+If the sensor frames stop or fail supervision for ``stale_after_s`` of wall time, it keeps
+sending at the DBC rate, but in the safe state: the controller is stepped with an invalid
+measurement (rudder neutral, symmetric braking, Mt* = 0) and CTRL_STATUS says SAFE with
+SENSOR_STALE. It ends when PLANT_STATUS announces the end of the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.base import make_controller
+from controllers.types import Command, Fault, Mode
+from hil.codec import RigCodec
+from hil.node import Node, log
+from hil.plant_node import try_realtime_priority
+from hil.scenario import Scenario
+from hil.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
+from hil.sil import controller_context
+
+
+class ControllerNode:
+    def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
+                 out_dir: Path, stale_after_s: float = 0.05):  # fmt: skip
+        self.scenario = scenario
+        self.controller_name = controller
+        self.ctrl = make_controller(controller, controller_context(scenario))
+        self.node = Node("CTRL", bus, codec)
+        self.realtime = realtime
+        self.out_dir = Path(out_dir)
+        self.stale_after_s = stale_after_s
+        self.period = scenario.control_period_s
+        self.status_every = round(codec.cycle_time_s("CTRL_STATUS") / self.period)
+        self.solve_us: list[float] = []
+        self.safe_periods = 0
+        self.periods = 0
+        self._k: int | None = None
+        self._last_counter = 0
+
+    def run(self) -> int:
+        if self.realtime:
+            try_realtime_priority("controller", 40)  # below the plant, above everything else
+            gc.collect()
+            gc.freeze()
+        node = self.node
+        sets: dict[int, dict[str, dict]] = {}
+        last_set_wall = time.monotonic()
+        last_safe_wall = 0.0
+        last_meas = None
+        ended = False
+        while not node.stopping and not ended:
+            t_sup = self._t() if not self.realtime else time.monotonic()
+            dec = node.poll(0.005, t_sup)
+            now = time.monotonic()
+            if dec is not None:
+                if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
+                    ended = True
+                    continue
+                if dec.name in SENSOR_MESSAGES:
+                    got = sets.setdefault(dec.counter, {})
+                    got[dec.name] = dec.values
+                    if len(got) == len(SENSOR_MESSAGES):
+                        del sets[dec.counter]
+                        sets = {c: v for c, v in sets.items() if (dec.counter - c) % 16 < 8}  # drop stale partial sets
+                        valid = all(node.supervisors[m].valid for m in SENSOR_MESSAGES)
+                        last_meas = measurement_from(got, valid=valid)
+                        self._advance(dec.counter)
+                        self._answer(last_meas, dec.counter)
+                        last_set_wall = now
+            if self.realtime and last_meas is not None and now - last_set_wall > self.stale_after_s and now - last_safe_wall >= self.period:
+                # sensors gone stale: keep the actuators in the safe state at the DBC rate
+                last_safe_wall = now
+                self._advance((self._last_counter + 1) & 0xF)
+                self._answer(dataclasses.replace(last_meas, valid=False), self._last_counter, stale=True)
+        self._finish(ended)
+        return 0
+
+    def _t(self) -> float:
+        return 0.0 if self._k is None else self._k * self.period
+
+    def _advance(self, counter: int) -> None:
+        if self._k is None:
+            self._k = 0
+        else:
+            self._k += (counter - self._last_counter) % 16 or 16
+        self._last_counter = counter
+
+    def _answer(self, meas, counter: int, stale: bool = False) -> None:
+        t0 = time.perf_counter()
+        cmd = self.ctrl.step(self._t(), meas)
+        solve_us = (time.perf_counter() - t0) * 1e6
+        if stale:
+            cmd = dataclasses.replace(cmd, mode=Mode.SAFE, faults=cmd.faults | Fault.SENSOR_STALE)
+            self.safe_periods += 1
+        self.solve_us.append(solve_us)
+        for msg, values in command_frames(cmd).items():
+            self.node.send(msg, values, counter=counter)
+        if self.periods % self.status_every == 0:
+            self.node.send("CTRL_STATUS", ctrl_status(cmd, solve_us))
+        self.periods += 1
+
+    def _finish(self, ended: bool) -> None:
+        finished = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.FINISHED)
+        self.node.send("CTRL_STATUS", ctrl_status(finished, 0.0))
+        solve = np.array(self.solve_us) if self.solve_us else np.zeros(1)
+        self.node.write_stats(
+            self.out_dir,
+            {
+                "controller": self.controller_name,
+                "periods": self.periods,
+                "safe_periods": self.safe_periods,
+                "solver_fallbacks": getattr(self.ctrl, "fallbacks", 0),
+                "solve_time_p50_us": float(np.percentile(solve, 50)),
+                "solve_time_p99_us": float(np.percentile(solve, 99)),
+                "solve_time_max_us": float(solve.max()),
+                "ended_by_plant": ended,
+            },
+        )
+        log("controller", f"{self.controller_name}: {self.periods} periods, {self.safe_periods} in the safe state")

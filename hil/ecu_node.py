@@ -1,0 +1,68 @@
+"""The emulated brake ECU as a bus node: ``hil brake-ecu``.
+
+Lockstep: each BRAKE_TORQUE_CMD advances the ECU one control period and is answered by a
+BRAKE_STATUS with the same counter (the plant holds that torque for the period). Real time: its
+own loop at the DBC rate of BRAKE_STATUS with the latest command whose supervision is VALID.
+The anti-skid reads wheel slip from WHEEL_SPEEDS. It ends when PLANT_STATUS announces the end.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from hil.codec import RigCodec
+from hil.node import Node, log
+from hil.scenario import Scenario
+from hil.signals import Phase, brake_status_frame
+from plant.brake_ecu import BrakeEcu
+
+
+class BrakeEcuNode:
+    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path):
+        self.ecu = BrakeEcu(scenario.plant.aircraft)
+        self.node = Node("BECU", bus, codec)
+        self.realtime = realtime
+        self.out_dir = Path(out_dir)
+        self.period = codec.cycle_time_s("BRAKE_STATUS")
+        self.steps = 0
+        self.antiskid_periods = 0
+        self.timeouts = 0
+
+    def _wheels(self) -> tuple[float, float, float]:
+        w = self.node.latest.get("WHEEL_SPEEDS")
+        if w is None:
+            return 0.0, 0.0, 0.0
+        v = w.values
+        return v["NoseWheelSpeed"], v["LeftMainWheelSpeed"], v["RightMainWheelSpeed"]
+
+    def _step(self, t_s: float, cmd, counter: int | None) -> None:
+        st = self.ecu.step(t_s, self.period, cmd, self._wheels())
+        self.steps += 1
+        self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
+        self.timeouts += int(st.fault != 0)
+        self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
+
+    def run(self) -> int:
+        node = self.node
+        ended = False
+        next_tick = time.monotonic() + self.period
+        while not node.stopping and not ended:
+            now = time.monotonic()
+            t_sup = now if self.realtime else self.steps * self.period
+            dec = node.poll(0.002 if self.realtime else 0.2, t_sup)
+            if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
+                ended = True
+            elif not self.realtime and dec is not None and dec.name == "BRAKE_TORQUE_CMD":
+                v = dec.values
+                self._step(self.steps * self.period, (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]), dec.counter)
+            elif self.realtime and now >= next_tick:
+                next_tick += self.period
+                cmd = None
+                if "BRAKE_TORQUE_CMD" in node.latest and node.valid("BRAKE_TORQUE_CMD", now):
+                    v = node.latest["BRAKE_TORQUE_CMD"].values
+                    cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
+                self._step(now, cmd, None)
+        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended})
+        log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
+        return 0

@@ -1,0 +1,124 @@
+"""What every bus node shares: sending with counter and CRC, receiving through E2E supervision,
+dropping its own echoes, counting everything, and stopping cleanly on SIGINT/SIGTERM.
+
+A corrupt, late, repeated or unknown frame never raises here: it is counted by reason and the
+node carries on. Only frames whose message is in VALID supervision reach the node's logic.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import can
+
+from hil.codec import Decoded, RigCodec
+from hil.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
+
+_ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
+
+
+class Node:
+    def __init__(self, name: str, bus: can.BusABC, codec: RigCodec, config: SupervisionConfig = SupervisionConfig()):
+        self.name = name
+        self.bus = bus
+        self.codec = codec
+        self.tx = [m for m in codec.message_names() if name in codec.senders(m)]
+        self.rx = [m for m in codec.message_names() if name in codec.receivers(m)]
+        self._tx_ids = {codec.frame_id(m) for m in self.tx}
+        self.supervisors = {m: MessageSupervisor(codec.cycle_time_s(m), config) for m in self.rx}
+        self.latest: dict[str, Decoded] = {}
+        self._counter = {m: 0 for m in self.tx}
+        self.sent: dict[str, int] = defaultdict(int)
+        self.received: dict[str, int] = defaultdict(int)
+        self.rejected: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+        self.send_times: dict[str, list[float]] = defaultdict(list)
+        self.own_echoes = 0
+        self.unknown = 0
+        self.not_for_us = 0
+        self.stopping = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def install_signal_handlers(self) -> None:
+        def stop(signum, frame):
+            self.stopping = True
+
+        signal.signal(signal.SIGINT, stop)
+        signal.signal(signal.SIGTERM, stop)
+
+    @staticmethod
+    def announce_ready() -> None:
+        """The launcher waits for this line before starting the next node (a UDP frame sent
+        before a receiver has joined the group is lost)."""
+        print("READY", flush=True)
+
+    # ------------------------------------------------------------------ sending
+    def send(self, message: str, values: dict, counter: int | None = None) -> can.Message:
+        if counter is None:
+            counter = self._counter[message]
+            self._counter[message] = (counter + 1) & 0xF
+        msg = self.codec.encode(message, values, counter)
+        self.bus.send(msg)
+        self.sent[message] += 1
+        self.send_times[message].append(time.monotonic())
+        return msg
+
+    # ------------------------------------------------------------------ receiving
+    def poll(self, timeout_s: float, now_s: float) -> Decoded | None:
+        """One frame if it is one this node takes and it passed E2E checks, else None.
+        ``now_s`` is the supervision time: simulated time in lockstep, wall time in real time."""
+        msg = self.bus.recv(timeout_s)
+        if msg is None:
+            return None
+        if msg.arbitration_id in self._tx_ids:
+            self.own_echoes += 1  # udp_multicast echoes a sender's own frames
+            return None
+        dec = self.codec.decode(msg)
+        if dec.name is None:
+            self.unknown += 1
+            return None
+        sup = self.supervisors.get(dec.name)
+        if sup is None:
+            self.not_for_us += 1
+            return None
+        if dec.reason == "decode":
+            self.rejected[dec.name]["decode"] += 1
+            return None
+        status = sup.receive(dec.counter, dec.crc_ok, dec.dlc_ok, now_s)
+        if status not in _ACCEPTED:
+            self.rejected[dec.name][status.name.lower()] += 1
+            return None
+        self.received[dec.name] += 1
+        self.latest[dec.name] = dec
+        return dec
+
+    def valid(self, message: str, now_s: float) -> bool:
+        return self.supervisors[message].usable(now_s)  # fresh and VALID
+
+    # ------------------------------------------------------------------ reporting
+    def stats(self) -> dict:
+        return {
+            "node": self.name,
+            "sent": dict(self.sent),
+            "received": dict(self.received),
+            "rejected": {m: dict(r) for m, r in self.rejected.items()},
+            "supervision": {m: s.state.name for m, s in self.supervisors.items()},
+            "own_echoes_dropped": self.own_echoes,
+            "unknown_ids": self.unknown,
+            "not_for_this_node": self.not_for_us,
+        }
+
+    def write_stats(self, folder: Path, extra: dict | None = None) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{self.name.lower()}.json"
+        path.write_text(json.dumps({**self.stats(), **(extra or {})}, indent=2) + "\n")
+        return path
+
+
+def log(node: str, text: str) -> None:
+    print(f"[{node}] {text}", file=sys.stderr, flush=True)

@@ -1,0 +1,251 @@
+"""The plant as a bus node: ``hil plant``.
+
+Lockstep: publish the sensor frames of period k (alive counter k mod 16), wait until that
+period's RUDDER_CMD and BRAKE_TORQUE_CMD (and BRAKE_STATUS with ``brakes="ecu"``) arrive with
+the same counter, then advance one control period. Deterministic whatever the machine's load,
+and the same trajectory as ``hil sil``.
+
+Real time: 1 kHz physics on wall-clock deadlines, the sensor frames every 10 ms, the latest
+valid command applied at once. A step that ends after its deadline is an overrun: counted and
+reported in PLANT_STATUS.OverrunCount, never absorbed. A command older than
+``command_timeout_s`` is replaced by the safe default (rudder neutral, both brakes at the mean of
+the last command: no yaw moment) and flagged.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.types import Command, Mode
+from hil.codec import RigCodec
+from hil.errors import PeerLostError
+from hil.metrics import compute_metrics
+from hil.node import Node, log
+from hil.runfolder import write_json, write_timeseries
+from hil.scenario import Scenario
+from hil.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
+from hil.sil import COLUMNS, end_reason, row
+from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
+
+LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time to wait for a period's commands before giving up
+
+
+class PlantNode:
+    def __init__(
+        self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
+        duration_s: float | None = None, command_timeout_s: float = 0.1,
+    ):  # fmt: skip
+        self.scenario = scenario
+        self.node = Node("PLANT", bus, codec)
+        self.ranges = SignalRanges(codec.db)
+        self.brakes = brakes
+        self.out_dir = Path(out_dir)
+        self.duration_s = duration_s
+        self.command_timeout_s = command_timeout_s
+        self.period = scenario.control_period_s
+        self.steps = round(self.period / scenario.plant.physics_dt_s)
+        self.rows: list[tuple] = []
+        self.overruns = 0
+        self.step_timing: dict = {}
+        self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
+        self.saturated = 0
+        self.command_timeouts = 0
+        self.timed_out = False
+        self.phase = Phase.INIT
+        self._needed = ["RUDDER_CMD", "BRAKE_TORQUE_CMD"] + (["BRAKE_STATUS"] if brakes == "ecu" else [])
+
+    # ------------------------------------------------------------------ frames
+    def _publish(self, out: PlantOutputs, k: int) -> None:
+        for msg, values in sensor_frames(out.sensors).items():
+            values, clipped = self.ranges.clamp(msg, values)
+            self.saturated += clipped
+            self.node.send(msg, values, counter=k & 0xF)
+        if k % round(self.node.codec.cycle_time_s("PLANT_STATUS") / self.period) == 0:
+            self._status(out)
+
+    def _status(self, out: PlantOutputs) -> None:
+        half = 0.5 * self.scenario.plant.runway.width_m
+        on = abs(out.left_main_y_m) <= half and abs(out.right_main_y_m) <= half
+        self.node.send(
+            "PLANT_STATUS",
+            {"SimTime": min(out.t_s, 16777.0), "Phase": int(self.phase), "OnRunway": int(on),
+             "CommandTimeout": int(self.timed_out), "OverrunCount": min(self.overruns, 65535)},  # fmt: skip
+        )
+
+    def _command(self) -> tuple[Command, PlantInputs, float]:
+        latest = self.node.latest
+        frames = {m: latest[m].values for m in ("RUDDER_CMD", "BRAKE_TORQUE_CMD")}
+        status = latest["CTRL_STATUS"].values if "CTRL_STATUS" in latest else None
+        cmd = command_from(frames, status)
+        ecu = latest["BRAKE_STATUS"].values if self.brakes == "ecu" else None
+        solve_s = (status or {}).get("SolveTimeUs", 0.0) * 1e-6
+        return cmd, plant_inputs(cmd, ecu), solve_s
+
+    def _end(self, reason: str, out: PlantOutputs) -> None:
+        self.phase = END_PHASE[reason]
+        for _ in range(3):  # UDP has no retransmission; the end must not be missed
+            self._status(out)
+            time.sleep(0.02)
+
+    # ------------------------------------------------------------------ lockstep
+    def run_lockstep(self) -> str:
+        plant = AircraftPlant(self.scenario.plant, steps_per_call=self.steps)
+        out = plant.outputs(0.0)
+        self.phase = Phase.ROLLING
+        k = 0
+        wall0 = time.perf_counter()
+        while True:
+            self._publish(out, k)
+            if not self._await_commands(k, k * self.period):
+                reason = "aborted"
+                break
+            cmd, inputs, solve_s = self._command()
+            self.rows.append(row(out, cmd, inputs, solve_s) + (0.0,))
+            reason = self._reason(out)
+            if reason:
+                break
+            out = plant.step(k * self.period, inputs)
+            k += 1
+        self._finish(reason, out, time.perf_counter() - wall0)
+        return reason
+
+    def _await_commands(self, k: int, t_s: float) -> bool:
+        counter = k & 0xF
+        got: set[str] = set()
+        deadline = time.monotonic() + LOCKSTEP_PEER_TIMEOUT_S
+        while len(got) < len(self._needed):
+            if self.node.stopping:
+                return False
+            if time.monotonic() > deadline:
+                missing = sorted(set(self._needed) - got)
+                raise PeerLostError(f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s")
+            dec = self.node.poll(0.2, t_s)
+            if dec is not None and dec.name in self._needed and dec.counter == counter:
+                got.add(dec.name)
+        return True
+
+    # ------------------------------------------------------------------ real time
+    def run_realtime(self) -> str:
+        plant = AircraftPlant(self.scenario.plant, steps_per_call=1)
+        dt = self.scenario.plant.physics_dt_s
+        out = plant.outputs(0.0)
+        inputs = PlantInputs()
+        have_cmd = False
+        cmd, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0
+        last_cmd_wall = None
+        timed_out = False
+        try_realtime_priority("plant", 50, cpu=0)
+        gc.collect()
+        gc.freeze()  # keep the collector's pauses out of the deadlines
+        gc.disable()
+        self.phase = Phase.ROLLING
+        clock = time.monotonic
+        start = clock() + 0.05
+        _sleep_until(start)
+        wake_us: list[float] = []  # how late each step began, and how long its work took
+        work_us: list[float] = []
+        i = 0
+        reason = ""
+        try:
+            while not self.node.stopping:
+                now = clock()
+                wake_us.append((now - start - i * dt) * 1e6)
+                while (dec := self.node.poll(0.0, now)) is not None:
+                    if dec.name in self._needed and all(m in self.node.latest for m in self._needed):
+                        cmd, inputs, solve_s = self._command()
+                        have_cmd, last_cmd_wall, timed_out = True, now, False
+                if have_cmd and not timed_out and now - last_cmd_wall > self.command_timeout_s:
+                    inputs, timed_out = _safe_inputs(inputs), True
+                    self.command_timeouts += 1
+                self.timed_out = timed_out
+                if i % self.steps == 0:
+                    k = i // self.steps
+                    self._publish(out, k)
+                    self.rows.append(row(out, cmd, inputs, solve_s) + (float(timed_out),))
+                    reason = self._reason(out)
+                    if reason:
+                        break
+                out = plant.step(i * dt, inputs)
+                i += 1
+                deadline = start + i * dt
+                done = clock()
+                work_us.append((done - now) * 1e6)
+                late = done - deadline
+                if late > 0.0:
+                    self.overruns += 1
+                    if len(self.misses) < 200:
+                        self.misses.append((i, round(late * 1e6)))
+                else:
+                    _sleep_until(deadline)
+        finally:
+            gc.enable()
+        reason = reason or "aborted"
+        self.step_timing = {"wake_late_us": _percentiles(wake_us), "work_us": _percentiles(work_us)}
+        self._finish(reason, out, clock() - start)
+        return reason
+
+    # ------------------------------------------------------------------ end of run
+    def _reason(self, out: PlantOutputs) -> str | None:
+        reason = end_reason(out, self.scenario)
+        if reason is None and self.duration_s is not None and out.t_s >= self.duration_s - 1e-9:
+            reason = "max_time"
+        return reason
+
+    def _finish(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
+        self._end(reason, out)
+        table = np.array(self.rows, dtype=float)
+        cols = COLUMNS + ("command_timeout",)
+        series = {name: table[:, i] for i, name in enumerate(cols)}
+        metrics = compute_metrics(
+            series, scenario=self.scenario.name, controller="(bus)", runway_width_m=self.scenario.plant.runway.width_m, wall_time_s=wall_s
+        )
+        metrics["end_reason"] = reason
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        write_json(metrics, self.out_dir / "metrics.json")
+        write_timeseries(series, self.out_dir / "timeseries.csv")
+        self.node.write_stats(
+            self.out_dir / "nodes",
+            {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing, "saturated_values": self.saturated, "command_timeouts": self.command_timeouts,
+             "end_reason": reason, "periods": len(self.rows)},
+        )  # fmt: skip
+        log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
+
+
+def _percentiles(values: list[float]) -> dict:
+    if not values:
+        return {}
+    v = np.asarray(values)
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "p99.9": float(np.percentile(v, 99.9)), "max": float(v.max())}
+
+
+def _safe_inputs(last: PlantInputs) -> PlantInputs:
+    mean = 0.5 * (last.brake_cmd_left_Nm + last.brake_cmd_right_Nm)
+    return PlantInputs(rudder_cmd_rad=0.0, brake_cmd_left_Nm=mean, brake_cmd_right_Nm=mean)
+
+
+def _sleep_until(deadline: float) -> None:
+    """Sleep, no spinning: time.sleep wakes 50-100 us late, which only shifts when a step starts
+    inside its 1 ms slot; a spin would take a core from the controller on a 2-core machine."""
+    remaining = deadline - time.monotonic()
+    if remaining > 0.0:
+        time.sleep(remaining)
+
+
+def try_realtime_priority(node: str, priority: int, cpu: int | None = None) -> bool:
+    """SCHED_FIFO, where permitted (root on Linux), so no ordinary process delays a deadline;
+    and, on a machine with two or more CPUs, a CPU of its own (``cpu``, counted from the last),
+    so the plant and the controller never queue behind each other. The loops sleep rather than
+    spin: a spinning FIFO task runs into the kernel's real-time throttling (50 ms stalls)."""
+    try:
+        if cpu is not None and (n := os.cpu_count() or 1) >= 2:
+            os.sched_setaffinity(0, {n - 1 - cpu})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (PermissionError, OSError, AttributeError):
+        log(node, "no real-time scheduling priority (not permitted); deadlines rely on the default scheduler")
+        return False

@@ -1,0 +1,158 @@
+"""The rig's named values on the DBC's signals, both ways.
+
+This is the one place that knows which dataclass field rides in which signal. Controllers never
+see signal names; nodes and the SIL runner go through here. A supplier DBC with other names
+plugs in by mapping onto these logical names (the tables below are that mapping).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+from controllers.types import Command, Fault, Measurement, Mode
+from plant.aircraft import PlantInputs, Sensors
+from plant.brake_ecu import BrakeStatus
+
+class Phase(IntEnum):
+    """PLANT_STATUS.Phase; from STOPPED on, the run has ended and every node exits."""
+
+    INIT = 0
+    ROLLING = 1
+    STOPPED = 2
+    OFF_RUNWAY = 3
+    OVERRAN_END = 4
+    TIME_UP = 5
+    ABORTED = 6
+
+
+END_PHASE = {"stopped": Phase.STOPPED, "off_runway": Phase.OFF_RUNWAY, "overran_end": Phase.OVERRAN_END,
+             "max_time": Phase.TIME_UP, "aborted": Phase.ABORTED}  # fmt: skip
+
+SENSOR_MESSAGES = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION")
+COMMAND_MESSAGES = ("RUDDER_CMD", "BRAKE_TORQUE_CMD")
+
+# (message, signal, Sensors field)
+_SENSOR_SIGNALS = (
+    ("WHEEL_SPEEDS", "NoseWheelSpeed", "nose_wheel_speed_radps"),
+    ("WHEEL_SPEEDS", "LeftMainWheelSpeed", "left_wheel_speed_radps"),
+    ("WHEEL_SPEEDS", "RightMainWheelSpeed", "right_wheel_speed_radps"),
+    ("INERTIAL", "YawRate", "yaw_rate_radps"),
+    ("INERTIAL", "LongitudinalAccel", "longitudinal_accel_mps2"),
+    ("INERTIAL", "LateralAccel", "lateral_accel_mps2"),
+    ("RUNWAY_POSITION", "LateralPosition", "lateral_position_m"),
+    ("RUNWAY_POSITION", "Heading", "heading_rad"),
+    ("RUNWAY_POSITION", "GroundSpeed", "ground_speed_mps"),
+)
+
+
+class SignalRanges:
+    """Each signal's DBC range, to saturate a physical value the way a sensor would rather than
+    fail the strict encoder (e.g. lateral position past +-32.767 m, far off a runway)."""
+
+    def __init__(self, db):
+        self._ranges = {}
+        for msg in db.messages:
+            for sig in msg.signals:
+                lo = sig.minimum if sig.minimum is not None else -math.inf
+                hi = sig.maximum if sig.maximum is not None else math.inf
+                self._ranges[(msg.name, sig.name)] = (lo, hi)
+
+    def clamp(self, message: str, values: dict[str, float]) -> tuple[dict[str, float], int]:
+        """(values within range, how many were saturated)."""
+        out, clipped = {}, 0
+        for name, v in values.items():
+            lo, hi = self._ranges[(message, name)]
+            if v < lo or v > hi:
+                clipped += 1
+                v = lo if v < lo else hi
+            out[name] = v
+        return out, clipped
+
+
+def sensor_frames(sensors: Sensors) -> dict[str, dict[str, float]]:
+    frames: dict[str, dict[str, float]] = {m: {} for m in SENSOR_MESSAGES}
+    for msg, sig, field in _SENSOR_SIGNALS:
+        frames[msg][sig] = getattr(sensors, field)
+    return frames
+
+
+def measurement_from(frames: dict[str, dict[str, float]], valid: bool = True) -> Measurement:
+    kw = {field: float(frames[msg][sig]) for msg, sig, field in _SENSOR_SIGNALS}
+    return Measurement(valid=valid, **kw)
+
+
+def command_frames(cmd: Command) -> dict[str, dict[str, float]]:
+    return {
+        "RUDDER_CMD": {"RudderAngleCmd": math.degrees(cmd.rudder_cmd_rad)},
+        "BRAKE_TORQUE_CMD": {"LeftBrakeTorqueCmd": cmd.brake_left_Nm, "RightBrakeTorqueCmd": cmd.brake_right_Nm},
+    }
+
+
+def ctrl_status(cmd: Command, solve_time_us: float) -> dict[str, float]:
+    return {
+        "Mode": int(cmd.mode),
+        "FaultFlags": int(cmd.faults) & 0xFF,
+        "SolveTimeUs": min(max(round(solve_time_us), 0), 65535),
+        "YawMomentCmd": cmd.yaw_moment_cmd_Nm,
+    }
+
+
+def command_from(frames: dict[str, dict[str, float]], status: dict[str, float] | None = None) -> Command:
+    """What the receiving side knows of a command: the two command frames (and CTRL_STATUS)."""
+    st = status or {}
+    return Command(
+        rudder_cmd_rad=math.radians(frames["RUDDER_CMD"]["RudderAngleCmd"]),
+        brake_left_Nm=float(frames["BRAKE_TORQUE_CMD"]["LeftBrakeTorqueCmd"]),
+        brake_right_Nm=float(frames["BRAKE_TORQUE_CMD"]["RightBrakeTorqueCmd"]),
+        yaw_moment_cmd_Nm=float(st.get("YawMomentCmd", 0.0)),
+        mode=Mode(int(st.get("Mode", Mode.ACTIVE))),
+        faults=Fault(int(st.get("FaultFlags", 0))),
+    )
+
+
+def plant_inputs(cmd: Command, brake_status: dict[str, float] | None = None) -> PlantInputs:
+    """Inputs for the plant: the command, and the ECU's applied torques when it is on the bus."""
+    if brake_status is None:
+        return PlantInputs(rudder_cmd_rad=cmd.rudder_cmd_rad, brake_cmd_left_Nm=cmd.brake_left_Nm, brake_cmd_right_Nm=cmd.brake_right_Nm)
+    return PlantInputs(
+        rudder_cmd_rad=cmd.rudder_cmd_rad,
+        brake_cmd_left_Nm=cmd.brake_left_Nm,
+        brake_cmd_right_Nm=cmd.brake_right_Nm,
+        brake_applied_left_Nm=float(brake_status["LeftBrakeTorqueApplied"]),
+        brake_applied_right_Nm=float(brake_status["RightBrakeTorqueApplied"]),
+    )
+
+
+def brake_status_frame(st: BrakeStatus) -> dict[str, float]:
+    return {
+        "LeftBrakeTorqueApplied": st.left_applied_Nm,
+        "RightBrakeTorqueApplied": st.right_applied_Nm,
+        "AntiskidActiveLeft": int(st.antiskid_left),
+        "AntiskidActiveRight": int(st.antiskid_right),
+        "Fault": int(st.fault),
+    }
+
+
+class WireQuantiser:
+    """The SIL runner's stand-in for the bus: every value the plant and the controller exchange
+    is saturated and quantised exactly as encoding and decoding its frame would."""
+
+    def __init__(self, codec):
+        self.codec = codec
+        self.ranges = SignalRanges(codec.db)
+        self.saturated = 0
+
+    def _through(self, frames: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+        out = {}
+        for msg, values in frames.items():
+            values, clipped = self.ranges.clamp(msg, values)
+            self.saturated += clipped
+            out[msg] = self.codec.quantise(msg, values)
+        return out
+
+    def measure(self, sensors: Sensors) -> Measurement:
+        return measurement_from(self._through(sensor_frames(sensors)))
+
+    def actuate(self, cmd: Command) -> PlantInputs:
+        return plant_inputs(command_from(self._through(command_frames(cmd))))

@@ -1,0 +1,102 @@
+"""timing.json: frame counts per message and node, period jitter, sensor-to-command latency.
+
+Jitter and latency come from the recorder's bus log: one receiver's clock stamps every frame,
+so intervals and latencies are free of clock offsets between nodes. On udp_multicast they
+measure the rig's software and the host, not a CAN bus: there is no arbitration.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import can
+import numpy as np
+
+from hil.codec import RigCodec
+
+
+def _pct(values, q) -> float | None:
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+def _stats_ms(values_s: list[float]) -> dict:
+    v = np.abs(np.asarray(values_s)) * 1e3
+    return {"p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99), "max_ms": float(v.max()) if v.size else None, "n": int(v.size)}
+
+
+def read_log(path: Path) -> list[can.Message]:
+    with can.LogReader(str(path)) as reader:
+        return [m for m in reader if not m.is_error_frame]
+
+
+def bus_timing(frames: list[can.Message], codec: RigCodec) -> dict:
+    """Per message: frames seen, rate against the DBC's, period jitter; plus latency."""
+    by_id: dict[int, list[can.Message]] = defaultdict(list)
+    for m in frames:
+        by_id[m.arbitration_id].append(m)
+    per_msg = {}
+    for name in codec.message_names():
+        seen = by_id.get(codec.frame_id(name), [])
+        cycle = codec.cycle_time_s(name)
+        ts = np.array([m.timestamp for m in seen])
+        entry = {"seen_on_bus": len(seen), "cycle_ms": cycle * 1e3}
+        if ts.size >= 2:
+            span = ts[-1] - ts[0]
+            entry["rate_hz"] = (ts.size - 1) / span if span > 0 else None
+            entry["rate_vs_dbc"] = entry["rate_hz"] * cycle if entry["rate_hz"] else None
+            entry["period_jitter"] = _stats_ms(list(np.diff(ts) - cycle))
+        per_msg[name] = entry
+    return {"messages": per_msg, "sensor_to_command_latency": _latency(by_id, codec)}
+
+
+def _latency(by_id: dict[int, list[can.Message]], codec: RigCodec) -> dict:
+    """From each WHEEL_SPEEDS to the first later BRAKE_TORQUE_CMD with the same alive counter
+    (the controller answers a period's sensors with that period's counter)."""
+    sensors = by_id.get(codec.frame_id("WHEEL_SPEEDS"), [])
+    commands = by_id.get(codec.frame_id("BRAKE_TORQUE_CMD"), [])
+    lat = []
+    j = 0
+    for s in sensors:
+        c = s.data[6] & 0xF
+        while j < len(commands) and commands[j].timestamp < s.timestamp:
+            j += 1
+        for cmd in commands[j : j + 4]:
+            if cmd.data[6] & 0xF == c:
+                lat.append(cmd.timestamp - s.timestamp)
+                break
+    return {**_stats_ms(lat), "unanswered": len(sensors) - len(lat)}
+
+
+def node_counts(stats: dict[str, dict], codec: RigCodec) -> dict:
+    """Per message: sent by its sender, received and rejected (by reason) by each receiver."""
+    out = {}
+    for name in codec.message_names():
+        entry = {"sent": sum(s.get("sent", {}).get(name, 0) for s in stats.values()), "received": {}, "rejected": {}}
+        for node, s in stats.items():
+            if name in s.get("supervision", {}):
+                entry["received"][node] = s.get("received", {}).get(name, 0)
+                entry["rejected"][node] = s.get("rejected", {}).get(name, {})
+        out[name] = entry
+    return out
+
+
+def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str) -> dict:
+    out_dir = Path(out_dir)
+    stats = {p.stem: json.loads(p.read_text()) for p in sorted((out_dir / "nodes").glob("*.json"))}
+    timing: dict = {"mode": mode, "bus": bus, "per_message": node_counts(stats, codec)}
+    log = out_dir / "bus.log"
+    if log.exists():
+        bt = bus_timing(read_log(log), codec)
+        for name, entry in bt["messages"].items():
+            timing["per_message"][name].update(entry)
+        timing["sensor_to_command_latency"] = bt["sensor_to_command_latency"]
+    plant = stats.get("plant", {})
+    timing["plant_deadline_misses"] = plant.get("deadline_misses")
+    timing["plant_command_timeouts"] = plant.get("command_timeouts")
+    ctrl = stats.get("ctrl", {})
+    timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
+                                                     "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us")}  # fmt: skip
+    (out_dir / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
+    return timing

@@ -1,0 +1,238 @@
+"""``hil record``: the end-of-run condition, files python-can reads back frame for frame, a
+receive loop that survives bad frames, and clean stops on its own and on SIGTERM.
+
+Run as a script, this file is also the program the namespace test runs (roles at the bottom).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.bus import open_bus, parse_bus_spec
+from hil.commands import record as rec
+from hil.errors import BusError, ConfigError
+from hil.netns import run_in_private_netns
+
+
+def plant_status(phase: int, **kw) -> can.Message:
+    # Phase sits in bits 24-27 of the little-endian payload; build it that way, not by byte index.
+    payload = (0x1234 | (phase & 0xF) << 24 | 0x5 << 28).to_bytes(8, "little")
+    return can.Message(arbitration_id=0x140, data=payload, is_extended_id=False, **kw)
+
+
+@pytest.mark.parametrize("msg, ended", [
+    (plant_status(0), False), (plant_status(1), False), (plant_status(2), True), (plant_status(3), True),
+    (plant_status(15), True),
+    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0, 0x21, 0, 0, 0, 0]), is_extended_id=False), False),
+    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0, 0x12, 0, 0, 0, 0]), is_extended_id=False), True),
+    (can.Message(arbitration_id=0x141, data=plant_status(2).data, is_extended_id=False), False),
+    (can.Message(arbitration_id=0x140, data=plant_status(2).data, is_extended_id=True), False),
+    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0]), is_extended_id=False), False),
+    (can.Message(arbitration_id=0x140, data=b"", is_extended_id=False), False),
+    (can.Message(arbitration_id=0x140, is_remote_frame=True, dlc=8, is_extended_id=False), False),
+    (can.Message(arbitration_id=0x140, is_error_frame=True, data=plant_status(2).data), False),
+])  # fmt: skip
+def test_run_ended(msg, ended):
+    assert rec.run_ended(msg) is ended
+
+
+def test_until_options_parse_to_the_default_condition_and_reject_junk():
+    assert rec.parse_until("140", "3:0x0f:2") == rec.parse_until("0x140", "3:15:2") == rec.RUN_ENDED
+    assert rec.parse_until("none", "whatever") is None
+    for bad_id in ("zz", "800", "-1", ""):
+        with pytest.raises(ConfigError, match="--until-id"):
+            rec.parse_until(bad_id, "3:0x0f:2")
+    for bad_byte in ("3:0x0f", "8:1:1", "3:0x100:1", "a:b:c", "3:1:1:1"):
+        with pytest.raises(ConfigError, match="--until-byte"):
+            rec.parse_until("140", bad_byte)
+
+
+def assorted_frames(n: int = 300) -> list[can.Message]:
+    frames = []
+    for i in range(n):
+        ext = i % 7 == 0
+        frames.append(can.Message(
+            arbitration_id=(0x1ABCDE00 + i) if ext else 0x100 + i % 0x600, is_extended_id=ext,
+            is_remote_frame=i % 11 == 0, dlc=i % 9 if i % 11 == 0 else None,
+            data=None if i % 11 == 0 else bytes((i + k) & 0xFF for k in range(i % 9)),
+        ))  # fmt: skip
+    return frames
+
+
+def same_frames(got, sent, *, channel: str | None = None, remote_dlc: bool = True) -> None:
+    assert len(got) == len(sent), f"read back {len(got)} frames, sent {len(sent)}"
+    for i, (g, s) in enumerate(zip(got, sent)):
+        dlc = lambda m: m.dlc if remote_dlc or not m.is_remote_frame else None  # noqa: E731
+        fields = lambda m: (m.arbitration_id, m.is_extended_id, m.is_remote_frame, dlc(m), bytes(m.data))  # noqa: E731
+        assert fields(g) == fields(s), f"frame {i}: {g} != {s}"
+        assert channel is None or g.channel == channel, f"frame {i}: channel {g.channel!r}"
+
+
+def record_on_virtual(out: Path, frames: list[can.Message], after: list[can.Message] = (), **kw) -> rec.RecordResult:
+    spec = parse_bus_spec(f"virtual:rec-{uuid.uuid4().hex[:8]}")
+    with open_bus(spec) as tap, open_bus(spec) as sender:
+        writer = rec.open_writer(out)
+        for msg in [*frames, *after]:
+            sender.send(msg)
+        result = rec.record(tap, writer, channel=rec.log_channel(spec), **kw)
+        writer.stop()
+    return result
+
+
+def test_candump_log_reads_back_frame_for_frame_and_stops_on_run_end(tmp_path):
+    sent = [*assorted_frames(), plant_status(1), plant_status(2)]
+    out = tmp_path / "bus.log"
+    # Frames after the end-of-run frame are already queued: they must not reach the file.
+    result = record_on_virtual(out, sent, after=[plant_status(3), *assorted_frames(5)])
+    assert (result.reason, result.frames, result.bad) == ("run ended", len(sent), 0)
+    got = list(can.LogReader(out))
+    # python-can 4.6 writes a remote frame as "ID#R" without its DLC (the rig sends none).
+    same_frames(got, sent, channel="virtual0", remote_dlc=False)
+    stamps = [m.timestamp for m in got]
+    assert stamps == sorted(stamps) and stamps[0] > 1e9, "candump keeps absolute timestamps"
+    first = out.read_text().splitlines()[0]
+    assert first.startswith("(") and " virtual0 " in first, first
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_asc_and_blf_are_chosen_by_extension(tmp_path, suffix):
+    sent = [*assorted_frames(50), plant_status(2)]
+    result = record_on_virtual(tmp_path / f"bus{suffix}", sent)
+    assert result.frames == len(sent)
+    same_frames(list(can.LogReader(tmp_path / f"bus{suffix}")), sent)
+
+
+def test_duration_stops_a_silent_bus(tmp_path):
+    t0 = time.monotonic()
+    result = record_on_virtual(tmp_path / "bus.log", [], duration_s=0.3)
+    assert result.reason == "duration" and result.frames == 0 and 0.3 <= time.monotonic() - t0 < 2.0
+
+
+class ScriptedBus(can.BusABC):
+    """recv() hands out the scripted items in order, raising the exceptions among them."""
+
+    def __init__(self, items):
+        self.items = list(items)
+        super().__init__(channel="scripted")
+
+    def _recv_internal(self, timeout):
+        if not self.items:
+            return None, False
+        item = self.items.pop(0)
+        if isinstance(item, Exception):
+            raise item
+        return item, False
+
+    def send(self, msg, timeout=None):
+        raise NotImplementedError
+
+
+class PickyWriter(can.Listener):
+    def __init__(self):
+        self.written = []
+
+    def on_message_received(self, msg):
+        if msg.arbitration_id == 0x666:
+            raise ValueError("cannot format this frame")
+        self.written.append(msg)
+
+
+def test_bad_frames_are_counted_and_skipped():
+    good = assorted_frames(20)
+    items = [good[0], can.CanOperationError("could not unpack received message"), good[1],
+             can.Message(arbitration_id=0x666), *good[2:], plant_status(2)]  # fmt: skip
+    writer = PickyWriter()
+    with ScriptedBus(items) as bus:
+        result = rec.record(bus, writer)
+    assert (result.reason, result.frames, result.bad) == ("run ended", 21, 2)
+    same_frames(writer.written, [*good, plant_status(2)])
+
+
+def test_a_dead_bus_is_a_bus_error_not_a_spin():
+    with ScriptedBus([can.CanOperationError("interface down")] * rec.MAX_CONSECUTIVE_ERRORS) as bus:
+        with pytest.raises(BusError, match="in a row"):
+            rec.record(bus, PickyWriter())
+
+
+def parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true")
+    p = argparse.ArgumentParser(prog="hil", parents=[common])
+    rec.add_subparser(p.add_subparsers(dest="command", required=True), common)
+    return p
+
+
+@pytest.mark.parametrize("argv, where", [
+    (["--out", "bus.pcap"], "--out"),
+    (["--out", "bus.log", "--bus", "can0"], "--bus"),
+    (["--out", "bus.log", "--duration", "0"], "--duration"),
+    (["--out", "bus.log", "--until-byte", "9:1:1"], "--until-byte"),
+])  # fmt: skip
+def test_bad_options_are_config_errors_and_write_nothing(tmp_path, argv, where):
+    args = parser().parse_args(["record", *[str(tmp_path / a) if a.startswith("bus.") else a for a in argv]])
+    with pytest.raises(ConfigError, match=f"^{where}: "):
+        args.func(args)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _hil_record(*argv: str) -> list[str]:
+    # The recorder as its own process; argv as hil's command line would take it.
+    return [sys.executable, __file__, "cli", "record", *argv]
+
+
+@pytest.mark.bus
+@pytest.mark.parametrize("stop", ["sigterm", "run-end"])
+def test_recorder_process_on_udp_multicast_stops_cleanly(tmp_path, stop):
+    out = tmp_path / "bus.log"
+    p = run_in_private_netns([sys.executable, __file__, stop, str(out)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, f"driver exit {p.returncode}\n{p.stdout}\n{p.stderr}"
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    print(f"\n{stop}: recorder exit {res['rc']}, {res['stdout'].strip().splitlines()[-1]}")
+    assert res["rc"] == 0 and res["stdout"].splitlines()[0] == rec.READY, res
+    expected = [frame(i) for i in range(res["sent"])] + ([plant_status(2)] if stop == "run-end" else [])
+    assert f"{len(expected)} frames written" in res["stdout"]
+    same_frames(list(can.LogReader(out)), expected, channel="udp0")
+
+
+# ---- roles for the processes started inside the namespace (python tests/test_record.py ROLE) ----
+
+SENT = 500
+
+
+def frame(i: int) -> can.Message:
+    return can.Message(arbitration_id=0x110, data=i.to_bytes(2, "little") + bytes(6), is_extended_id=False)
+
+
+def _drive(stop: str, out: str) -> dict:
+    child = subprocess.Popen(_hil_record("--bus", "udp_multicast", "--out", out, *(["--until-id", "none"] if stop == "sigterm" else [])),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    first = child.stdout.readline()  # READY: the bus and the file are open
+    with open_bus(parse_bus_spec("udp_multicast")) as bus:
+        for i in range(SENT):
+            bus.send(frame(i))
+        if stop == "run-end":
+            bus.send(plant_status(2))
+        else:
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and Path(out).read_text().count("\n") < SENT:
+                time.sleep(0.05)  # the recorder flushes every FLUSH_S
+            child.send_signal(signal.SIGTERM)
+    rest, err = child.communicate(timeout=20)
+    return {"rc": child.returncode, "stdout": first + rest, "stderr": err, "sent": SENT}
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "cli":
+        args = parser().parse_args(sys.argv[2:])
+        sys.exit(args.func(args))
+    print(json.dumps(_drive(sys.argv[1], sys.argv[2])), flush=True)
