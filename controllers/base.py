@@ -18,6 +18,9 @@ class ControllerContext:
     mu_right: float
     target_decel_mps2: float
     control_period_s: float
+    # True only against a wall clock: then a solver may stop on its own time limit. Elsewhere
+    # (SIL, lockstep) nothing may depend on time, so that runs repeat to the bit.
+    realtime: bool = False
 
 
 class Controller(Protocol):

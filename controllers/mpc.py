@@ -54,7 +54,7 @@ class MpcTuning:
     yaw_moment_move_Nm: float = 1.5e5
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
-    time_limit_s: float = 0.8e-3  # OSQP's own clock, update (refactorisation) included
+    time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
     max_iter: int = 1000  # a backstop: at about 1 us an iteration the time limit comes first
     eps: float = 1e-5  # in the scaled variables: 2e-4 deg of rudder, 3 N m of Mt
 
@@ -154,8 +154,10 @@ class ConstrainedMpc(LateralController):
         self._solver = osqp.OSQP()
         settings = dict(
             verbose=False, warm_starting=True, polishing=False, eps_abs=tuning.eps, eps_rel=tuning.eps,
-            time_limit=tuning.time_limit_s, max_iter=tuning.max_iter,
+            max_iter=tuning.max_iter,
         )  # fmt: skip
+        if ctx.realtime:
+            settings["time_limit"] = tuning.time_limit_s
         settings.update(solver_settings)
         self._solver.setup(P=dense_pattern, q=np.zeros(nv), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]

@@ -36,7 +36,7 @@ class ControllerNode:
                  out_dir: Path, stale_after_s: float = 0.05):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
-        self.ctrl = make_controller(controller, controller_context(scenario))
+        self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
         self.node = Node("CTRL", bus, codec)
         self.realtime = realtime
         self.out_dir = Path(out_dir)

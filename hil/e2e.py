@@ -23,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
-from crccheck.crc import Crc8SaeJ1850
 
 from hil.errors import ConfigError
 
@@ -31,10 +30,32 @@ COUNTER_MODULO = 16  # 4-bit alive counter
 _AGE_SLACK = 1e-9  # s; an age of exactly max_age computed in floats must not read as too old
 
 
+def _table(poly: int = 0x1D) -> tuple[int, ...]:
+    # the register after shifting one byte through the polynomial (MSB first, no reflection),
+    # for every byte value; a byte step is then table[reg ^ byte]. crccheck's bit loop costs
+    # about 5 us a frame in pure Python, on every frame every node sends and receives.
+    out = []
+    for b in range(256):
+        reg = b
+        for _ in range(8):
+            reg = ((reg << 1) ^ poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
+        out.append(reg)
+    return tuple(out)
+
+
+_CRC_TABLE = _table()
+
+
 def crc8(data_id: int, payload7: bytes) -> int:
     """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over the data id, low byte first,
-    then the first 7 payload bytes (byte 7 is where the result goes)."""
-    return Crc8SaeJ1850.calc(bytes((data_id & 0xFF, (data_id >> 8) & 0xFF)) + bytes(payload7[:7]))
+    then the first 7 payload bytes (byte 7 is where the result goes); equal to crccheck's
+    ``Crc8SaeJ1850`` (a test holds it)."""
+    t = _CRC_TABLE
+    reg = t[0xFF ^ (data_id & 0xFF)]
+    reg = t[reg ^ ((data_id >> 8) & 0xFF)]
+    for b in payload7[:7]:
+        reg = t[reg ^ b]
+    return reg ^ 0xFF
 
 
 class E2EStatus(Enum):

@@ -30,6 +30,8 @@ class Node:
         self.tx = [m for m in codec.message_names() if name in codec.senders(m)]
         self.rx = [m for m in codec.message_names() if name in codec.receivers(m)]
         self._tx_ids = {codec.frame_id(m) for m in self.tx}
+        self._rx_ids = {codec.frame_id(m) for m in self.rx}
+        self._known_ids = {codec.frame_id(m) for m in codec.message_names()}
         self.supervisors = {m: MessageSupervisor(codec.cycle_time_s(m), config) for m in self.rx}
         self.latest: dict[str, Decoded] = {}
         self._counter = {m: 0 for m in self.tx}
@@ -74,17 +76,21 @@ class Node:
         msg = self.bus.recv(timeout_s)
         if msg is None:
             return None
-        if msg.arbitration_id in self._tx_ids:
+        fid = msg.arbitration_id
+        if fid in self._tx_ids:
             self.own_echoes += 1  # udp_multicast echoes a sender's own frames
+            return None
+        if fid not in self._rx_ids:  # sorted out by id alone: decoding costs tens of us
+            if fid in self._known_ids and not msg.is_extended_id:
+                self.not_for_us += 1
+            else:
+                self.unknown += 1
             return None
         dec = self.codec.decode(msg)
         if dec.name is None:
             self.unknown += 1
             return None
-        sup = self.supervisors.get(dec.name)
-        if sup is None:
-            self.not_for_us += 1
-            return None
+        sup = self.supervisors[dec.name]
         if dec.reason == "decode":
             self.rejected[dec.name]["decode"] += 1
             return None

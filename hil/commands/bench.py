@@ -10,11 +10,15 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from controllers.base import controller_names
 from hil.commands.compare import parse_controllers
-from hil.errors import ConfigError
+from hil.errors import ConfigError, HilError
 from hil.scenario import load_scenario
 from hil.sil import run_sil
 from plant.aircraft import AircraftPlant, PlantInputs
@@ -33,6 +37,10 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--controllers", default="all", help="comma-separated controller names, or all (default: all)")
     p.add_argument("--repeat", type=int, default=5, help="runs per controller (default: 5)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--rig", action="store_true",
+                   help="instead: the rig in real time (hil run --mode realtime --duration 20, mpc, brake ECU) "
+                        "--repeat times: deadline misses, message rates against the DBC, sensor-to-command latency")  # fmt: skip
+    p.add_argument("--duration", type=float, default=20.0, help="with --rig: simulated seconds a run (default: 20)")
     p.set_defaults(func=run)
 
 
@@ -51,6 +59,8 @@ def plant_step_cost_us(scenario, series) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.rig:
+        return run_rig(args)
     names = controller_names() if args.controllers == "all" else parse_controllers(args.controllers)
     if args.repeat < 1:
         raise ConfigError("--repeat", "repeat", "a whole number >= 1", args.repeat)
@@ -83,3 +93,43 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name:12s} {r['realtime_factor_median']:10.1f} {spread:>16s} {r['plant_us_per_physics_step_median']:14.2f} "
               f"{r['controller_solve_p50_us_median']:12.1f} {r['controller_solve_p99_us_median']:12.1f}")
     return 0
+
+
+def run_rig(args: argparse.Namespace) -> int:
+    """The real-time rig, ``--repeat`` whole runs; medians across runs, worst cases inside each."""
+    if args.repeat < 1:
+        raise ConfigError("--repeat", "repeat", "a whole number >= 1", args.repeat)
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
+        for i in range(args.repeat):
+            out = Path(tmp) / f"run{i}"
+            cmd = [sys.executable, "-m", "hil.cli", "run", "--scenario", args.scenario, "--controller", "mpc",
+                   "--mode", "realtime", "--duration", str(args.duration), "--out", str(out)]  # fmt: skip
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            if p.returncode != 0:
+                raise HilError(f"hil run failed ({p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
+            t = json.loads((out / "timing.json").read_text())
+            plant = json.loads((out / "nodes" / "plant.json").read_text())
+            rates = {n: e.get("rate_vs_dbc") for n, e in t["per_message"].items() if n != "PLANT_STATUS"}
+            lat = t["sensor_to_command_latency"]
+            runs.append({
+                "deadline_misses": t["plant_deadline_misses"],
+                "worst_rate_error_pct": max(abs(r - 1.0) * 100 for r in rates.values() if r),
+                "latency_p50_ms": lat["p50_ms"], "latency_p99_ms": lat["p99_ms"], "latency_max_ms": lat["max_ms"],
+                "wake_late_p99_9_us": plant["step_timing"]["wake_late_us"]["p99.9"],
+                "step_work_p99_9_us": plant["step_timing"]["work_us"]["p99.9"],
+                "ctrl_solve_p99_us": t["controller"]["solve_time_p99_us"],
+            })  # fmt: skip
+            print(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{k} {v:.3g}" for k, v in runs[-1].items()), file=sys.stderr, flush=True)
+    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    if args.json:
+        print(json.dumps({"scenario": scenario_name(args), "repeat": args.repeat, "median": med, "runs": runs}, indent=2))
+        return 0
+    print(f"rig benchmark: realtime, mpc, brake ECU, udp_multicast, {args.duration:g} s simulated; median of {args.repeat} runs")
+    for k, v in med.items():
+        print(f"  {k:24s} {v:10.3f}")
+    return 0
+
+
+def scenario_name(args) -> str:
+    return load_scenario(args.scenario).name

@@ -1,0 +1,151 @@
+"""Node behaviour on python-can's in-process virtual bus: bad frames, dead peers, safe states."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from controllers.types import Fault, Mode
+from hil.bus import BusSpec, open_bus
+from hil.codec import RigCodec
+from hil.controller_node import ControllerNode
+from hil.node import Node
+from hil.plant_node import PlantNode
+from hil.scenario import load_scenario
+from hil.sil import COLUMNS
+from plant.brake_ecu import BrakeEcu, EcuFault
+from plant.presets import A320
+
+CODEC = RigCodec()
+SCENARIO = load_scenario("paper-0.9-0.3")
+SENSORS = {
+    "WHEEL_SPEEDS": {"NoseWheelSpeed": 190.0, "LeftMainWheelSpeed": 125.0, "RightMainWheelSpeed": 125.0},
+    "INERTIAL": {"YawRate": 0.0, "LongitudinalAccel": -2.0, "LateralAccel": 0.0},
+    "RUNWAY_POSITION": {"LateralPosition": 0.0, "Heading": 0.0, "GroundSpeed": 70.0},
+}
+
+
+@pytest.fixture
+def channel():
+    buses = []
+
+    def make():
+        bus = open_bus(BusSpec("virtual", name))
+        buses.append(bus)
+        return bus
+
+    name = f"test-{uuid.uuid4().hex[:8]}"
+    yield make
+    for b in buses:
+        b.shutdown()
+
+
+def test_bad_frames_are_counted_by_reason_and_never_raise(channel):
+    rx, tx = Node("CTRL", channel(), CODEC), channel()
+    good = CODEC.encode("WHEEL_SPEEDS", SENSORS["WHEEL_SPEEDS"], 0)
+    corrupt = can.Message(arbitration_id=good.arbitration_id, data=bytes([good.data[0] ^ 1]) + bytes(good.data[1:]), is_extended_id=False)
+    short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:5]), is_extended_id=False)
+    unknown = can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False)
+    own = CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": 1.0}, 0)  # CTRL sends it itself
+    for m in (good, good, corrupt, short, unknown, own, CODEC.encode("WHEEL_SPEEDS", SENSORS["WHEEL_SPEEDS"], 5)):
+        tx.send(m)
+    got = [rx.poll(0.5, now_s=0.01 * i) for i in range(7)]
+    assert [g is not None for g in got] == [True, False, False, False, False, False, False], got
+    r = rx.rejected["WHEEL_SPEEDS"]
+    assert r == {"repeated": 1, "error": 2, "wrong_sequence": 1}, dict(r)
+    assert rx.unknown == 1 and rx.own_echoes == 1 and rx.received["WHEEL_SPEEDS"] == 1
+
+
+def _send_sensors(bus, counter: int) -> None:
+    for name, values in SENSORS.items():
+        bus.send(CODEC.encode(name, values, counter))
+
+
+def _drain(bus, seconds: float) -> list:
+    out, end = [], time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0:
+        m = bus.recv(left)
+        if m is not None:
+            out.append(CODEC.decode(m))
+    return out
+
+
+def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, tmp_path):
+    ctrl = ControllerNode(SCENARIO, "lqr", channel(), CODEC, realtime=True, out_dir=tmp_path, stale_after_s=0.05)
+    plant = channel()
+    worker = threading.Thread(target=ctrl.run, daemon=True)
+    worker.start()
+    for k in range(20):
+        _send_sensors(plant, k & 0xF)
+        time.sleep(0.01)
+    live = [d for d in _drain(plant, 0.02) if d.name == "CTRL_STATUS"]
+    after = _drain(plant, 0.3)  # sensors have stopped
+    status = [d.values for d in after if d.name == "CTRL_STATUS"]
+    rudder = [d.values["RudderAngleCmd"] for d in after if d.name == "RUDDER_CMD"]
+    assert len(rudder) >= 15, f"the controller must keep sending at the DBC rate; {len(rudder)} commands in 0.3 s"
+    assert status and all(s["Mode"] == Mode.SAFE and s["FaultFlags"] & Fault.SENSOR_STALE for s in status), status
+    assert all(r == 0.0 for r in rudder[-10:]), rudder[-10:]
+    assert not live or live[-1].values["Mode"] != Mode.SAFE
+    plant.send(CODEC.encode("PLANT_STATUS", {"SimTime": 1.0, "Phase": 2, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0))
+    worker.join(2.0)
+    assert not worker.is_alive(), "an ended PLANT_STATUS must end the controller"
+    assert ctrl.safe_periods >= 15
+
+
+def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_path):
+    node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path, duration_s=0.8, command_timeout_s=0.1)
+    ctrl = channel()
+    worker = threading.Thread(target=node.run_realtime, daemon=True)
+    worker.start()
+    answered, t_end = 0, time.monotonic() + 0.3
+    while time.monotonic() < t_end:  # a controller that answers for 0.3 s, then dies
+        m = ctrl.recv(0.05)
+        if m is not None and m.arbitration_id == CODEC.frame_id("WHEEL_SPEEDS"):
+            c = m.data[6] & 0xF
+            ctrl.send(CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": 5.0}, c))
+            ctrl.send(CODEC.encode("BRAKE_TORQUE_CMD", {"LeftBrakeTorqueCmd": 30000.0, "RightBrakeTorqueCmd": 40000.0}, c))
+            answered += 1
+    statuses = [d.values for d in _drain(ctrl, 1.5) if d.name == "PLANT_STATUS"]
+    worker.join(3.0)
+    assert answered > 10 and not worker.is_alive()
+    assert node.command_timeouts == 1, node.command_timeouts
+    assert any(s["CommandTimeout"] == 1 for s in statuses), "PLANT_STATUS must flag the safe default"
+    rows = node.rows  # hil.sil.COLUMNS, then command_timeout
+    last = rows[-1]
+    idx = {n: i for i, n in enumerate(COLUMNS)}
+    assert last[-1] == 1.0, "the last rows run on the safe default"
+    assert last[idx["rudder_cmd_deg"]] == 0.0 and last[idx["brake_cmd_left_Nm"]] == last[idx["brake_cmd_right_Nm"]] == 35000.0
+    early = [r for r in rows if r[-1] == 0.0 and r[idx["rudder_cmd_deg"]] != 0.0]
+    assert early and early[-1][idx["rudder_cmd_deg"]] == pytest.approx(5.0)
+
+
+def test_brake_ecu_holds_symmetric_braking_on_command_timeout():
+    ecu = BrakeEcu(A320, command_timeout_s=0.05)
+    wheels = (190.0, 125.0, 125.0)
+    st = None
+    for k in range(30):
+        st = ecu.step(k * 0.01, 0.01, (20000.0, 60000.0), wheels)
+    assert st.fault == EcuFault.NONE and st.right_applied_Nm > st.left_applied_Nm
+    for k in range(30, 40):
+        st = ecu.step(k * 0.01, 0.01, None, wheels)
+    assert st.fault == EcuFault.CMD_TIMEOUT
+    for k in range(40, 100):
+        st = ecu.step(k * 0.01, 0.01, None, wheels)
+    assert st.left_applied_Nm == pytest.approx(40000.0, rel=1e-3) and st.right_applied_Nm == pytest.approx(40000.0, rel=1e-3)
+
+
+def test_brake_ecu_antiskid_releases_a_skidding_gear():
+    ecu = BrakeEcu(A320)
+    for k in range(20):
+        st = ecu.step(k * 0.01, 0.01, (60000.0, 60000.0), (190.0, 125.0, 125.0))
+    assert not st.antiskid_left and st.left_applied_Nm > 50000.0
+    v_ref = 190.0 * A320.nose_gear.rolling_radius_m
+    locked_left = 0.5 * v_ref / A320.main_gear.rolling_radius_m  # slip 0.5
+    for k in range(20, 40):
+        st = ecu.step(k * 0.01, 0.01, (60000.0, 60000.0), (190.0, locked_left, 125.0))
+    assert st.antiskid_left and not st.antiskid_right
+    assert st.left_applied_Nm < 0.2 * st.right_applied_Nm, (st.left_applied_Nm, st.right_applied_Nm)

@@ -1,0 +1,126 @@
+"""The rig on a real bus: nodes as real processes on udp_multicast in a private namespace.
+
+``hil run`` makes the namespace itself (unshare -n, root); these tests start it as a user would.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.dbc import DEFAULT_DBC
+from hil.scenario import load_scenario
+from hil.sil import run_sil
+
+pytestmark = [pytest.mark.bus, pytest.mark.slow]
+
+# Not expected to match: wall-clock figures, and Mt*, which the plant sees only in CTRL_STATUS
+# (every 100 ms, 20 N m steps) where the SIL runner records every period's full value.
+NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
+                "max_abs_yaw_moment_Nm", "controller"}  # fmt: skip
+
+
+def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--out", str(out), *args]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if p.returncode != 0:
+        logs = "\n".join(f"--- {f.name}\n{f.read_text()[-2000:]}" for f in sorted(out.glob("logs/*.log")))
+        pytest.fail(f"hil run failed ({p.returncode}):\n{p.stdout}\n{p.stderr}\n{logs}")
+    return p
+
+
+@pytest.fixture(scope="module")
+def ecu_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rig") / "ecu"
+    hil_run(out, "--controller", "mpc", "--brakes", "ecu")
+    return out
+
+
+@pytest.mark.parametrize("controller", ["lqr", "mpc"])
+def test_lockstep_gives_the_same_metrics_as_sil(tmp_path, controller):
+    out = tmp_path / controller
+    hil_run(out, "--controller", controller, "--brakes", "internal", "--mode", "lockstep")
+    bus = json.loads((out / "metrics.json").read_text())
+    sil = run_sil(load_scenario("paper-0.9-0.3"), controller).metrics
+    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    assert not diff, f"{controller}: lockstep differs from SIL in {diff}"
+    assert not bus["left_runway"]
+
+
+def test_bus_log_decodes_with_the_cantools_command_line(ecu_run):
+    log = ecu_run / "bus.log"
+    frames = sum(1 for line in log.read_text().splitlines() if line.strip())
+    with open(log) as fh:
+        p = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DEFAULT_DBC)], stdin=fh, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    out = p.stdout
+    assert out.count("WHEEL_SPEEDS(") > 1000 and out.count("BRAKE_STATUS(") > 1000, out[:500]
+    for signal in ("LateralPosition:", "RudderAngleCmd:", "LeftBrakeTorqueApplied:", "WheelSpeedsCrc:", "Phase:"):
+        assert signal in out, f"{signal} not in the decoded log"
+    assert "Unknown" not in out and out.count("\n") >= frames, f"{frames} frames, {out.count(chr(10))} lines decoded"
+
+
+def test_the_rig_with_the_brake_ecu_keeps_the_runway_and_loses_nothing(ecu_run):
+    m = json.loads((ecu_run / "metrics.json").read_text())
+    t = json.loads((ecu_run / "timing.json").read_text())
+    assert not m["left_runway"] and m["max_abs_lateral_m"] < 0.5, {k: m[k] for k in ("left_runway", "max_abs_lateral_m")}
+    assert m["end_reason"] == "stopped"
+    for name, entry in t["per_message"].items():
+        assert entry["sent"] > 0, f"{name} never sent"
+        # after the end: the plant announces it three times (UDP has no retransmission) and the
+        # receivers leave after the first; the controller's last CTRL_STATUS (FINISHED) comes
+        # when the plant has gone
+        expected = entry["sent"] - {"PLANT_STATUS": 2, "CTRL_STATUS": 1}.get(name, 0)
+        for node, n in entry["received"].items():
+            # lockstep on a loss-free bus: every frame reaches every receiver, none rejected
+            assert n >= expected, f"{name}: {node} received {n} of {entry['sent']}"
+            assert not entry["rejected"][node], f"{name}: {node} rejected {entry['rejected'][node]}"
+    becu = json.loads((ecu_run / "nodes" / "becu.json").read_text())
+    assert becu["periods"] == t["per_message"]["BRAKE_TORQUE_CMD"]["sent"]
+    lat = t["sensor_to_command_latency"]
+    assert lat["n"] > 1000 and lat["unanswered"] == 0, lat
+
+
+def test_busload_measures_the_recorded_log(ecu_run):
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "busload", "--log", str(ecu_run / "bus.log")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "500" in p.stdout and "WHEEL_SPEEDS" in p.stdout, p.stdout
+
+
+def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
+    """Functional only: no timing assertions in a test (``hil bench --rig`` reports them)."""
+    out = tmp_path / "rt"
+    hil_run(out, "--mode", "realtime", "--duration", "3", "--controller", "lqr")
+    m = json.loads((out / "metrics.json").read_text())
+    t = json.loads((out / "timing.json").read_text())
+    assert m["end_reason"] == "max_time" and abs(m["sim_time_s"] - 3.0) < 0.02, m["sim_time_s"]
+    assert t["mode"] == "realtime" and t["plant_deadline_misses"] is not None
+    assert t["sensor_to_command_latency"]["n"] > 200
+    assert 0.9 < t["per_message"]["WHEEL_SPEEDS"]["rate_vs_dbc"] < 1.1
+
+
+def test_bad_input_fails_before_any_process_starts(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[surface]\nmu_left = 2.5\nmu_right = 0.3\n")
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 2 and "surface.mu_left" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", "virtual:x", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 2 and "virtual" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_recorded_frames_carry_valid_e2e_protection(ecu_run):
+    from hil.codec import RigCodec
+
+    codec = RigCodec()
+    with can.LogReader(str(ecu_run / "bus.log")) as reader:
+        decoded = [codec.decode(m) for m in reader]
+    bad = [d for d in decoded if d.reason is not None]
+    assert decoded and not bad, f"{len(bad)} of {len(decoded)} frames fail their checks: {bad[:3]}"
