@@ -29,13 +29,15 @@ def test_weighted_mpc_halves_the_lqr_deviation_with_smaller_heading_and_sideslip
     assert mpc["max_abs_sideslip_deg"] < lqr["max_abs_sideslip_deg"], msg
 
 
-def test_m_sweep_orders_the_other_way_from_the_study():
+def test_m_sweep_is_flat_unlike_the_study():
     """Known deviation, see README ("The M sweep"): the study finds the largest minimum TLC at
-    M = 0; with faithful equations here it is the smallest, and TLC grows with M. The decaying
-    weights shorten the effective horizon, and over the 0.5 s horizon the frozen-speed model
-    error they are meant to discount is small (the speed falls by 1 m/s). This test pins the
-    finding: if the model changes so that the study's order appears, it fails on purpose."""
-    rows = sweep(load_scenario("paper-0.9-0.3"), [0.0, 0.01, 0.1, 1.0], workers=2)
-    tlc = [rows[m]["min_tlc_s"] for m in (0.0, 0.01, 0.1, 1.0)]
-    assert all(a < b for a, b in zip(tlc, tlc[1:])), f"min TLC for M = 0, 0.01, 0.1, 1: {tlc}"
+    M = 0, clearly. Here the minimum TLC changes by about 1 % over M = 0..100, and M = 0 is not
+    the largest. Decaying weights shorten the effective horizon, and over the 0.5 s horizon
+    the frozen-speed model error they are meant to discount is small (the speed falls 1 m/s).
+    This test pins the finding: if the model changes so that M matters, it fails on purpose."""
+    values = [0.0, 0.1, 1.0, 100.0]
+    rows = sweep(load_scenario("paper-0.9-0.3"), values, workers=2)
+    tlc = {m: rows[m]["min_tlc_s"] for m in values}
+    assert max(tlc.values()) / min(tlc.values()) - 1.0 < 0.03, f"min TLC by M: {tlc}"
+    assert max(tlc, key=tlc.get) != 0.0, f"M = 0 gives the largest minimum TLC, as in the study: {tlc}"
     assert all(not r["left_runway"] for r in rows.values())
