@@ -58,8 +58,10 @@ def run(args) -> int:
     print(f"{m['scenario']} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: {m['end_reason']} -> {args.out}")
     print_headline(m)
     lat = t.get("sensor_to_command_latency", {})
-    print(f"  {'latency p50/p99/max':22s} {lat.get('p50_ms')} / {lat.get('p99_ms')} / {lat.get('max_ms')} ms")
-    print(f"  {'deadline misses':22s} {t.get('plant_deadline_misses')}")
+    if lat.get("n"):
+        print(f"  {'latency p50/p99/max':22s} {lat['p50_ms']:.3f} / {lat['p99_ms']:.3f} / {lat['max_ms']:.3f} ms (sensor to command)")
+    misses = t.get("plant_deadline_misses") if args.mode == "realtime" else "n/a in lockstep"
+    print(f"  {'deadline misses':22s} {misses}")
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
     for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv"):
