@@ -130,7 +130,7 @@ def run_sil(
     while True:
         meas = measure(out.sensors)
         t0 = clock()
-        cmd = ctrl.step(out.t_s, meas)
+        cmd = ctrl.step(k * period, meas)  # as the controller node counts it
         solve = clock() - t0
         inputs = actuate(cmd)
         rows.append(row(out, cmd, inputs, solve))
