@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -38,7 +37,6 @@ class Node:
         self.sent: dict[str, int] = defaultdict(int)
         self.received: dict[str, int] = defaultdict(int)
         self.rejected: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
-        self.send_times: dict[str, list[float]] = defaultdict(list)
         self.own_echoes = 0
         self.unknown = 0
         self.not_for_us = 0
@@ -66,7 +64,6 @@ class Node:
         msg = self.codec.encode(message, values, counter)
         self.bus.send(msg)
         self.sent[message] += 1
-        self.send_times[message].append(time.monotonic())
         return msg
 
     # ------------------------------------------------------------------ receiving

@@ -23,7 +23,6 @@ import numpy as np
 
 from controllers.types import Command, Mode
 from hil.codec import RigCodec
-from hil.errors import PeerLostError
 from hil.metrics import compute_metrics
 from hil.node import Node, log
 from hil.runfolder import write_json, write_timeseries
@@ -122,8 +121,10 @@ class PlantNode:
             if self.node.stopping:
                 return False
             if time.monotonic() > deadline:
+                # a dead peer: end the run as ABORTED, so the other nodes stop too
                 missing = sorted(set(self._needed) - got)
-                raise PeerLostError(f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s")
+                log("plant", f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s: aborting")
+                return False
             dec = self.node.poll(0.2, t_s)
             if dec is not None and dec.name in self._needed and dec.counter == counter:
                 got.add(dec.name)
@@ -155,10 +156,12 @@ class PlantNode:
             while not self.node.stopping:
                 now = clock()
                 wake_us.append((now - start - i * dt) * 1e6)
+                fresh = False
                 while (dec := self.node.poll(0.0, now)) is not None:
-                    if dec.name in self._needed and all(m in self.node.latest for m in self._needed):
-                        cmd, inputs, solve_s = self._command()
-                        have_cmd, last_cmd_wall, timed_out = True, now, False
+                    fresh = fresh or dec.name in self._needed
+                if fresh and all(m in self.node.latest and self.node.valid(m, now) for m in self._needed):
+                    cmd, inputs, solve_s = self._command()
+                    have_cmd, last_cmd_wall, timed_out = True, now, False
                 if have_cmd and not timed_out and now - last_cmd_wall > self.command_timeout_s:
                     inputs, timed_out = _safe_inputs(inputs), True
                     self.command_timeouts += 1
@@ -198,6 +201,18 @@ class PlantNode:
 
     def _finish(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
         self._end(reason, out)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.rows:
+            self._write_run(reason, wall_s)
+        self.node.write_stats(
+            self.out_dir / "nodes",
+            {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing,
+             "saturated_values": self.saturated, "command_timeouts": self.command_timeouts,
+             "end_reason": reason, "periods": len(self.rows)},
+        )  # fmt: skip
+        log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
+
+    def _write_run(self, reason: str, wall_s: float) -> None:
         table = np.array(self.rows, dtype=float)
         cols = COLUMNS + ("command_timeout",)
         series = {name: table[:, i] for i, name in enumerate(cols)}
@@ -205,15 +220,8 @@ class PlantNode:
             series, scenario=self.scenario.name, controller="(bus)", runway_width_m=self.scenario.plant.runway.width_m, wall_time_s=wall_s
         )
         metrics["end_reason"] = reason
-        self.out_dir.mkdir(parents=True, exist_ok=True)
         write_json(metrics, self.out_dir / "metrics.json")
         write_timeseries(series, self.out_dir / "timeseries.csv")
-        self.node.write_stats(
-            self.out_dir / "nodes",
-            {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing, "saturated_values": self.saturated, "command_timeouts": self.command_timeouts,
-             "end_reason": reason, "periods": len(self.rows)},
-        )  # fmt: skip
-        log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
 
 
 def _percentiles(values: list[float]) -> dict:

@@ -149,3 +149,16 @@ def test_brake_ecu_antiskid_releases_a_skidding_gear():
         st = ecu.step(k * 0.01, 0.01, (60000.0, 60000.0), (190.0, locked_left, 125.0))
     assert st.antiskid_left and not st.antiskid_right
     assert st.left_applied_Nm < 0.2 * st.right_applied_Nm, (st.left_applied_Nm, st.right_applied_Nm)
+
+
+def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answers(channel, tmp_path, monkeypatch):
+    import hil.plant_node
+
+    monkeypatch.setattr(hil.plant_node, "LOCKSTEP_PEER_TIMEOUT_S", 0.3)
+    node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path)
+    listener = channel()
+    reason = node.run_lockstep()
+    phases = [d.values["Phase"] for d in _drain(listener, 0.1) if d.name == "PLANT_STATUS"]
+    assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED
+    stats = (tmp_path / "nodes" / "plant.json").read_text()
+    assert '"end_reason": "aborted"' in stats and not (tmp_path / "metrics.json").exists()
