@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from controllers.types import Measurement
+from controllers.types import Command, Fault, Measurement, Mode
 from plant.params import AircraftParams
 from plant.tyre import pure_force
 
@@ -70,6 +70,7 @@ class BrakingFunction:
         self._int_l = 0.0
         self._int_r = 0.0
         self._trim = 0.0
+        self._last = BrakeCommand(0.0, 0.0, 0.0, 0.0)
 
     def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
         """(lowest, highest) Mt the split gives while the total braking force stays what the
@@ -143,12 +144,22 @@ class BrakingFunction:
             t_l = ff_l + self._int_l
             t_r = ff_r + self._int_r
         t_max = self.ac.main_gear.max_brake_torque_Nm
-        return BrakeCommand(
+        self._last = BrakeCommand(
             left_Nm=min(max(t_l, 0.0), t_max),
             right_Nm=min(max(t_r, 0.0), t_max),
             target_slip_left=s_l,
             target_slip_right=s_r,
         )
+        return self._last
+
+    def safe(self) -> BrakeCommand:
+        """Measurements not to be trusted: both gears at the mean of the last good torques.
+
+        Symmetric, so it yaws the aircraft no more than the runway does; nothing integrates
+        (the slip loops and the deceleration trim hold), since the inputs they would integrate
+        are the untrusted ones. ``step`` resumes from where they stood."""
+        mean = 0.5 * (self._last.left_Nm + self._last.right_Nm)
+        return BrakeCommand(left_Nm=mean, right_Nm=mean, target_slip_left=0.0, target_slip_right=0.0)
 
     def _kappa(self, base_l: float, base_r: float, need: float) -> float:
         """The common slip scale at which the tyre model gives the needed total force."""
@@ -164,3 +175,12 @@ class BrakingFunction:
             else:
                 hi = mid
         return 0.5 * (lo + hi)
+
+
+def safe_command(braking: BrakingFunction) -> Command:
+    """Inputs not valid: rudder neutral, Mt* = 0, both brakes at the mean of the last good pair."""
+    b = braking.safe()
+    return Command(
+        rudder_cmd_rad=0.0, brake_left_Nm=b.left_Nm, brake_right_Nm=b.right_Nm, yaw_moment_cmd_Nm=0.0,
+        mode=Mode.SAFE, faults=Fault.SENSOR_INVALID,
+    )  # fmt: skip

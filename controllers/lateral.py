@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.base import ControllerContext
-from controllers.braking import BrakingFunction
+from controllers.braking import BrakingFunction, safe_command
 from controllers.estimator import LateralEstimate, LateralEstimator
 from controllers.none import braking_for
 from controllers.refmodel import C_D, DesignModel
-from controllers.types import Command, Fault, Measurement, Mode
+from controllers.types import Command, Fault, Measurement
 
 
 @dataclass(frozen=True)
@@ -90,10 +90,5 @@ class LateralController(ABC):
         )
 
     def _safe(self, t_s: float, meas: Measurement) -> Command:
-        """Inputs not valid: rudder neutral, symmetric braking on the last good wheel speeds."""
-        b = self.braking.step(t_s, meas, 0.0)
         self.u_prev = np.zeros(2)
-        return Command(
-            rudder_cmd_rad=0.0, brake_left_Nm=b.left_Nm, brake_right_Nm=b.right_Nm, yaw_moment_cmd_Nm=0.0,
-            mode=Mode.SAFE, faults=Fault.SENSOR_INVALID,
-        )  # fmt: skip
+        return safe_command(self.braking)

@@ -4,7 +4,7 @@ uncontrolled aircraft)."""
 from __future__ import annotations
 
 from controllers.base import ControllerContext, register
-from controllers.braking import BrakingConfig, BrakingFunction
+from controllers.braking import BrakingConfig, BrakingFunction, safe_command
 from controllers.types import Command, Measurement
 
 
@@ -28,6 +28,8 @@ class NoControl:
         self.braking = braking_for(ctx)
 
     def step(self, t_s: float, meas: Measurement) -> Command:
+        if not meas.valid:
+            return safe_command(self.braking)
         b = self.braking.step(t_s, meas, 0.0)
         return Command(
             rudder_cmd_rad=0.0,

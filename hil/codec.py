@@ -270,4 +270,9 @@ class RigCodec:
             values = {k: raw[k] for k in spec.value_names}
         except Exception:  # noqa: BLE001 - a frame must never take a node down
             return Decoded(spec.name, {}, counter, True, True, "decode", fid)
+        # A sender with a good CRC can still put a value outside the DBC's range (an enum
+        # nobody defined, say): reject it here, as encode would, rather than in a node.
+        for name, _scale, _offset, lo, hi, *_ in spec.table:
+            if not lo <= values[name] <= hi:
+                return Decoded(spec.name, {}, counter, True, True, "range", fid)
         return Decoded(spec.name, values, counter, True, True, None, fid)

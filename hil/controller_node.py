@@ -25,7 +25,7 @@ from controllers.base import make_controller
 from controllers.types import Command, Fault, Mode
 from hil.codec import RigCodec
 from hil.node import Node, log
-from hil.plant_node import try_realtime_priority
+from hil.plant_node import LOCKSTEP_PEER_TIMEOUT_S, try_realtime_priority
 from hil.scenario import Scenario
 from hil.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
 from hil.sil import controller_context
@@ -37,7 +37,8 @@ class ControllerNode:
         self.scenario = scenario
         self.controller_name = controller
         self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
-        self.node = Node("CTRL", bus, codec)
+        self.node = Node("CTRL", bus, codec, sends=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS"),
+                         receives=(*SENSOR_MESSAGES, "PLANT_STATUS"))  # fmt: skip
         self.realtime = realtime
         self.out_dir = Path(out_dir)
         self.stale_after_s = stale_after_s
@@ -61,9 +62,11 @@ class ControllerNode:
         last_meas = None
         ended = False
         while not node.stopping and not ended:
-            t_sup = self._t() if not self.realtime else time.monotonic()
-            dec = node.poll(0.005, t_sup)
+            dec = node.poll(0.005, None if self.realtime else self._t())
             now = time.monotonic()
+            if not self.realtime and dec is None and now - last_set_wall > LOCKSTEP_PEER_TIMEOUT_S:
+                log("controller", f"lockstep: no sensor frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the plant is gone")
+                break
             if dec is not None:
                 if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
                     ended = True

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from hil.codec import RigCodec
 from hil.node import Node, log
+from hil.plant_node import LOCKSTEP_PEER_TIMEOUT_S
 from hil.scenario import Scenario
 from hil.signals import Phase, brake_status_frame
 from plant.brake_ecu import BrakeEcu
@@ -21,23 +22,24 @@ from plant.brake_ecu import BrakeEcu
 class BrakeEcuNode:
     def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path):
         self.ecu = BrakeEcu(scenario.plant.aircraft)
-        self.node = Node("BECU", bus, codec)
+        self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
         self.realtime = realtime
         self.out_dir = Path(out_dir)
-        self.period = codec.cycle_time_s("BRAKE_STATUS")
+        # the plant holds each BRAKE_STATUS for a control period (lockstep), which the bus
+        # checks equals BRAKE_STATUS's cycle; real time runs at that cycle
+        self.period = scenario.control_period_s
         self.steps = 0
         self.antiskid_periods = 0
         self.timeouts = 0
 
-    def _wheels(self) -> tuple[float, float, float]:
-        w = self.node.latest.get("WHEEL_SPEEDS")
-        if w is None:
-            return 0.0, 0.0, 0.0
-        v = w.values
+    def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
+        if "WHEEL_SPEEDS" not in self.node.latest or not self.node.valid("WHEEL_SPEEDS", t_s):
+            return None
+        v = self.node.latest["WHEEL_SPEEDS"].values
         return v["NoseWheelSpeed"], v["LeftMainWheelSpeed"], v["RightMainWheelSpeed"]
 
     def _step(self, t_s: float, cmd, counter: int | None) -> None:
-        st = self.ecu.step(t_s, self.period, cmd, self._wheels())
+        st = self.ecu.step(t_s, self.period, cmd, self._wheels(t_s))
         self.steps += 1
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
         self.timeouts += int(st.fault != 0)
@@ -47,15 +49,22 @@ class BrakeEcuNode:
         node = self.node
         ended = False
         next_tick = time.monotonic() + self.period
+        last_frame = time.monotonic()
         while not node.stopping and not ended:
+            dec = node.poll(0.002 if self.realtime else 0.2, None if self.realtime else self.steps * self.period)
             now = time.monotonic()
-            t_sup = now if self.realtime else self.steps * self.period
-            dec = node.poll(0.002 if self.realtime else 0.2, t_sup)
+            if dec is not None:
+                last_frame = now
+            elif not self.realtime and now - last_frame > LOCKSTEP_PEER_TIMEOUT_S:
+                log("brake-ecu", f"lockstep: no frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the rig is gone")
+                break
             if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
                 ended = True
             elif not self.realtime and dec is not None and dec.name == "BRAKE_TORQUE_CMD":
+                t = self.steps * self.period
                 v = dec.values
-                self._step(self.steps * self.period, (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]), dec.counter)
+                cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]) if node.valid("BRAKE_TORQUE_CMD", t) else None
+                self._step(t, cmd, dec.counter)
             elif self.realtime and now >= next_tick:
                 next_tick += self.period
                 cmd = None

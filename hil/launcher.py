@@ -79,6 +79,7 @@ class NodeProcess:
                 return self.proc.wait()
         finally:
             self._log.close()
+            self.proc.stdout.close()
 
 
 def _keep_off_plant_cpu(pid: int) -> None:
@@ -115,7 +116,6 @@ def launch(plan: RunPlan) -> dict:
         plant.wait_ready()
         plant_rc = plant.proc.wait()
         codes = {n.name: n.stop(grace_s=10.0) for n in nodes}
-        codes["plant"] = plant_rc
     except BaseException:
         for n in nodes:
             if n.proc.poll() is None:

@@ -35,7 +35,7 @@ def min_time_to_line_crossing(series: dict[str, np.ndarray], half_width: float) 
         vy = series[f"{side}_main_vy_mps"][fast]
         dist = np.where(vy > 0.0, half_width - y, y + half_width)
         with np.errstate(divide="ignore", invalid="ignore"):
-            tlc = np.where(dist <= 0.0, 0.0, dist / np.abs(vy))
+            tlc = np.where((dist <= 0.0) | (np.abs(y) > half_width), 0.0, dist / np.abs(vy))
         tlc = tlc[np.isfinite(tlc)]
         if tlc.size:
             best = min(best, float(tlc.min()))

@@ -2,7 +2,7 @@
 dropping its own echoes, counting everything, and stopping cleanly on SIGINT/SIGTERM.
 
 A corrupt, late, repeated or unknown frame never raises here: it is counted by reason and the
-node carries on. Only frames whose message is in VALID supervision reach the node's logic.
+node carries on. A node acts on a message only while its supervision is VALID (``valid``).
 """
 
 from __future__ import annotations
@@ -10,24 +10,31 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
 import can
 
 from hil.codec import Decoded, RigCodec
+from hil.errors import ConfigError
 from hil.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 
 
 class Node:
-    def __init__(self, name: str, bus: can.BusABC, codec: RigCodec, config: SupervisionConfig = SupervisionConfig()):
+    def __init__(self, name: str, bus: can.BusABC, codec: RigCodec, config: SupervisionConfig = SupervisionConfig(),
+                 *, sends: tuple[str, ...] = (), receives: tuple[str, ...] = ()):  # fmt: skip
         self.name = name
         self.bus = bus
         self.codec = codec
         self.tx = [m for m in codec.message_names() if name in codec.senders(m)]
         self.rx = [m for m in codec.message_names() if name in codec.receivers(m)]
+        for role, needed, have in (("senders", sends, self.tx), ("receivers", receives, self.rx)):
+            for m in needed:
+                if m not in have:
+                    raise ConfigError("DBC", f"{m} {role}", f"{name} among them", ", ".join(sorted(getattr(codec, role)(m))) if m in codec.message_names() else "no such message")
         self._tx_ids = {codec.frame_id(m) for m in self.tx}
         self._rx_ids = {codec.frame_id(m) for m in self.rx}
         self._known_ids = {codec.frame_id(m) for m in codec.message_names()}
@@ -67,12 +74,17 @@ class Node:
         return msg
 
     # ------------------------------------------------------------------ receiving
-    def poll(self, timeout_s: float, now_s: float) -> Decoded | None:
-        """One frame if it is one this node takes and it passed E2E checks, else None.
-        ``now_s`` is the supervision time: simulated time in lockstep, wall time in real time."""
+    def poll(self, timeout_s: float, now_s: float | None = None) -> Decoded | None:
+        """One frame if it is one this node takes and it passed the frame's E2E checks, else
+        None. ``now_s`` is the supervision time: simulated time in lockstep; None in real
+        time, for the wall clock read when the frame arrived. Whether the message's
+        supervision is VALID is the caller's to ask (``valid``): a lockstep node must see the
+        frame of its period even while supervision is INVALID, to answer it safely."""
         msg = self.bus.recv(timeout_s)
         if msg is None:
             return None
+        if now_s is None:
+            now_s = time.monotonic()
         fid = msg.arbitration_id
         if fid in self._tx_ids:
             self.own_echoes += 1  # udp_multicast echoes a sender's own frames
@@ -88,12 +100,13 @@ class Node:
             self.unknown += 1
             return None
         sup = self.supervisors[dec.name]
-        if dec.reason == "decode":
-            self.rejected[dec.name]["decode"] += 1
+        if dec.reason in ("decode", "range"):  # the frame itself was sound: not an E2E error
+            self.rejected[dec.name][dec.reason] += 1
             return None
         status = sup.receive(dec.counter, dec.crc_ok, dec.dlc_ok, now_s)
         if status not in _ACCEPTED:
-            self.rejected[dec.name][status.name.lower()] += 1
+            # ERROR says crc or dlc; the other statuses are their own reason
+            self.rejected[dec.name][dec.reason if status is E2EStatus.ERROR else status.name.lower()] += 1
             return None
         self.received[dec.name] += 1
         self.latest[dec.name] = dec

@@ -40,7 +40,8 @@ class PlantNode:
         duration_s: float | None = None, command_timeout_s: float = 0.1,
     ):  # fmt: skip
         self.scenario = scenario
-        self.node = Node("PLANT", bus, codec)
+        self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
+                         receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS"))  # fmt: skip
         self.ranges = SignalRanges(codec.db)
         self.brakes = brakes
         self.out_dir = Path(out_dir)
@@ -96,6 +97,7 @@ class PlantNode:
         plant = AircraftPlant(self.scenario.plant, steps_per_call=self.steps)
         out = plant.outputs(0.0)
         self.phase = Phase.ROLLING
+        cmd, inputs, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), PlantInputs(), 0.0
         k = 0
         wall0 = time.perf_counter()
         while True:
@@ -103,8 +105,15 @@ class PlantNode:
             if not self._await_commands(k, k * self.period):
                 reason = "aborted"
                 break
-            cmd, inputs, solve_s = self._command()
-            self.rows.append(row(out, cmd, inputs, solve_s) + (0.0,))
+            t = k * self.period
+            if all(self.node.valid(m, t) for m in self._needed):
+                cmd, inputs, solve_s = self._command()
+                unsafe = False
+            else:  # the frames came, but their supervision says not to trust them
+                inputs, unsafe = _safe_inputs(inputs), True
+                self.command_timeouts += 1
+            self.timed_out = unsafe
+            self.rows.append(row(out, cmd, inputs, solve_s) + (float(unsafe),))
             reason = self._reason(out)
             if reason:
                 break
@@ -136,9 +145,7 @@ class PlantNode:
         dt = self.scenario.plant.physics_dt_s
         out = plant.outputs(0.0)
         inputs = PlantInputs()
-        have_cmd = False
         cmd, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0
-        last_cmd_wall = None
         timed_out = False
         try_realtime_priority("plant", 50, cpu=0)
         gc.collect()
@@ -148,6 +155,7 @@ class PlantNode:
         clock = time.monotonic
         start = clock() + 0.05
         _sleep_until(start)
+        last_cmd_wall = start  # a controller that never answers times out like one that stops
         wake_us: list[float] = []  # how late each step began, and how long its work took
         work_us: list[float] = []
         i = 0
@@ -161,8 +169,8 @@ class PlantNode:
                     fresh = fresh or dec.name in self._needed
                 if fresh and all(m in self.node.latest and self.node.valid(m, now) for m in self._needed):
                     cmd, inputs, solve_s = self._command()
-                    have_cmd, last_cmd_wall, timed_out = True, now, False
-                if have_cmd and not timed_out and now - last_cmd_wall > self.command_timeout_s:
+                    last_cmd_wall, timed_out = now, False
+                if not timed_out and now - last_cmd_wall > self.command_timeout_s:
                     inputs, timed_out = _safe_inputs(inputs), True
                     self.command_timeouts += 1
                 self.timed_out = timed_out

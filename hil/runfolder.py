@@ -8,8 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.errors import ConfigError
 from hil.plot import plot_runs
 from hil.sil import RunResult
+
+
+def check_out_dir(path: Path, option: str = "--out") -> Path:
+    """Refuse a run folder that cannot be one before any work is done."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(option, "out", "a folder to write (new or existing)", f"{path} (an existing file)")
+    return path
 
 
 def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:

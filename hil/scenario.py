@@ -129,7 +129,9 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         r.fail("name", "a non-empty string", name)
 
     rw, surf, init, sim = tables["runway"], tables["surface"], tables["initial"], tables["sim"]
-    width = r.number(rw, "runway.width_m", "(5, 100]", 24.0)
+    # 60 m: the widest runways in use; and the DBC's LateralPosition (+-32.767 m) must cover a
+    # gear at the edge with room to see it leave
+    width = r.number(rw, "runway.width_m", "(5, 60]", 24.0)
     length = r.number(rw, "runway.length_m", "(100, 10000]", 3000.0)
     runway = Runway(
         width_m=width,

@@ -58,6 +58,8 @@ def _latency(by_id: dict[int, list[can.Message]], codec: RigCodec) -> dict:
     commands = by_id.get(codec.frame_id("BRAKE_TORQUE_CMD"), [])
     lat = []
     j = 0
+    sensors = [s for s in sensors if len(s.data) == 8]
+    commands = [c for c in commands if len(c.data) == 8]
     for s in sensors:
         c = s.data[6] & 0xF
         while j < len(commands) and commands[j].timestamp < s.timestamp:

@@ -6,9 +6,10 @@ gear's slip passes ``release_slip`` the ECU scales that gear's torque down quick
 back up slowly once the slip is below ``reapply_slip``. The reference speed is the unbraked
 nose wheel's, as the controllers use it.
 
-Without a valid command for ``command_timeout_s`` it holds the mean of the last two valid
-commands on both gears: symmetric braking keeps decelerating without yawing the aircraft, and
-reports CMD_TIMEOUT.
+Without a valid command for ``command_timeout_s`` it holds the mean of the last valid command's
+two torques on both gears, under the smaller of the two anti-skid scales: symmetric braking
+keeps decelerating without yawing the aircraft. It reports CMD_TIMEOUT. Without valid wheel
+speeds the anti-skid holds its scales (slip from stale speeds would never recover).
 
 Pure: time and the inputs are arguments; the node owns the bus and the clock.
 """
@@ -64,10 +65,11 @@ class BrakeEcu:
 
     def step(
         self, t_s: float, dt_s: float, cmd: tuple[float, float] | None,
-        wheel_speeds_radps: tuple[float, float, float],
+        wheel_speeds_radps: tuple[float, float, float] | None,
     ) -> BrakeStatus:  # fmt: skip
         """Advance ``dt_s`` from ``t_s``. ``cmd`` (left, right torque) is None when no valid
-        command came this period; ``wheel_speeds_radps`` are nose, left, right."""
+        command came this period; ``wheel_speeds_radps`` (nose, left, right) None when they
+        are not valid."""
         fault = EcuFault.NONE
         if cmd is not None:
             self._last_cmd, self._last_cmd_t = cmd, t_s
@@ -77,13 +79,16 @@ class BrakeEcu:
         else:
             mean = 0.5 * (self._last_cmd[0] + self._last_cmd[1])
             target, fault = (mean, mean), EcuFault.CMD_TIMEOUT
-        active = self._antiskid(dt_s, wheel_speeds_radps)
+        if wheel_speeds_radps is not None:
+            self._antiskid(dt_s, wheel_speeds_radps)
+        active = (self.scale[0] < 1.0, self.scale[1] < 1.0)
+        scales = self.scale if fault == EcuFault.NONE else [min(self.scale)] * 2
         t_max = self.ac.main_gear.max_brake_torque_Nm
         hyd = self.ac.brakes
         n = max(1, round(dt_s / self.inner_dt_s))
         h = dt_s / n
         for i in (0, 1):
-            goal = min(max(target[i], 0.0), t_max) * self.scale[i]
+            goal = min(max(target[i], 0.0), t_max) * scales[i]
             step_max = hyd.rate_limit_Nmps * h
             x = self.applied[i]
             for _ in range(n):
@@ -92,17 +97,15 @@ class BrakeEcu:
             self.applied[i] = x
         return BrakeStatus(self.applied[0], self.applied[1], active[0], active[1], fault)
 
-    def _antiskid(self, dt_s: float, w: tuple[float, float, float]) -> tuple[bool, bool]:
+    def _antiskid(self, dt_s: float, w: tuple[float, float, float]) -> None:
         p = self.antiskid
         v_ref = w[0] * self.ac.nose_gear.rolling_radius_m
         if v_ref < p.min_reference_speed_mps:
-            return False, False
-        active = []
+            self.scale = [1.0, 1.0]
+            return
         for i, wheel in ((0, w[1]), (1, w[2])):
             slip = 1.0 - wheel * self.ac.main_gear.rolling_radius_m / v_ref
             if slip > p.release_slip:
                 self.scale[i] = max(0.0, self.scale[i] - p.release_rate_per_s * dt_s)
             elif slip < p.reapply_slip:
                 self.scale[i] = min(1.0, self.scale[i] + p.reapply_rate_per_s * dt_s)
-            active.append(self.scale[i] < 1.0)
-        return active[0], active[1]

@@ -56,7 +56,7 @@ def test_bad_frames_are_counted_by_reason_and_never_raise(channel):
     got = [rx.poll(0.5, now_s=0.01 * i) for i in range(7)]
     assert [g is not None for g in got] == [True, False, False, False, False, False, False], got
     r = rx.rejected["WHEEL_SPEEDS"]
-    assert r == {"repeated": 1, "error": 2, "wrong_sequence": 1}, dict(r)
+    assert r == {"repeated": 1, "crc": 1, "dlc": 1, "wrong_sequence": 1}, dict(r)
     assert rx.unknown == 1 and rx.own_echoes == 1 and rx.received["WHEEL_SPEEDS"] == 1
 
 
@@ -79,17 +79,17 @@ def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, t
     plant = channel()
     worker = threading.Thread(target=ctrl.run, daemon=True)
     worker.start()
+    live = []
     for k in range(20):
         _send_sensors(plant, k & 0xF)
-        time.sleep(0.01)
-    live = [d for d in _drain(plant, 0.02) if d.name == "CTRL_STATUS"]
+        live += [d for d in _drain(plant, 0.01) if d.name == "CTRL_STATUS"]
     after = _drain(plant, 0.3)  # sensors have stopped
     status = [d.values for d in after if d.name == "CTRL_STATUS"]
     rudder = [d.values["RudderAngleCmd"] for d in after if d.name == "RUDDER_CMD"]
     assert len(rudder) >= 15, f"the controller must keep sending at the DBC rate; {len(rudder)} commands in 0.3 s"
     assert status and all(s["Mode"] == Mode.SAFE and s["FaultFlags"] & Fault.SENSOR_STALE for s in status), status
     assert all(r == 0.0 for r in rudder[-10:]), rudder[-10:]
-    assert not live or live[-1].values["Mode"] != Mode.SAFE
+    assert live and live[-1].values["Mode"] == Mode.ACTIVE, "while sensors came, the controller was active"
     plant.send(CODEC.encode("PLANT_STATUS", {"SimTime": 1.0, "Phase": 2, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0))
     worker.join(2.0)
     assert not worker.is_alive(), "an ended PLANT_STATUS must end the controller"
@@ -162,3 +162,17 @@ def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answ
     assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED
     stats = (tmp_path / "nodes" / "plant.json").read_text()
     assert '"end_reason": "aborted"' in stats and not (tmp_path / "metrics.json").exists()
+
+
+def test_a_crc_valid_frame_with_an_undefined_enum_is_rejected_not_fatal(channel):
+    """A sender with a good CRC but Mode = 5 (undefined): rejected by range, the node goes on."""
+    from hil.e2e import crc8
+
+    rx, tx = Node("PLANT", channel(), CODEC), channel()
+    msg = CODEC.db.get_message_by_name("CTRL_STATUS")
+    payload = bytearray(msg.encode({"Mode": 5, "FaultFlags": 0, "SolveTimeUs": 10, "YawMomentCmd": 0.0,
+                                    "CtrlStatusCounter": 0, "CtrlStatusCrc": 0}, strict=False))  # fmt: skip
+    payload[7] = crc8(CODEC.data_id("CTRL_STATUS"), bytes(payload[:7]))
+    tx.send(can.Message(arbitration_id=msg.frame_id, data=bytes(payload), is_extended_id=False))
+    assert rx.poll(0.5, 0.0) is None
+    assert rx.rejected["CTRL_STATUS"] == {"range": 1} and "CTRL_STATUS" not in rx.latest

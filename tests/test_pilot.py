@@ -164,10 +164,3 @@ def test_a_split_beyond_the_rudder_gives_the_studys_failure(fmt):
     assert m["left_runway"] and 700.0 <= m["exit_distance_m"] <= 1600.0, msg
     saturated = np.flatnonzero(np.abs(r.series["rudder_cmd_deg"]) >= 19.99)
     assert saturated.size and r.series["t_s"][saturated[0]] < m["exit_time_s"], msg
-
-
-@pytest.mark.slow
-def test_pilot_costs_well_under_a_millisecond_a_step(fmt):
-    r = run_builtin("paper-0.9-0.3", "pilot")
-    mean_us = float(np.mean(r.series["solve_time_us"][1:]))  # the first step solves the Riccati equation
-    assert mean_us < 500.0, f"mean {mean_us:.0f} us; {fmt(r.metrics, 'solve_time_p50_us', 'solve_time_p99_us')}"

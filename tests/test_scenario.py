@@ -202,7 +202,7 @@ def test_name_must_be_a_non_empty_string(bad):
 # ranges, as in the key contract: (low, high, low open, high open)
 
 RANGES = {
-    "runway.width_m": (5, 100, True, False),
+    "runway.width_m": (5, 60, True, False),
     "runway.length_m": (100, 10000, True, False),
     "surface.mu_left": (0.02, 1.2, False, False),
     "surface.mu_right": (0.02, 1.2, False, False),
@@ -409,7 +409,7 @@ mu = in_range(0.02, 1.2)
 @st.composite
 def documents(draw):
     """A valid document, and what each field must come out as."""
-    width = draw(in_range(5, 100, lo_open=True))
+    width = draw(in_range(5, 60, lo_open=True))
     dt = draw(st.floats(1e-5, 0.01))
     steps = draw(st.integers(1, max(1, math.floor(0.1 / dt) - 1)))
     weathercock = draw(st.booleans())

@@ -8,6 +8,8 @@ from pathlib import Path
 from hil.bus import open_bus, parse_bus_spec
 from hil.codec import RigCodec
 from hil.dbc import DEFAULT_DBC, load_database
+from hil.errors import ConfigError
+from hil.scenario import Scenario
 
 MODES = ("lockstep", "realtime")
 
@@ -20,11 +22,20 @@ def add_node_arguments(p, *, out_help: str) -> None:
     p.add_argument("--out", type=Path, required=True, help=out_help)
 
 
+def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
+    """On a bus one control period is one sensor and command cycle: the plant matches commands
+    to sensors period by period, and the receivers judge age by the DBC's cycle times."""
+    cycle = codec.cycle_time_s("WHEEL_SPEEDS")
+    if abs(scenario.control_period_s - cycle) > 1e-9:
+        raise ConfigError(scenario.source, "sim.control_period_s", f"the DBC's sensor cycle, {cycle:g} s, for a bus run", scenario.control_period_s)
+
+
 @contextmanager
-def node_bus(args):
+def node_bus(args, scenario: Scenario):
     """The codec and an open bus, closed however the node ends."""
     spec = parse_bus_spec(args.bus)
     codec = RigCodec(load_database(args.dbc))
+    check_bus_scenario(scenario, codec)
     bus = open_bus(spec)
     try:
         yield codec, bus

@@ -35,7 +35,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="scenario name or file (default: paper-0.9-0.3)")
     p.add_argument("--controllers", default="all", help="comma-separated controller names, or all (default: all)")
-    p.add_argument("--repeat", type=int, default=5, help="runs per controller (default: 5)")
+    p.add_argument("--repeat", type=int, default=None, help="runs per controller (default: 5), or rig runs with --rig (default: 3)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--rig", action="store_true",
                    help="instead: the rig in real time (hil run --mode realtime --duration 20, mpc, brake ECU) "
@@ -59,6 +59,8 @@ def plant_step_cost_us(scenario, series) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.repeat is None:
+        args.repeat = 3 if args.rig else 5
     if args.rig:
         return run_rig(args)
     names = controller_names() if args.controllers == "all" else parse_controllers(args.controllers)

@@ -21,7 +21,7 @@ def add_subparser(sub, common) -> None:
 
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
-    with node_bus(args) as (codec, bus):
+    with node_bus(args, scenario) as (codec, bus):
         node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
         node.node.install_signal_handlers()
         node.node.announce_ready()

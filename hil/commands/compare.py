@@ -10,7 +10,7 @@ from hil.errors import ConfigError
 from hil.parallel import Case, run_cases
 from hil.plot import plot_runs
 from hil.report import metrics_table
-from hil.runfolder import write_json, write_run
+from hil.runfolder import check_out_dir, write_json, write_run
 from hil.scenario import load_scenario
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
@@ -45,6 +45,7 @@ def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
+    check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     results = run_cases([Case(n, scenario, n) for n in names], workers=args.workers)
     out = Path(args.out)

@@ -28,7 +28,7 @@ def run(args) -> int:
     if args.controller not in controller_names():
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
     scenario = load_scenario(args.scenario)
-    with node_bus(args) as (codec, bus):
+    with node_bus(args, scenario) as (codec, bus):
         node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
         node.node.install_signal_handlers()
         node.node.announce_ready()

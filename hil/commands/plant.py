@@ -26,7 +26,7 @@ def add_subparser(sub, common) -> None:
 
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
-    with node_bus(args) as (codec, bus):
+    with node_bus(args, scenario) as (codec, bus):
         node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration)
         node.node.install_signal_handlers()
         node.node.announce_ready()

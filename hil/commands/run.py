@@ -7,11 +7,13 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.bus import parse_bus_spec
-from hil.commands._node_args import MODES
+from hil.codec import RigCodec
+from hil.commands._node_args import MODES, check_bus_scenario
 from hil.commands.sil import print_headline
-from hil.dbc import DEFAULT_DBC
+from hil.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
 from hil.launcher import RunPlan, launch
+from hil.runfolder import check_out_dir
 from hil.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.scenario import load_scenario
 
@@ -43,7 +45,9 @@ def add_subparser(sub, common) -> None:
 def run(args) -> int:
     if args.controller not in controller_names():
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
-    load_scenario(args.scenario)  # a bad scenario fails here, before any process starts
+    # a bad scenario, DBC or run folder fails here, before any process starts
+    check_out_dir(args.out)
+    check_bus_scenario(load_scenario(args.scenario), RigCodec(load_database(args.dbc)))
     spec = parse_bus_spec(args.bus)
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)

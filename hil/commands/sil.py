@@ -8,7 +8,7 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.errors import ConfigError
-from hil.runfolder import write_run
+from hil.runfolder import check_out_dir, write_run
 from hil.scenario import builtin_names, load_scenario
 from hil.sil import run_sil
 
@@ -42,6 +42,7 @@ def print_headline(metrics: dict, stream=sys.stdout) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.controller not in controller_names():
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     result = run_sil(scenario, args.controller)
     files = write_run(result, args.out, plot=not args.no_plot)

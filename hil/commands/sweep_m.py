@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +16,7 @@ from controllers.mpc_paper import MpcPaperTuning  # noqa: E402
 from hil.errors import ConfigError  # noqa: E402
 from hil.parallel import Case, run_cases  # noqa: E402
 from hil.report import metrics_table  # noqa: E402
+from hil.runfolder import check_out_dir  # noqa: E402
 from hil.scenario import load_scenario  # noqa: E402
 
 DEFAULT_VALUES = "0,0.01,0.1,1,10"
@@ -40,7 +42,7 @@ def parse_values(text: str) -> list[float]:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ConfigError("--values", "values", "comma-separated numbers >= 0", text) from None
-    if not values or any(v < 0 for v in values):
+    if not values or any(not (v >= 0 and math.isfinite(v)) for v in values):
         raise ConfigError("--values", "values", "comma-separated numbers >= 0", text)
     return values
 
@@ -53,6 +55,7 @@ def sweep(scenario, values: list[float], workers: int | None = None) -> dict[flo
 
 def run(args: argparse.Namespace) -> int:
     values = parse_values(args.values)
+    check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     rows = sweep(scenario, values, args.workers)
     out = Path(args.out)
