@@ -90,7 +90,8 @@ class SupervisionConfig:
     """One good frame is trust enough to start: lockstep sends the first sensor frame and waits
     for commands, so demanding more would stall or delay the run against ``sil``."""
     max_error_init: int = 0
-    """A corrupt frame before trust is established means the link is bad: go INVALID."""
+    """In INIT (a first frame seen, trust not yet established) a corrupt frame means the link is
+    bad: go INVALID. Before any frame (NODATA) errors only keep the state at NODATA."""
     min_ok_valid: int = 1
     """Stay VALID while at least one of the last 4 was good; NO_NEW_DATA alone flushes this."""
     max_error_valid: int = 1
