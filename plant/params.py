@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 
 @dataclass(frozen=True)
@@ -27,8 +28,9 @@ class TyreCurve:
     stiffness_per_load: float  # B C D: initial slope of F/Fz, per unit slip or per radian
     curvature_e: float  # E; at most 1
 
-    @property
+    @cached_property
     def stiffness_b(self) -> float:
+        # cached: the tyre functions read it six times a physics step
         return self.stiffness_per_load / (self.shape_c * self.mu0)
 
     @property
