@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from controllers.base import controller_names
@@ -53,7 +52,7 @@ def run(args) -> int:
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
     if spec.interface == "udp_multicast":
         if not in_private_netns():
-            return reexec_in_private_netns(sys.argv[1:], env_marker=NETNS_MARKER)
+            return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
         setup_loopback_multicast()
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration)
@@ -71,3 +70,14 @@ def run(args) -> int:
     for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv"):
         print(f"  {name:22s} {Path(args.out) / name}")
     return 0
+
+
+def _argv(args) -> list[str]:
+    """This command again, from its parsed arguments (not sys.argv: it may be called from Python)."""
+    argv = ["run", "--scenario", args.scenario, "--controller", args.controller, "--bus", args.bus, "--mode", args.mode,
+            "--brakes", args.brakes, "--dbc", str(args.dbc), "--out", str(args.out)]  # fmt: skip
+    if args.duration is not None:
+        argv += ["--duration", str(args.duration)]
+    if args.debug:
+        argv.append("--debug")
+    return argv
