@@ -20,6 +20,9 @@ from pathlib import Path
 from hil.codec import RigCodec
 from hil.dbc import load_database
 from hil.errors import HilError, PeerLostError
+from hil.plot import plot_runs
+from hil.runfolder import read_timeseries
+from hil.scenario import load_scenario
 from hil.timing import write_timing
 
 
@@ -133,4 +136,11 @@ def launch(plan: RunPlan) -> dict:
     for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
         metrics[key] = ctrl.get(key)  # the controller's own measurements, every period
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    scenario = load_scenario(plan.scenario)
+    plot_runs(
+        [(f"{plan.controller} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
+        runway_width_m=scenario.plant.runway.width_m,
+        title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
+        path=out / "plot.png",
+    )
     return {"metrics": metrics, "timing": timing, "exit_codes": codes}

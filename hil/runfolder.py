@@ -30,6 +30,11 @@ def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
     return path
 
 
+def read_timeseries(path: Path) -> dict[str, np.ndarray]:
+    table = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.atleast_1d(table[name]) for name in table.dtype.names}
+
+
 def write_json(data: dict, path: Path) -> Path:
     Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
     return path

@@ -80,6 +80,7 @@ def test_the_rig_with_the_brake_ecu_keeps_the_runway_and_loses_nothing(ecu_run):
             # lockstep on a loss-free bus: every frame reaches every receiver, none rejected
             assert n >= expected, f"{name}: {node} received {n} of {entry['sent']}"
             assert not entry["rejected"][node], f"{name}: {node} rejected {entry['rejected'][node]}"
+    assert (ecu_run / "plot.png").read_bytes()[:4] == b"\x89PNG"
     becu = json.loads((ecu_run / "nodes" / "becu.json").read_text())
     assert becu["periods"] == t["per_message"]["BRAKE_TORQUE_CMD"]["sent"]
     lat = t["sensor_to_command_latency"]

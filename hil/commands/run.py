@@ -25,7 +25,7 @@ def add_subparser(sub, common) -> None:
         parents=[common],
         help="run the rig: plant, controller, brake ECU and recorder as processes on a CAN bus",
         description="Start the nodes as processes on --bus, wait for the run to end, and write into "
-        "--out: metrics.json (as hil sil), timing.json (frames sent/received/rejected per message, "
+        "--out: metrics.json (as hil sil), plot.png, timing.json (frames sent/received/rejected per message, "
         "period jitter, sensor-to-command latency, deadline misses), bus.log (candump format), "
         "timeseries.csv, nodes/*.json and logs/*.log. On udp_multicast the run happens inside a "
         "private network namespace with only loopback (made with unshare -n; needs root).",
@@ -67,7 +67,7 @@ def run(args) -> int:
     print(f"  {'deadline misses':22s} {misses}")
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
-    for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv"):
+    for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png"):
         print(f"  {name:22s} {Path(args.out) / name}")
     return 0
 
