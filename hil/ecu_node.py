@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 from hil.codec import RigCodec
-from hil.node import Node, log
-from hil.plant_node import LOCKSTEP_PEER_TIMEOUT_S
+from hil.node import LOCKSTEP_PEER_TIMEOUT_S, Node, log
 from hil.scenario import Scenario
 from hil.signals import Phase, brake_status_frame
 from plant.brake_ecu import BrakeEcu

@@ -8,6 +8,7 @@ node carries on. A node acts on a message only while its supervision is VALID (`
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -21,6 +22,7 @@ from hil.errors import ConfigError
 from hil.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
+LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time a lockstep node waits for its peers before giving up
 
 
 class Node:
@@ -138,3 +140,18 @@ class Node:
 
 def log(node: str, text: str) -> None:
     print(f"[{node}] {text}", file=sys.stderr, flush=True)
+
+
+def try_realtime_priority(node: str, priority: int, cpu: int | None = None) -> bool:
+    """SCHED_FIFO, where permitted (root on Linux), so no ordinary process delays a deadline;
+    and, on a machine with two or more CPUs, a CPU of its own (``cpu``, counted from the last),
+    so the plant and the controller never queue behind each other. The loops sleep rather than
+    spin: a spinning FIFO task runs into the kernel's real-time throttling (50 ms stalls)."""
+    try:
+        if cpu is not None and (n := os.cpu_count() or 1) >= 2:
+            os.sched_setaffinity(0, {n - 1 - cpu})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (PermissionError, OSError, AttributeError):
+        log(node, "no real-time scheduling priority (not permitted); deadlines rely on the default scheduler")
+        return False

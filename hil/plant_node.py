@@ -15,7 +15,6 @@ the last command: no yaw moment) and flagged.
 from __future__ import annotations
 
 import gc
-import os
 import time
 from pathlib import Path
 
@@ -24,14 +23,13 @@ import numpy as np
 from controllers.types import Command, Mode
 from hil.codec import RigCodec
 from hil.metrics import compute_metrics
-from hil.node import Node, log
+from hil.node import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
 from hil.runfolder import write_json, write_timeseries
 from hil.scenario import Scenario
 from hil.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
 from hil.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
-LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time to wait for a period's commands before giving up
 
 
 class PlantNode:
@@ -250,18 +248,3 @@ def _sleep_until(deadline: float) -> None:
     remaining = deadline - time.monotonic()
     if remaining > 0.0:
         time.sleep(remaining)
-
-
-def try_realtime_priority(node: str, priority: int, cpu: int | None = None) -> bool:
-    """SCHED_FIFO, where permitted (root on Linux), so no ordinary process delays a deadline;
-    and, on a machine with two or more CPUs, a CPU of its own (``cpu``, counted from the last),
-    so the plant and the controller never queue behind each other. The loops sleep rather than
-    spin: a spinning FIFO task runs into the kernel's real-time throttling (50 ms stalls)."""
-    try:
-        if cpu is not None and (n := os.cpu_count() or 1) >= 2:
-            os.sched_setaffinity(0, {n - 1 - cpu})
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return True
-    except (PermissionError, OSError, AttributeError):
-        log(node, "no real-time scheduling priority (not permitted); deadlines rely on the default scheduler")
-        return False

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
@@ -32,17 +32,8 @@ COLUMNS = (
 
 
 def ideal_measurement(sensors: Sensors) -> Measurement:
-    return Measurement(
-        nose_wheel_speed_radps=sensors.nose_wheel_speed_radps,
-        left_wheel_speed_radps=sensors.left_wheel_speed_radps,
-        right_wheel_speed_radps=sensors.right_wheel_speed_radps,
-        yaw_rate_radps=sensors.yaw_rate_radps,
-        longitudinal_accel_mps2=sensors.longitudinal_accel_mps2,
-        lateral_accel_mps2=sensors.lateral_accel_mps2,
-        lateral_position_m=sensors.lateral_position_m,
-        heading_rad=sensors.heading_rad,
-        ground_speed_mps=sensors.ground_speed_mps,
-    )
+    """Sensor readings as floats, no wire (the two dataclasses share their field names)."""
+    return Measurement(**{f.name: getattr(sensors, f.name) for f in fields(Sensors)})
 
 
 def _float_inputs(cmd: Command) -> PlantInputs:
