@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -29,36 +30,27 @@ class Controller(Protocol):
     def step(self, t_s: float, meas: Measurement) -> Command: ...
 
 
-_REGISTRY: dict[str, Callable[[ControllerContext], Controller]] = {}
-
-
-def register(name: str):
-    def deco(factory):
-        _REGISTRY[name] = factory
-        return factory
-
-    return deco
+# name -> (module, class), imported only when asked for (as python-can's BACKENDS): listing
+# the names costs nothing, and a controller's solver loads only in a process that runs it.
+CONTROLLERS: dict[str, tuple[str, str]] = {
+    "none": ("controllers.none", "NoControl"),
+    "pilot": ("controllers.pilot", "MocmPilot"),
+    "lqr": ("controllers.lqr", "RecedingHorizonLqr"),
+    "mpc-paper": ("controllers.mpc_paper", "WeightedMpc"),
+    "mpc": ("controllers.mpc", "ConstrainedMpc"),
+}
 
 
 def controller_names() -> list[str]:
-    _load_all()
-    return list(_REGISTRY)
+    return list(CONTROLLERS)
+
+
+def controller_class(name: str) -> Callable[..., Controller]:
+    """The class registered as ``name``; KeyError for an unknown name."""
+    module, cls = CONTROLLERS[name]
+    return getattr(importlib.import_module(module), cls)
 
 
 def make_controller(name: str, ctx: ControllerContext, **options) -> Controller:
     """A controller by name; ``options`` go to its constructor (e.g. ``tuning=``)."""
-    _load_all()
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise KeyError(name) from None
-    return factory(ctx, **options)
-
-
-def _load_all() -> None:
-    # controllers register themselves on import; importing here keeps the registry complete
-    import controllers.lqr  # noqa: F401
-    import controllers.mpc  # noqa: F401
-    import controllers.mpc_paper  # noqa: F401
-    import controllers.none  # noqa: F401
-    import controllers.pilot  # noqa: F401
+    return controller_class(name)(ctx, **options)

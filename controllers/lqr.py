@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControllerContext, register
+from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.types import Fault
@@ -40,7 +40,6 @@ def finite_horizon_gain(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.nda
     return k
 
 
-@register("lqr")
 class RecedingHorizonLqr(LateralController):
     name = "lqr"
 

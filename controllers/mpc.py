@@ -33,7 +33,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from controllers.base import ControllerContext, register
+from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.lqr import LqrTuning, finite_horizon_gain
@@ -64,7 +64,6 @@ def _speed_basis(v: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(v), 1.0 / v, v, v * v], axis=-1)
 
 
-@register("mpc")
 class ConstrainedMpc(LateralController):
     name = "mpc"
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControllerContext, register
+from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.refmodel import C_D, N_INPUTS, N_OUTPUTS, N_STATES
@@ -87,7 +87,6 @@ class WeightedMpcProblem:
         return np.linalg.solve(h, eq @ eps)
 
 
-@register("mpc-paper")
 class WeightedMpc(LateralController):
     name = "mpc-paper"
 

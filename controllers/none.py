@@ -3,7 +3,7 @@ uncontrolled aircraft)."""
 
 from __future__ import annotations
 
-from controllers.base import ControllerContext, register
+from controllers.base import ControllerContext
 from controllers.braking import BrakingConfig, BrakingFunction, safe_command
 from controllers.types import Command, Measurement
 
@@ -20,7 +20,6 @@ def braking_for(ctx: ControllerContext) -> BrakingFunction:
     )
 
 
-@register("none")
 class NoControl:
     name = "none"
 

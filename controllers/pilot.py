@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm, solve_continuous_are
 
-from controllers.base import ControllerContext, register
+from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.refmodel import DesignModel
@@ -178,7 +178,6 @@ class MocmDesign:
         return (self.ck @ own[:N_PADE] + self.dk @ own[N_PADE:]) * self.scale
 
 
-@register("pilot")
 class MocmPilot(LateralController):
     name = "pilot"
 

@@ -8,7 +8,7 @@ import functools
 import pytest
 
 from hil.scenario import Scenario, load_scenario, parse_scenario
-from hil.sil import RunResult, run_sil
+from hil.runs.sil import RunResult, run_sil
 
 
 def scenario_from(mu_left: float, mu_right: float, **tables) -> Scenario:

@@ -16,10 +16,10 @@ import uuid
 import can
 import pytest
 
-import hil.bus
-from hil.bus import DEFAULT_GROUP, RCVBUF_BYTES, BusSpec, describe, open_bus, parse_bus_spec
+import hil.bus.transport
+from hil.bus.transport import DEFAULT_GROUP, RCVBUF_BYTES, BusSpec, describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError
-from hil.netns import in_private_netns, reexec_in_private_netns, run_in_private_netns, setup_loopback_multicast
+from hil.bus.netns import in_private_netns, reexec_in_private_netns, run_in_private_netns, setup_loopback_multicast
 
 BURST = 5000
 DATA_ID = 0x110
@@ -56,8 +56,8 @@ def test_auto_picks_vcan0_only_when_it_is_here_and_up(tmp_path, monkeypatch, fla
     if flags is not None:
         (tmp_path / "vcan0").mkdir()
         (tmp_path / "vcan0" / "flags").write_text(flags)
-    monkeypatch.setattr(hil.bus, "SYS_CLASS_NET", tmp_path)
-    monkeypatch.setattr(hil.bus, "interfaces", lambda: names)
+    monkeypatch.setattr(hil.bus.transport, "SYS_CLASS_NET", tmp_path)
+    monkeypatch.setattr(hil.bus.transport, "interfaces", lambda: names)
     assert str(parse_bus_spec("auto")) == expected
 
 
@@ -132,7 +132,7 @@ def test_socketcan_open_failure_names_the_spec():
 
 def test_a_moved_python_can_socket_is_named_not_ignored():
     with pytest.raises(BusError, match=r"expected a socket at bus\._multicast\._socket"):
-        hil.bus._raise_receive_buffer(object(), parse_bus_spec("udp_multicast"))
+        hil.bus.transport._raise_receive_buffer(object(), parse_bus_spec("udp_multicast"))
 
 
 def test_virtual_round_trip_and_receive_own_messages():
@@ -194,14 +194,14 @@ def test_reexec_passes_the_exit_code_back(capfd):
 
 def test_no_unshare_or_no_permission_is_a_bus_error(monkeypatch):
     monkeypatch.delenv("HIL_NETNS", raising=False)
-    import hil.netns
+    import hil.bus.netns
 
-    monkeypatch.setattr(hil.netns, "_unshare", None)
-    monkeypatch.setattr(hil.netns.shutil, "which", lambda name: None)
+    monkeypatch.setattr(hil.bus.netns, "_unshare", None)
+    monkeypatch.setattr(hil.bus.netns.shutil, "which", lambda name: None)
     with pytest.raises(BusError, match="not installed"):
         run_in_private_netns(["true"])
-    monkeypatch.setattr(hil.netns.shutil, "which", lambda name: "/usr/bin/unshare")
-    monkeypatch.setattr(hil.netns.os, "geteuid", lambda: 1000)
+    monkeypatch.setattr(hil.bus.netns.shutil, "which", lambda name: "/usr/bin/unshare")
+    monkeypatch.setattr(hil.bus.netns.os, "geteuid", lambda: 1000)
     refused = subprocess.CompletedProcess([], 1, "", "unshare: unshare failed: Operation not permitted\n")
     monkeypatch.setattr(subprocess, "run", lambda *a, **k: refused)
     with pytest.raises(BusError, match=r"\(not root\).*Operation not permitted"):
@@ -254,7 +254,7 @@ def _role(role: str, args: list[str]) -> dict:
     n = int(args[0])
     if role == "rx":
         with open_bus(spec) as bus:
-            print(json.dumps({"ready": hil.bus.receive_buffer_bytes(bus)}), flush=True)
+            print(json.dumps({"ready": hil.bus.transport.receive_buffer_bytes(bus)}), flush=True)
             seqs = [int.from_bytes(m.data[:4], "little") for m in _drain(bus, n, 20.0, 2.0)]
         return {"received": len(seqs), "in_order": seqs == sorted(seqs), "missing": sorted(set(range(n)) - set(seqs))[:20]}
     if role == "tx":

@@ -7,10 +7,10 @@ import argparse
 import can
 import pytest
 
-from hil.codec import RigCodec
+from hil.bus.codec import RigCodec
 from hil.commands import busload
 from hil.commands.busload import frame_bits, measured_load, worst_case_load
-from hil.dbc import load_database
+from hil.bus.dbc import load_database
 from hil.errors import ConfigError
 
 

@@ -1,7 +1,7 @@
 """The ICD (dbc/aog.dbc), its loader and the rig's codec.
 
 Expected payloads are written out by hand from the ICD's layout; the CRC byte comes from a
-bitwise CRC-8 written here, independent of crccheck and of hil.e2e.
+bitwise CRC-8 written here, independent of crccheck and of hil.bus.e2e.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.codec import CodecError, RigCodec, camel_case
-from hil.dbc import DEFAULT_DBC, cycle_time_s, data_id, load_database
-from hil.e2e import crc8
+from hil.bus.codec import CodecError, RigCodec, camel_case
+from hil.bus.dbc import DEFAULT_DBC, cycle_time_s, data_id, load_database
+from hil.bus.e2e import crc8
 from hil.errors import ConfigError
 
 

@@ -6,9 +6,9 @@ import dataclasses
 
 import pytest
 
-from hil.codec import RigCodec
-from hil.e2e import E2EStatus as S
-from hil.e2e import MessageSupervisor, SMState, SupervisionConfig
+from hil.bus.codec import RigCodec
+from hil.bus.e2e import E2EStatus as S
+from hil.bus.e2e import MessageSupervisor, SMState, SupervisionConfig
 from hil.errors import ConfigError
 
 CYCLE = 0.01  # s

@@ -18,7 +18,7 @@ from controllers.none import braking_for
 from controllers.refmodel import C_D, MIN_SPEED_MPS
 from controllers.types import Fault, Measurement
 from hil.scenario import load_scenario
-from hil.sil import controller_context, run_sil
+from hil.runs.sil import controller_context, run_sil
 from tests.conftest import run_builtin, run_case
 
 CTX = controller_context(load_scenario("paper-0.9-0.3"))

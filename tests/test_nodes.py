@@ -10,13 +10,13 @@ import can
 import pytest
 
 from controllers.types import Fault, Mode
-from hil.bus import BusSpec, open_bus
-from hil.codec import RigCodec
-from hil.controller_node import ControllerNode
-from hil.node import Node
-from hil.plant_node import PlantNode
+from hil.bus.transport import BusSpec, open_bus
+from hil.bus.codec import RigCodec
+from hil.nodes.controller import ControllerNode
+from hil.nodes.base import Node
+from hil.nodes.plant import PlantNode
 from hil.scenario import load_scenario
-from hil.sil import COLUMNS
+from hil.runs.sil import COLUMNS
 from plant.brake_ecu import BrakeEcu, EcuFault
 from plant.presets import A320
 
@@ -114,7 +114,7 @@ def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_pa
     assert answered > 10 and not worker.is_alive()
     assert node.command_timeouts == 1, node.command_timeouts
     assert any(s["CommandTimeout"] == 1 for s in statuses), "PLANT_STATUS must flag the safe default"
-    rows = node.rows  # hil.sil.COLUMNS, then command_timeout
+    rows = node.rows  # hil.runs.sil.COLUMNS, then command_timeout
     last = rows[-1]
     idx = {n: i for i, n in enumerate(COLUMNS)}
     assert last[-1] == 1.0, "the last rows run on the safe default"
@@ -152,9 +152,9 @@ def test_brake_ecu_antiskid_releases_a_skidding_gear():
 
 
 def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answers(channel, tmp_path, monkeypatch):
-    import hil.plant_node
+    import hil.nodes.plant
 
-    monkeypatch.setattr(hil.plant_node, "LOCKSTEP_PEER_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(hil.nodes.plant, "LOCKSTEP_PEER_TIMEOUT_S", 0.3)
     node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path)
     listener = channel()
     reason = node.run_lockstep()
@@ -166,7 +166,7 @@ def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answ
 
 def test_a_crc_valid_frame_with_an_undefined_enum_is_rejected_not_fatal(channel):
     """A sender with a good CRC but Mode = 5 (undefined): rejected by range, the node goes on."""
-    from hil.e2e import crc8
+    from hil.bus.e2e import crc8
 
     rx, tx = Node("PLANT", channel(), CODEC), channel()
     msg = CODEC.db.get_message_by_name("CTRL_STATUS")

@@ -13,7 +13,7 @@ from controllers.pilot import N_AIR, N_PADE, MocmDesign, PilotTuning, pade
 from controllers.refmodel import DesignModel
 from controllers.types import Measurement
 from hil.scenario import load_scenario
-from hil.sil import run_sil
+from hil.runs.sil import run_sil
 from plant.presets import A320
 from tests.conftest import run_builtin, run_case
 

@@ -18,10 +18,11 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.bus import open_bus, parse_bus_spec
-from hil.commands import record as rec
+from hil.bus.transport import open_bus, parse_bus_spec
+from hil.commands import record as rec_cli
+from hil.nodes import recorder as rec
 from hil.errors import BusError, ConfigError
-from hil.netns import run_in_private_netns
+from hil.bus.netns import run_in_private_netns
 
 
 def plant_status(phase: int, **kw) -> can.Message:
@@ -47,14 +48,14 @@ def test_run_ended(msg, ended):
 
 
 def test_until_options_parse_to_the_default_condition_and_reject_junk():
-    assert rec.parse_until("140", "3:0x0f:2") == rec.parse_until("0x140", "3:15:2") == rec.RUN_ENDED
-    assert rec.parse_until("none", "whatever") is None
+    assert rec_cli.parse_until("140", "3:0x0f:2") == rec_cli.parse_until("0x140", "3:15:2") == rec.RUN_ENDED
+    assert rec_cli.parse_until("none", "whatever") is None
     for bad_id in ("zz", "800", "-1", ""):
         with pytest.raises(ConfigError, match="--until-id"):
-            rec.parse_until(bad_id, "3:0x0f:2")
+            rec_cli.parse_until(bad_id, "3:0x0f:2")
     for bad_byte in ("3:0x0f", "8:1:1", "3:0x100:1", "a:b:c", "3:1:1:1"):
         with pytest.raises(ConfigError, match="--until-byte"):
-            rec.parse_until("140", bad_byte)
+            rec_cli.parse_until("140", bad_byte)
 
 
 def assorted_frames(n: int = 300) -> list[can.Message]:
@@ -168,7 +169,7 @@ def parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true")
     p = argparse.ArgumentParser(prog="hil", parents=[common])
-    rec.add_subparser(p.add_subparsers(dest="command", required=True), common)
+    rec_cli.add_subparser(p.add_subparsers(dest="command", required=True), common)
     return p
 
 

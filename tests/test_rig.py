@@ -13,9 +13,9 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.dbc import DEFAULT_DBC
+from hil.bus.dbc import DEFAULT_DBC
 from hil.scenario import load_scenario
-from hil.sil import run_sil
+from hil.runs.sil import run_sil
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
@@ -118,7 +118,7 @@ def test_bad_input_fails_before_any_process_starts(tmp_path):
 
 
 def test_recorded_frames_carry_valid_e2e_protection(ecu_run):
-    from hil.codec import RigCodec
+    from hil.bus.codec import RigCodec
 
     codec = RigCodec()
     with can.LogReader(str(ecu_run / "bus.log")) as reader:

@@ -5,9 +5,9 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-from hil.bus import open_bus, parse_bus_spec
-from hil.codec import RigCodec
-from hil.dbc import DEFAULT_DBC, load_database
+from hil.bus.transport import open_bus, parse_bus_spec
+from hil.bus.codec import RigCodec
+from hil.bus.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
 from hil.scenario import Scenario
 

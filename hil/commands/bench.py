@@ -20,7 +20,7 @@ from controllers.base import controller_names
 from hil.commands.compare import parse_controllers
 from hil.errors import ConfigError, HilError
 from hil.scenario import load_scenario
-from hil.sil import run_sil
+from hil.runs.sil import run_sil
 from plant.aircraft import AircraftPlant, PlantInputs
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from hil.commands._node_args import add_node_arguments, node_bus
-from hil.ecu_node import BrakeEcuNode
+from hil.nodes.brake_ecu import BrakeEcuNode
 from hil.scenario import load_scenario
 
 

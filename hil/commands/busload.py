@@ -17,7 +17,7 @@ from pathlib import Path
 import can
 from cantools.database.can import Database
 
-from hil.dbc import DEFAULT_DBC, load_database
+from hil.bus.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
 
 BITRATES = (500_000, 1_000_000)  # bit/s: the rig's bus, and the fastest classical CAN

@@ -7,10 +7,10 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.errors import ConfigError
-from hil.parallel import Case, run_cases
-from hil.plot import plot_runs
-from hil.report import metrics_table
-from hil.runfolder import check_out_dir, write_json, write_run
+from hil.runs.parallel import Case, run_cases
+from hil.runs.plot import plot_runs
+from hil.runs.report import metrics_table
+from hil.runs.runfolder import check_out_dir, write_json, write_run
 from hil.scenario import load_scenario
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from controllers.base import controller_names
 from hil.commands._node_args import add_node_arguments, node_bus
-from hil.controller_node import ControllerNode
+from hil.nodes.controller import ControllerNode
 from hil.errors import ConfigError
 from hil.scenario import load_scenario
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from hil.commands._node_args import add_node_arguments, node_bus
-from hil.plant_node import PlantNode
+from hil.nodes.plant import PlantNode
 from hil.scenario import load_scenario
 
 

@@ -5,15 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from controllers.base import controller_names
-from hil.bus import parse_bus_spec
-from hil.codec import RigCodec
+from hil.bus.transport import parse_bus_spec
+from hil.bus.codec import RigCodec
 from hil.commands._node_args import MODES, check_bus_scenario
 from hil.commands.sil import print_headline
-from hil.dbc import DEFAULT_DBC, load_database
+from hil.bus.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
-from hil.launcher import RunPlan, launch
-from hil.runfolder import check_out_dir
-from hil.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
+from hil.nodes.launcher import RunPlan, launch
+from hil.runs.runfolder import check_out_dir
+from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.scenario import load_scenario
 
 NETNS_MARKER = "HIL_NETNS"

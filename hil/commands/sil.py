@@ -8,9 +8,9 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.errors import ConfigError
-from hil.runfolder import check_out_dir, write_run
+from hil.runs.runfolder import check_out_dir, write_run
 from hil.scenario import builtin_names, load_scenario
-from hil.sil import run_sil
+from hil.runs.sil import run_sil
 
 HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
             "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip

@@ -14,9 +14,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from controllers.mpc_paper import MpcPaperTuning  # noqa: E402
 from hil.errors import ConfigError  # noqa: E402
-from hil.parallel import Case, run_cases  # noqa: E402
-from hil.report import metrics_table  # noqa: E402
-from hil.runfolder import check_out_dir  # noqa: E402
+from hil.runs.parallel import Case, run_cases  # noqa: E402
+from hil.runs.report import metrics_table  # noqa: E402
+from hil.runs.runfolder import check_out_dir  # noqa: E402
 from hil.scenario import load_scenario  # noqa: E402
 
 DEFAULT_VALUES = "0,0.01,0.1,1,10"

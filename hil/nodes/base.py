@@ -17,9 +17,9 @@ from pathlib import Path
 
 import can
 
-from hil.codec import Decoded, RigCodec
+from hil.bus.codec import Decoded, RigCodec
 from hil.errors import ConfigError
-from hil.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
+from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time a lockstep node waits for its peers before giving up

@@ -15,10 +15,10 @@ import numpy as np
 
 from controllers.base import ControllerContext, make_controller
 from controllers.types import Command, Measurement
-from hil.codec import RigCodec
-from hil.metrics import compute_metrics
+from hil.bus.codec import RigCodec
+from hil.runs.metrics import compute_metrics
 from hil.scenario import Scenario
-from hil.signals import WireQuantiser
+from hil.bus.signals import WireQuantiser
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs, Sensors
 
 COLUMNS = (

@@ -17,13 +17,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.codec import RigCodec
-from hil.dbc import load_database
+from hil.bus.codec import RigCodec
+from hil.bus.dbc import load_database
 from hil.errors import HilError, PeerLostError
-from hil.plot import plot_runs
-from hil.runfolder import read_timeseries
+from hil.runs.plot import plot_runs
+from hil.runs.runfolder import read_timeseries
 from hil.scenario import load_scenario
-from hil.timing import write_timing
+from hil.runs.timing import write_timing
 
 
 @dataclass(frozen=True)

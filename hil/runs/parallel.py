@@ -8,7 +8,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 from hil.scenario import Scenario
-from hil.sil import RunResult, run_sil
+from hil.runs.sil import RunResult, run_sil
 
 
 @dataclass(frozen=True)

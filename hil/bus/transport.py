@@ -12,7 +12,7 @@ All buses carry classical CAN (``fd=False``), as the DBC does.
 udp_multicast, unlike a CAN controller:
 
 - It binds on every interface of its network namespace, so ``open_bus`` opens it only inside a
-  private namespace whose only interface is ``lo`` (see ``hil.netns``); elsewhere it raises
+  private namespace whose only interface is ``lo`` (see ``hil.bus.netns``); elsewhere it raises
   BusError before any socket exists.
 - It hands a sender its own frames back, and python-can refuses ``receive_own_messages=True``.
   A node must therefore drop received frames whose ids it sends itself (the node layer does).
@@ -34,7 +34,7 @@ import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
 from hil.errors import BusError, ConfigError
-from hil.netns import in_private_netns, interfaces
+from hil.bus.netns import in_private_netns, interfaces
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
         if not in_private_netns():
             raise BusError(f"{spec}: refused here (interfaces {', '.join(interfaces())}): udp_multicast binds "
                            "on every interface, so it runs only in a private network namespace with only lo "
-                           "(unshare -n, see hil.netns)")  # fmt: skip
+                           "(unshare -n, see hil.bus.netns)")  # fmt: skip
         kwargs = {"channel": spec.channel, "port": UDP_PORT, "fd": False}
     elif spec.interface == "socketcan":
         kwargs = {"channel": spec.channel, "fd": False, "receive_own_messages": receive_own_messages}
@@ -159,7 +159,7 @@ def _raise_receive_buffer(bus: can.BusABC, spec: BusSpec) -> None:
     if sock is None:
         where = "bus._multicast._socket" if spec.interface == "udp_multicast" else "bus.socket"
         raise BusError(f"{spec}: cannot raise the receive buffer: expected a socket at {where} "
-                       f"(python-can {can.__version__} moved it; update hil/bus.py)")  # fmt: skip
+                       f"(python-can {can.__version__} moved it; update hil/bus/transport.py)")  # fmt: skip
     try:
         try:
             # FORCE (root) ignores net.core.rmem_max, which a network namespace cannot raise.

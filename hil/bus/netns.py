@@ -9,7 +9,7 @@ Which interfaces exist is read from the process's own namespace (``socket.if_nam
 from ``/sys/class/net``: sysfs keeps showing the namespace it was mounted in, so after
 ``unshare -n`` it still lists the host's interfaces.
 
-Run as a module, ``python -m hil.netns CMD...`` is the prelude the child of ``unshare -n``
+Run as a module, ``python -m hil.bus.netns CMD...`` is the prelude the child of ``unshare -n``
 runs: it sets up loopback multicast and then execs CMD.
 """
 
@@ -82,7 +82,7 @@ def _check_unshare() -> str:
 
 
 def _prelude(cmd: list[str], env_marker: str) -> tuple[list[str], dict[str, str]]:
-    return [_check_unshare(), "-n", sys.executable, "-m", "hil.netns", "--", *cmd], {env_marker: "1"}
+    return [_check_unshare(), "-n", sys.executable, "-m", "hil.bus.netns", "--", *cmd], {env_marker: "1"}
 
 
 def run_in_private_netns(cmd: list[str], **popen_kwargs) -> subprocess.CompletedProcess:
@@ -124,17 +124,17 @@ def _main(argv: list[str]) -> int:
     if argv[:1] == ["--"]:
         argv = argv[1:]
     if not argv:
-        print("usage: python -m hil.netns [--] CMD [ARG...]", file=sys.stderr)
+        print("usage: python -m hil.bus.netns [--] CMD [ARG...]", file=sys.stderr)
         return 2
     try:
         setup_loopback_multicast()
     except BusError as exc:
-        print(f"hil.netns: error: {exc}", file=sys.stderr)
+        print(f"hil.bus.netns: error: {exc}", file=sys.stderr)
         return 2
     try:
         os.execvp(argv[0], argv)
     except OSError as exc:
-        print(f"hil.netns: error: {argv[0]}: {exc}", file=sys.stderr)
+        print(f"hil.bus.netns: error: {argv[0]}: {exc}", file=sys.stderr)
     return 127
 
 

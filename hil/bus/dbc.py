@@ -13,7 +13,7 @@ from cantools.database.can import Database, Message
 
 from hil.errors import ConfigError
 
-DEFAULT_DBC = Path(__file__).resolve().parents[1] / "dbc" / "aog.dbc"
+DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "aog.dbc"
 
 
 def load_database(path: str | Path = DEFAULT_DBC) -> Database:

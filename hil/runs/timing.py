@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.codec import RigCodec
+from hil.bus.codec import RigCodec
 
 
 def _pct(values, q) -> float | None:

@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from controllers.types import Command, Mode
-from hil.codec import RigCodec
-from hil.metrics import compute_metrics
-from hil.node import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
-from hil.runfolder import write_json, write_timeseries
+from hil.bus.codec import RigCodec
+from hil.runs.metrics import compute_metrics
+from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.runs.runfolder import write_json, write_timeseries
 from hil.scenario import Scenario
-from hil.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
-from hil.sil import COLUMNS, end_reason, row
+from hil.bus.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
+from hil.runs.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from hil.codec import RigCodec
-from hil.node import LOCKSTEP_PEER_TIMEOUT_S, Node, log
+from hil.bus.codec import RigCodec
+from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log
 from hil.scenario import Scenario
-from hil.signals import Phase, brake_status_frame
+from hil.bus.signals import Phase, brake_status_frame
 from plant.brake_ecu import BrakeEcu
 
 

@@ -23,11 +23,11 @@ import numpy as np
 
 from controllers.base import make_controller
 from controllers.types import Command, Fault, Mode
-from hil.codec import RigCodec
-from hil.node import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.bus.codec import RigCodec
+from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
 from hil.scenario import Scenario
-from hil.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
-from hil.sil import controller_context
+from hil.bus.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
+from hil.runs.sil import controller_context
 
 
 class ControllerNode:

@@ -29,8 +29,8 @@ from pathlib import Path
 import can
 from cantools.database.can import Database, Message
 
-from hil import dbc as dbcmod
-from hil.e2e import crc8
+from hil.bus import dbc as dbcmod
+from hil.bus.e2e import crc8
 from hil.errors import ConfigError, HilError
 
 FRAME_BYTES = 8
@@ -135,7 +135,7 @@ def _build_spec(msg: Message) -> _Spec:
 
 class RigCodec:
     """Encode, decode and quantise the rig's messages by name. ``db``: a cantools Database, a
-    DBC path, or None for ``hil.dbc.DEFAULT_DBC``. Raises ConfigError if a message breaks the
+    DBC path, or None for ``hil.bus.dbc.DEFAULT_DBC``. Raises ConfigError if a message breaks the
     ICD's rules (8-byte classical frames, Counter and Crc in place, cycle time and data id set)."""
 
     def __init__(self, db: Database | str | Path | None = None):

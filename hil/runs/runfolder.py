@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from hil.errors import ConfigError
-from hil.plot import plot_runs
-from hil.sil import RunResult
+from hil.runs.plot import plot_runs
+from hil.runs.sil import RunResult
 
 
 def check_out_dir(path: Path, option: str = "--out") -> Path:

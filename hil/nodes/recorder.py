@@ -1,0 +1,157 @@
+"""The recorder node: tap the bus and write every frame to a log file (``hil record``).
+
+The format follows the file's extension through python-can's writers: ``.log`` (candump -L,
+what can-utils and cantools read), ``.asc`` (Vector ASCII) or ``.blf`` (Vector binary).
+Recording stops on SIGINT or SIGTERM, after ``--duration``, or, at the normal end of a rig run,
+on the frame that ``--until-id``/``--until-byte`` describe: by default a PLANT_STATUS frame
+whose Phase is 2 or more (``run_ended``).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from hil.bus.transport import BusSpec
+from hil.errors import BusError, ConfigError
+
+log = logging.getLogger(__name__)
+
+SUFFIXES = (".log", ".asc", ".blf")
+FLUSH_S = 0.5  # a run killed hard loses at most this much of a text log
+POLL_S = 0.1  # how long a signal or the deadline may wait for recv to return
+READY = "READY"  # the launcher starts the next node on this line: frames sent before are lost
+MAX_CONSECUTIVE_ERRORS = 1000  # a dead bus fails fast instead of spinning; a bad frame is one
+
+
+@dataclass(frozen=True)
+class EndCondition:
+    """Stop on a standard data frame ``frame_id`` with ``data[byte] & mask >= minimum``."""
+
+    frame_id: int
+    byte: int
+    mask: int
+    minimum: int
+
+    def __call__(self, msg: can.Message) -> bool:
+        return (
+            msg.arbitration_id == self.frame_id
+            and not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame)
+            and len(msg.data) > self.byte
+            and msg.data[self.byte] & self.mask >= self.minimum
+        )
+
+
+# PLANT_STATUS (0x140): Phase is bits 24-27 of the little-endian payload, i.e. byte 3's low
+# nibble; Phase 2 and above mean the plant has ended the run.
+RUN_ENDED = EndCondition(frame_id=0x140, byte=3, mask=0x0F, minimum=2)
+
+
+def run_ended(msg: can.Message) -> bool:
+    """True for a PLANT_STATUS frame saying the run has ended (Phase >= 2). Never raises."""
+    return RUN_ENDED(msg)
+
+
+@dataclass(frozen=True)
+class RecordResult:
+    frames: int  # written to the file
+    bad: int  # receive or write failures, skipped
+    reason: str  # "run ended", "duration" or "stopped"
+    seconds: float
+
+
+def log_channel(spec: BusSpec) -> str:
+    """The channel name written per frame: alphanumeric and ending in a digit, so candump
+    readers (cantools' pattern is ``[a-zA-Z0-9]+``) and ASC/BLF channel numbers accept it."""
+    if spec.interface == "socketcan":
+        name = re.sub(r"[^A-Za-z0-9]", "", spec.channel)
+        return name if name[-1:].isdigit() else "can0"
+    return "udp0" if spec.interface == "udp_multicast" else "virtual0"
+
+
+def check_out(path: Path, source: str = "--out") -> None:
+    if path.suffix.lower() not in SUFFIXES:
+        raise ConfigError(source, "suffix", f"one of {', '.join(SUFFIXES)}", path.name)
+
+
+def open_writer(path: Path, source: str = "--out") -> can.Listener:
+    check_out(path, source)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return can.Logger(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(source, "file", "a writable log file", f"{path} ({exc})") from None
+
+
+def _flush(writer) -> None:
+    # Text writers buffer in their file object; BLF also keeps up to one container in memory
+    # until it is full or stop() is called.
+    file = getattr(writer, "file", None)
+    if file is not None and hasattr(file, "flush"):
+        file.flush()
+
+
+def _failed(bad: int, failures: int, exc: Exception) -> tuple[int, int]:
+    if bad == 0:
+        log.warning("skipping a frame that could not be recorded: %s", exc)
+    if failures + 1 >= MAX_CONSECUTIVE_ERRORS:
+        raise BusError(f"{failures + 1} receive or write failures in a row, last: {exc}") from exc
+    return bad + 1, failures + 1
+
+
+def record(
+    bus: can.BusABC,
+    writer: can.Listener,
+    *,
+    channel: str | None = None,
+    until: Callable[[can.Message], bool] | None = run_ended,
+    duration_s: float | None = None,
+    stop: Callable[[], bool] = lambda: False,
+) -> RecordResult:
+    """Write every frame ``bus`` receives to ``writer`` until ``until(frame)`` (the frame is
+    written), ``duration_s`` has passed, or ``stop()`` is true. Does not close either.
+
+    A frame that cannot be received or written is counted in ``bad`` and skipped; BusError
+    after MAX_CONSECUTIVE_ERRORS failures in a row, since then the bus itself is gone.
+    """
+    start = time.monotonic()
+    deadline = None if duration_s is None else start + duration_s
+    frames = bad = failures = 0
+    next_flush = start + FLUSH_S
+    reason = "stopped"
+    while not stop():
+        now = time.monotonic()
+        if deadline is not None and now >= deadline:
+            reason = "duration"
+            break
+        if now >= next_flush:
+            _flush(writer)
+            next_flush = now + FLUSH_S
+        try:
+            msg = bus.recv(POLL_S if deadline is None else min(POLL_S, deadline - now))
+        except Exception as exc:  # noqa: BLE001 - an undecodable datagram must not end the recording
+            bad, failures = _failed(bad, failures, exc)
+            continue
+        if msg is None:
+            continue
+        if channel is not None:
+            msg.channel = channel
+        try:
+            writer.on_message_received(msg)
+        except OSError:
+            raise  # the disk is at fault, not the frame
+        except Exception as exc:  # noqa: BLE001 - nor a frame a writer cannot format
+            bad, failures = _failed(bad, failures, exc)
+            continue
+        failures = 0
+        frames += 1
+        if until is not None and until(msg):
+            reason = "run ended"
+            break
+    return RecordResult(frames, bad, reason, time.monotonic() - start)
