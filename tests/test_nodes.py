@@ -57,7 +57,25 @@ def test_bad_frames_are_counted_by_reason_and_never_raise(channel):
     assert [g is not None for g in got] == [True, False, False, False, False, False, False], got
     r = rx.rejected["WHEEL_SPEEDS"]
     assert r == {"repeated": 1, "crc": 1, "dlc": 1, "wrong_sequence": 1}, dict(r)
-    assert rx.unknown == 1 and rx.own_echoes == 1 and rx.received["WHEEL_SPEEDS"] == 1
+    assert rx.unknown == 1 and rx.own_echoes == 0 and rx.received["WHEEL_SPEEDS"] == 1
+    assert rx.foreign == {"RUDDER_CMD": 1} and rx.stats()["foreign_senders"] == {"RUDDER_CMD": 1}
+
+
+def test_own_echoes_are_told_from_a_second_sender_on_the_same_id():
+    # udp_multicast echoes every frame to its sender; virtual does with receive_own_messages
+    name = f"test-{uuid.uuid4().hex[:8]}"
+    with open_bus(BusSpec("virtual", name), receive_own_messages=True) as bus, open_bus(BusSpec("virtual", name)) as other:
+        node = Node("CTRL", bus, CODEC)
+        for k in range(3):
+            node.send("RUDDER_CMD", {"RudderAngleCmd": 1.0}, counter=k)
+        # the same id from someone else: once with bytes the node never sent, once a copy of
+        # a frame the node did send, after its echo was consumed (a replay)
+        other.send(CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": -4.0}, 7))
+        other.send(CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": 1.0}, 0))
+        for _ in range(10):
+            node.poll(0.05)
+        assert node.own_echoes == 3, node.stats()
+        assert node.foreign == {"RUDDER_CMD": 2}, node.stats()
 
 
 def _send_sensors(bus, counter: int) -> None:
@@ -72,6 +90,37 @@ def _drain(bus, seconds: float) -> list:
         if m is not None:
             out.append(CODEC.decode(m))
     return out
+
+
+def _announce_controller(bus) -> None:
+    """What a controller node says at the start barrier: CTRL_STATUS, Mode INIT."""
+    bus.send(CODEC.encode("CTRL_STATUS", {"Mode": int(Mode.INIT), "FaultFlags": 0, "SolveTimeUs": 0, "YawMomentCmd": 0.0}, 0))
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_start_barrier_names_who_is_missing(channel, tmp_path, mode):
+    node = PlantNode(SCENARIO, channel(), CODEC, brakes="ecu", out_dir=tmp_path, startup_timeout_s=0.5)
+    peer = channel()
+    _announce_controller(peer)  # the controller is there, the brake ECU never comes
+    t0 = time.monotonic()
+    reason = node.run_lockstep() if mode == "lockstep" else node.run_realtime()
+    waited = time.monotonic() - t0
+    assert reason == "aborted" and 0.5 <= waited < 3.0, (reason, waited)
+    assert "brake ECU (BRAKE_STATUS)" in node.abort_cause and "controller" not in node.abort_cause, node.abort_cause
+    phases = [d.values["Phase"] for d in _drain(peer, 0.1) if d.name == "PLANT_STATUS"]
+    assert phases[:1] == [0] and phases[-1] == 6, phases  # INIT while waiting, then ABORTED
+    assert not (tmp_path / "metrics.json").exists()
+
+
+def test_controller_announces_itself_until_the_run_starts(channel, tmp_path):
+    ctrl = ControllerNode(SCENARIO, "lqr", channel(), CODEC, realtime=False, out_dir=tmp_path, startup_timeout_s=0.6)
+    plant = channel()
+    t0 = time.monotonic()
+    assert ctrl.run() == 3  # PEER_LOST_EXIT: the plant never came
+    assert 0.6 <= time.monotonic() - t0 < 3.0
+    status = [d.values for d in _drain(plant, 0.1) if d.name == "CTRL_STATUS"]
+    assert len(status) >= 5 and all(s["Mode"] == Mode.INIT for s in status[:-1]), status  # then FINISHED
+    assert "plant" in ctrl.abort_cause
 
 
 def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, tmp_path):
@@ -101,6 +150,7 @@ def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_pa
     ctrl = channel()
     worker = threading.Thread(target=node.run_realtime, daemon=True)
     worker.start()
+    _announce_controller(ctrl)
     answered, t_end = 0, time.monotonic() + 0.3
     while time.monotonic() < t_end:  # a controller that answers for 0.3 s, then dies
         m = ctrl.recv(0.05)
@@ -157,6 +207,7 @@ def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answ
     monkeypatch.setattr(hil.nodes.plant, "LOCKSTEP_PEER_TIMEOUT_S", 0.3)
     node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path)
     listener = channel()
+    _announce_controller(listener)  # at the start barrier, then silence
     reason = node.run_lockstep()
     phases = [d.values["Phase"] for d in _drain(listener, 0.1) if d.name == "PLANT_STATUS"]
     assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED

@@ -125,3 +125,19 @@ def test_recorded_frames_carry_valid_e2e_protection(ecu_run):
         decoded = [codec.decode(m) for m in reader]
     bad = [d for d in decoded if d.reason is not None]
     assert decoded and not bad, f"{len(bad)} of {len(decoded)} frames fail their checks: {bad[:3]}"
+
+
+def test_a_controller_that_starts_a_minute_late_still_gets_the_whole_run(tmp_path):
+    """The start barrier: nothing times out while a node is still starting (a slow CI runner,
+    or the micro-VM where a node takes 40-60 s to import). The trajectory is the one SIL gives,
+    so the late start changed nothing."""
+    short = tmp_path / "short.toml"
+    short.write_text('name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = 1.0\n')
+    out = tmp_path / "late"
+    hil_run(out, "--scenario", str(short), "--controller", "lqr", "--brakes", "internal", "--start-delay", "controller=60")
+    plant = json.loads((out / "nodes" / "plant.json").read_text())
+    assert plant["startup_s"] >= 59.0, f"the plant waited {plant['startup_s']} s at the barrier"
+    bus = json.loads((out / "metrics.json").read_text())
+    sil = run_sil(load_scenario(str(short)), "lqr").metrics
+    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    assert not diff and bus["end_reason"] == "max_time", diff

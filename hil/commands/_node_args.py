@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -9,6 +10,7 @@ from hil.bus.transport import open_bus, parse_bus_spec
 from hil.bus.codec import RigCodec
 from hil.bus.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
+from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.scenario import Scenario
 
 MODES = ("lockstep", "realtime")
@@ -20,6 +22,8 @@ def add_node_arguments(p, *, out_help: str) -> None:
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
     p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
+                   help=f"how long to wait at the start barrier for the other nodes (default: {STARTUP_TIMEOUT_S:.0f} s)")  # fmt: skip
 
 
 def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
@@ -30,9 +34,15 @@ def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
         raise ConfigError(scenario.source, "sim.control_period_s", f"the DBC's sensor cycle, {cycle:g} s, for a bus run", scenario.control_period_s)
 
 
+def check_startup_timeout(seconds: float, option: str = "--startup-timeout") -> None:
+    if not 0.0 < seconds < math.inf:
+        raise ConfigError(option, "seconds", "a number of seconds > 0", seconds)
+
+
 @contextmanager
 def node_bus(args, scenario: Scenario):
     """The codec and an open bus, closed however the node ends."""
+    check_startup_timeout(args.startup_timeout)
     spec = parse_bus_spec(args.bus)
     codec = RigCodec(load_database(args.dbc))
     check_bus_scenario(scenario, codec)

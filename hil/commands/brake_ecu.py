@@ -22,7 +22,8 @@ def add_subparser(sub, common) -> None:
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
-        node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
+        node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
+                            startup_timeout_s=args.startup_timeout)  # fmt: skip
         node.node.install_signal_handlers()
         node.node.announce_ready()
         return node.run()

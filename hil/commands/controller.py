@@ -29,7 +29,8 @@ def run(args) -> int:
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
-        node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out)
+        node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
+                              startup_timeout_s=args.startup_timeout)  # fmt: skip
         node.node.install_signal_handlers()
         node.node.announce_ready()
         return node.run()

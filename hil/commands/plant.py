@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from hil.commands._node_args import add_node_arguments, node_bus
+from hil.nodes.base import PEER_LOST_EXIT
 from hil.nodes.plant import PlantNode
 from hil.scenario import load_scenario
 
@@ -27,8 +28,11 @@ def add_subparser(sub, common) -> None:
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
-        node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration)
+        node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration,
+                         startup_timeout_s=args.startup_timeout)  # fmt: skip
         node.node.install_signal_handlers()
         node.node.announce_ready()
         reason = node.run_lockstep() if args.mode == "lockstep" else node.run_realtime()
-    return 0 if reason != "aborted" else 1
+    if reason != "aborted":
+        return 0
+    return 1 if node.node.stopping else PEER_LOST_EXIT

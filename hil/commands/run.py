@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from controllers.base import controller_names
 from hil.bus.transport import parse_bus_spec
 from hil.bus.codec import RigCodec
-from hil.commands._node_args import MODES, check_bus_scenario
+from hil.commands._node_args import MODES, check_bus_scenario, check_startup_timeout
 from hil.commands.sil import print_headline
 from hil.bus.dbc import DEFAULT_DBC, load_database
 from hil.errors import ConfigError
-from hil.nodes.launcher import RunPlan, launch
+from hil.nodes.base import STARTUP_TIMEOUT_S
+from hil.nodes.launcher import NODES, RunPlan, launch
 from hil.runs.runfolder import check_out_dir
 from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.scenario import load_scenario
@@ -38,6 +40,11 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
     p.add_argument("--out", type=Path, required=True, help="run folder to write")
+    p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
+                   help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
+                   f"is missing (default: {STARTUP_TIMEOUT_S:.0f} s; run-time time-outs start after it)")  # fmt: skip
+    p.add_argument("--start-delay", action="append", default=[], metavar="NODE=S",
+                   help=f"start NODE ({', '.join(NODES)}) S seconds after the others, to rehearse a slow machine; repeatable")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -45,6 +52,8 @@ def run(args) -> int:
     if args.controller not in controller_names():
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
     # a bad scenario, DBC or run folder fails here, before any process starts
+    delays = parse_start_delays(args.start_delay)
+    check_startup_timeout(args.startup_timeout)
     check_out_dir(args.out)
     check_bus_scenario(load_scenario(args.scenario), RigCodec(load_database(args.dbc)))
     spec = parse_bus_spec(args.bus)
@@ -55,7 +64,8 @@ def run(args) -> int:
             return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
         setup_loopback_multicast()
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
-    plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration)
+    plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
+                   startup_timeout_s=args.startup_timeout, start_delays=delays)  # fmt: skip
     result = launch(plan)
     m, t = result["metrics"], result["timing"]
     print(f"{m['scenario']} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: {m['end_reason']} -> {args.out}")
@@ -67,6 +77,9 @@ def run(args) -> int:
     print(f"  {'deadline misses':22s} {misses}")
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
+    foreign = {n: h["foreign_senders"] for n, h in t.get("bus_health", {}).items() if h.get("foreign_senders")}
+    if foreign:
+        print(f"  {'FOREIGN SENDERS':22s} {foreign} (another node sends on a rig id)")
     for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png"):
         print(f"  {name:22s} {Path(args.out) / name}")
     return 0
@@ -78,6 +91,23 @@ def _argv(args) -> list[str]:
             "--brakes", args.brakes, "--dbc", str(args.dbc), "--out", str(args.out)]  # fmt: skip
     if args.duration is not None:
         argv += ["--duration", str(args.duration)]
+    argv += ["--startup-timeout", str(args.startup_timeout)]
+    for item in args.start_delay:
+        argv += ["--start-delay", item]
     if args.debug:
         argv.append("--debug")
     return argv
+
+
+def parse_start_delays(items: list[str]) -> tuple[tuple[str, float], ...]:
+    delays = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            seconds = float(value)
+        except ValueError:
+            seconds = math.nan
+        if not sep or name not in NODES or not 0.0 <= seconds < math.inf:
+            raise ConfigError("--start-delay", "NODE=S", f"NODE one of {', '.join(NODES)} and S seconds >= 0", item)
+        delays[name] = seconds
+    return tuple(delays.items())

@@ -7,17 +7,13 @@ import csv
 import math
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from controllers.mpc_paper import MpcPaperTuning  # noqa: E402
-from hil.errors import ConfigError  # noqa: E402
-from hil.runs.parallel import Case, run_cases  # noqa: E402
-from hil.runs.report import metrics_table  # noqa: E402
-from hil.runs.runfolder import check_out_dir  # noqa: E402
-from hil.scenario import load_scenario  # noqa: E402
+from controllers.mpc_paper import MpcPaperTuning
+from hil.errors import ConfigError
+from hil.runs.parallel import Case, run_cases
+from hil.runs.plot import pyplot
+from hil.runs.report import metrics_table
+from hil.runs.runfolder import check_out_dir
+from hil.scenario import load_scenario
 
 DEFAULT_VALUES = "0,0.01,0.1,1,10"
 
@@ -68,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
             w.writerow([m, *(met[k] for k in keys)])
     table = metrics_table({f"{m:g}": met for m, met in rows.items()}, first_header="M")
     (out / "sweep_m.md").write_text(f"# {scenario.name}: mpc-paper, minimum TLC against M\n\n{table}")
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     xs = list(range(len(values)))
     ax.plot(xs, [rows[m]["min_tlc_s"] or 0.0 for m in values], "o-")

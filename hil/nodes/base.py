@@ -1,28 +1,49 @@
 """What every bus node shares: sending with counter and CRC, receiving through E2E supervision,
-dropping its own echoes, counting everything, and stopping cleanly on SIGINT/SIGTERM.
+telling its own echoes from another sender on its ids, counting everything, and stopping
+cleanly on SIGINT/SIGTERM.
 
 A corrupt, late, repeated or unknown frame never raises here: it is counted by reason and the
 node carries on. A node acts on a message only while its supervision is VALID (``valid``).
+
+Own ids: udp_multicast hands a sender its own frames back, SocketCAN does not. A frame on one of
+the node's own ids is its echo only if the node sent exactly those bytes (the last few sends
+per id are remembered); anything else is a second sender on a rig id, which on a real bus means
+two nodes fighting over one message. It is counted (``foreign_senders``) and logged once per
+message, never acted on.
+
+Start-up: nodes meet at a start barrier before period 0 (see ``hil.nodes.plant``): until the
+run starts, each announces itself on the bus with its status message, and only the start-up
+limit (``STARTUP_TIMEOUT_S``, generous) applies. Run-time time-outs start with the run.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
 import sys
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from pathlib import Path
 
 import can
 
 from hil.bus.codec import Decoded, RigCodec
+from hil.bus.sockopts import drop_in_kernel
 from hil.errors import ConfigError
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
-LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time a lockstep node waits for its peers before giving up
+LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time a lockstep node waits for a peer once the run has started
+STARTUP_TIMEOUT_S = 300.0  # wall time nodes wait for each other at the start barrier: a node
+# takes about 1 s to import and build on this machine and 40-60 s in the micro-VM (30-odd times
+# slower); 300 s covers a loaded CI runner with room, and names who is missing when it expires.
+ANNOUNCE_PERIOD_S = 0.1  # how often a waiting node says it is there (PLANT_STATUS's cycle)
+PEER_LOST_EXIT = 3  # a node's exit status when it ends because a peer it needs never came or left
+ECHO_MEMORY = 64  # sends remembered per own id: covers the echo delay at 100 frames/s with room
+ENOBUFS_RETRIES = 20  # a full transmit queue drains in well under a frame time per retry...
+ENOBUFS_BACKOFF_S = 0.0005  # ... so 20 retries 0.5 ms apart (10 ms, one cycle) before giving up
 
 
 class Node:
@@ -44,12 +65,35 @@ class Node:
         self.latest: dict[str, Decoded] = {}
         self._counter = {m: 0 for m in self.tx}
         self.sent: dict[str, int] = defaultdict(int)
+        self.announced: dict[str, int] = defaultdict(int)
         self.received: dict[str, int] = defaultdict(int)
         self.rejected: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+        self._sent_data = {fid: deque(maxlen=ECHO_MEMORY) for fid in self._tx_ids}
+        self._names = {codec.frame_id(m): m for m in codec.message_names()}
         self.own_echoes = 0
+        self.foreign: dict[str, int] = defaultdict(int)
         self.unknown = 0
         self.not_for_us = 0
+        self.error_frames = 0
+        self.tx_retries = 0
+        self.tx_dropped: dict[str, int] = defaultdict(int)
         self.stopping = False
+        self.kernel_filtered = self.drop_foreign_traffic()
+
+    def drop_foreign_traffic(self) -> bool:
+        """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
+        sends (``hil.bus.sockopts``); unknown ids still arrive to be counted. True if set."""
+        others = self._known_ids - self._rx_ids - self._tx_ids
+        return drop_in_kernel(self.bus, sorted(others))
+
+    def reset_supervision(self, messages: tuple[str, ...] | None = None) -> None:
+        """Fresh supervision for ``messages`` (default: every received message): the start
+        barrier's frames are not part of the run's sequence (lockstep counters restart at
+        period 0)."""
+        for m in self.supervisors if messages is None else messages:
+            sup = self.supervisors[m]
+            self.supervisors[m] = MessageSupervisor(sup.cycle_s, sup.config, sup.name)
+            self.latest.pop(m, None)
 
     # ------------------------------------------------------------------ lifecycle
     def install_signal_handlers(self) -> None:
@@ -66,13 +110,29 @@ class Node:
         print("READY", flush=True)
 
     # ------------------------------------------------------------------ sending
-    def send(self, message: str, values: dict, counter: int | None = None) -> can.Message:
+    def send(self, message: str, values: dict, counter: int | None = None, *, announce: bool = False) -> can.Message:
+        """Encode and send; ``announce`` marks a start-barrier frame, counted apart from the
+        run's frames (``announced``), since peers still starting cannot be expected to see it."""
         if counter is None:
             counter = self._counter[message]
             self._counter[message] = (counter + 1) & 0xF
         msg = self.codec.encode(message, values, counter)
-        self.bus.send(msg)
-        self.sent[message] += 1
+        for attempt in range(ENOBUFS_RETRIES + 1):
+            try:
+                self.bus.send(msg)
+                break
+            except can.CanOperationError as exc:
+                # ENOBUFS: the interface's transmit queue is full. A real bus under load (or a
+                # small txqueuelen) does this; wait a moment and retry, never crash the node.
+                if getattr(exc, "error_code", None) != errno.ENOBUFS and "No buffer space" not in str(exc):
+                    raise
+                if attempt == ENOBUFS_RETRIES:
+                    self.tx_dropped[message] += 1
+                    return msg
+                self.tx_retries += 1
+                time.sleep(ENOBUFS_BACKOFF_S)
+        self._sent_data[msg.arbitration_id].append(bytes(msg.data))
+        (self.announced if announce else self.sent)[message] += 1
         return msg
 
     # ------------------------------------------------------------------ receiving
@@ -87,9 +147,12 @@ class Node:
             return None
         if now_s is None:
             now_s = time.monotonic()
+        if msg.is_error_frame:
+            self.error_frames += 1  # the controller's report of a bus error, not data
+            return None
         fid = msg.arbitration_id
-        if fid in self._tx_ids:
-            self.own_echoes += 1  # udp_multicast echoes a sender's own frames
+        if fid in self._tx_ids and not msg.is_extended_id:
+            self._own_id(fid, bytes(msg.data))
             return None
         if fid not in self._rx_ids:  # sorted out by id alone: decoding costs tens of us
             if fid in self._known_ids and not msg.is_extended_id:
@@ -114,6 +177,20 @@ class Node:
         self.latest[dec.name] = dec
         return dec
 
+    def _own_id(self, fid: int, data: bytes) -> None:
+        sent = self._sent_data[fid]
+        try:
+            sent.remove(data)  # our own echo (udp_multicast): each send matches one echo
+            self.own_echoes += 1
+            return
+        except ValueError:
+            pass
+        name = self._names[fid]
+        if not self.foreign[name]:
+            log(self.name.lower(), f"{name} (0x{fid:03X}) from another sender: a second node sends on this "
+                                   "node's id; its frames are counted and ignored")  # fmt: skip
+        self.foreign[name] += 1
+
     def valid(self, message: str, now_s: float) -> bool:
         return self.supervisors[message].usable(now_s)  # fresh and VALID
 
@@ -122,12 +199,18 @@ class Node:
         return {
             "node": self.name,
             "sent": dict(self.sent),
+            "announced": dict(self.announced),
             "received": dict(self.received),
             "rejected": {m: dict(r) for m, r in self.rejected.items()},
             "supervision": {m: s.state.name for m, s in self.supervisors.items()},
             "own_echoes_dropped": self.own_echoes,
+            "foreign_senders": dict(self.foreign),
             "unknown_ids": self.unknown,
             "not_for_this_node": self.not_for_us,
+            "kernel_filter": self.kernel_filtered,
+            "error_frames": self.error_frames,
+            "tx_retries": self.tx_retries,
+            "tx_dropped": dict(self.tx_dropped),
         }
 
     def write_stats(self, folder: Path, extra: dict | None = None) -> Path:

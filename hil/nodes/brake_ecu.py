@@ -4,6 +4,11 @@ Lockstep: each BRAKE_TORQUE_CMD advances the ECU one control period and is answe
 BRAKE_STATUS with the same counter (the plant holds that torque for the period). Real time: its
 own loop at the DBC rate of BRAKE_STATUS with the latest command whose supervision is VALID.
 The anti-skid reads wheel slip from WHEEL_SPEEDS. It ends when PLANT_STATUS announces the end.
+
+Start-up: in real time its cyclic BRAKE_STATUS is its announcement, as a real ECU's would be; in
+lockstep it announces itself with BRAKE_STATUS every 100 ms until the plant says "go"
+(PLANT_STATUS Phase ROLLING) or the first command comes. Until the plant's first frame only the
+start-up limit applies.
 """
 
 from __future__ import annotations
@@ -12,14 +17,17 @@ import time
 from pathlib import Path
 
 from hil.bus.codec import RigCodec
-from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log
+from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log
 from hil.scenario import Scenario
 from hil.bus.signals import Phase, brake_status_frame
-from plant.brake_ecu import BrakeEcu
+from plant.brake_ecu import BrakeEcu, BrakeStatus, EcuFault
+
+_IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first command
 
 
 class BrakeEcuNode:
-    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path):
+    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
+                 startup_timeout_s: float = STARTUP_TIMEOUT_S):  # fmt: skip
         self.ecu = BrakeEcu(scenario.plant.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
         self.realtime = realtime
@@ -30,6 +38,8 @@ class BrakeEcuNode:
         self.steps = 0
         self.antiskid_periods = 0
         self.timeouts = 0
+        self.startup_timeout_s = startup_timeout_s
+        self.abort_cause = ""
 
     def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
         if "WHEEL_SPEEDS" not in self.node.latest or not self.node.valid("WHEEL_SPEEDS", t_s):
@@ -47,15 +57,29 @@ class BrakeEcuNode:
     def run(self) -> int:
         node = self.node
         ended = False
-        next_tick = time.monotonic() + self.period
-        last_frame = time.monotonic()
+        start = time.monotonic()
+        next_tick = start + self.period
+        next_announce = start
+        last_frame = start
+        plant_seen = False  # run-time time-outs start with the plant's first frame
+        going = self.realtime  # lockstep: announce until the plant says go
         while not node.stopping and not ended:
-            dec = node.poll(0.002 if self.realtime else 0.2, None if self.realtime else self.steps * self.period)
+            dec = node.poll(0.002 if self.realtime else 0.05, None if self.realtime else self.steps * self.period)
             now = time.monotonic()
             if dec is not None:
                 last_frame = now
-            elif not self.realtime and now - last_frame > LOCKSTEP_PEER_TIMEOUT_S:
-                log("brake-ecu", f"lockstep: no frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the rig is gone")
+                plant_seen = plant_seen or dec.name in ("PLANT_STATUS", "WHEEL_SPEEDS")
+                going = going or dec.name == "BRAKE_TORQUE_CMD" or (dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.ROLLING)
+            if not plant_seen and now - start > self.startup_timeout_s:
+                self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
+                log("brake-ecu", self.abort_cause)
+                break
+            if not going and now >= next_announce:
+                node.send("BRAKE_STATUS", brake_status_frame(_IDLE), announce=True)
+                next_announce = now + ANNOUNCE_PERIOD_S
+            if plant_seen and dec is None and not self.realtime and now - last_frame > LOCKSTEP_PEER_TIMEOUT_S:
+                self.abort_cause = f"lockstep: no frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the rig is gone"
+                log("brake-ecu", self.abort_cause)
                 break
             if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
                 ended = True
@@ -71,6 +95,6 @@ class BrakeEcuNode:
                     v = node.latest["BRAKE_TORQUE_CMD"].values
                     cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
                 self._step(now, cmd, None)
-        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended})
+        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended, "abort_cause": self.abort_cause})
         log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
-        return 0
+        return PEER_LOST_EXIT if self.abort_cause else 0

@@ -10,6 +10,11 @@ If the sensor frames stop or fail supervision for ``stale_after_s`` of wall time
 sending at the DBC rate, but in the safe state: the controller is stepped with an invalid
 measurement (rudder neutral, symmetric braking, Mt* = 0) and CTRL_STATUS says SAFE with
 SENSOR_STALE. It ends when PLANT_STATUS announces the end of the run.
+
+Start-up: until the run starts (the first sensor frame, or the plant's "go", PLANT_STATUS Phase
+ROLLING) it announces itself with CTRL_STATUS (Mode INIT) every 100 ms; only the start-up limit
+applies then. In lockstep, sensor frames that stop for ``LOCKSTEP_PEER_TIMEOUT_S`` once the run
+has started mean the plant is gone.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 from controllers.base import make_controller
 from controllers.types import Command, Fault, Mode
 from hil.bus.codec import RigCodec
-from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, try_realtime_priority
 from hil.scenario import Scenario
 from hil.bus.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
 from hil.runs.sil import controller_context
@@ -32,7 +37,7 @@ from hil.runs.sil import controller_context
 
 class ControllerNode:
     def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
-                 out_dir: Path, stale_after_s: float = 0.05):  # fmt: skip
+                 out_dir: Path, stale_after_s: float = 0.05, startup_timeout_s: float = STARTUP_TIMEOUT_S):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
         self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
@@ -41,6 +46,8 @@ class ControllerNode:
         self.realtime = realtime
         self.out_dir = Path(out_dir)
         self.stale_after_s = stale_after_s
+        self.startup_timeout_s = startup_timeout_s
+        self.abort_cause = ""
         self.period = scenario.control_period_s
         self.status_every = round(codec.cycle_time_s("CTRL_STATUS") / self.period)
         self.solve_us: list[float] = []
@@ -56,20 +63,38 @@ class ControllerNode:
             gc.freeze()
         node = self.node
         sets: dict[int, dict[str, dict]] = {}
-        last_set_wall = time.monotonic()
+        started_wall = time.monotonic()
+        last_set_wall = started_wall
         last_safe_wall = 0.0
+        next_announce = started_wall
         last_meas = None
         ended = False
+        going = False  # the run has started: the plant said go, or its sensor frames came
         while not node.stopping and not ended:
             dec = node.poll(0.005, None if self.realtime else self._t())
             now = time.monotonic()
-            if not self.realtime and dec is None and now - last_set_wall > LOCKSTEP_PEER_TIMEOUT_S:
-                log("controller", f"lockstep: no sensor frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the plant is gone")
+            if not going:
+                if now - started_wall > self.startup_timeout_s:
+                    self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
+                    log("controller", self.abort_cause)
+                    break
+                if now >= next_announce:
+                    node.send("CTRL_STATUS", ctrl_status(Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0), announce=True)
+                    next_announce = now + ANNOUNCE_PERIOD_S
+            elif not self.realtime and dec is None and now - last_set_wall > LOCKSTEP_PEER_TIMEOUT_S:
+                self.abort_cause = f"lockstep: no sensor frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the plant is gone"
+                log("controller", self.abort_cause)
                 break
             if dec is not None:
                 if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
                     ended = True
                     continue
+                if not going and (dec.name in SENSOR_MESSAGES or dec.name == "PLANT_STATUS" and dec.values["Phase"] == Phase.ROLLING):
+                    going, last_set_wall = True, now
+                if dec.name in SENSOR_MESSAGES and self._k is None and not self.realtime:
+                    # period 0: the plant has waited out every announcement, so from here the
+                    # brake ECU's counters are the run's (lockstep restarts them at period 0)
+                    node.reset_supervision(tuple(m for m in node.supervisors if m not in SENSOR_MESSAGES))
                 if dec.name in SENSOR_MESSAGES:
                     got = sets.setdefault(dec.counter, {})
                     got[dec.name] = dec.values
@@ -87,7 +112,7 @@ class ControllerNode:
                 self._advance((self._last_counter + 1) & 0xF)
                 self._answer(dataclasses.replace(last_meas, valid=False), self._last_counter, stale=True)
         self._finish(ended)
-        return 0
+        return PEER_LOST_EXIT if self.abort_cause else 0
 
     def _t(self) -> float:
         return 0.0 if self._k is None else self._k * self.period
@@ -128,6 +153,7 @@ class ControllerNode:
                 "solve_time_p99_us": float(np.percentile(solve, 99)),
                 "solve_time_max_us": float(solve.max()),
                 "ended_by_plant": ended,
+                "abort_cause": self.abort_cause,
             },
         )
         log("controller", f"{self.controller_name}: {self.periods} periods, {self.safe_periods} in the safe state")

@@ -1,9 +1,13 @@
-"""``hil run``'s engine: start the nodes as processes, wait for them, gather their outputs.
+"""``hil run``'s engine: start the nodes as processes, watch them, gather their outputs.
 
-Order matters on a bus without retransmission: the recorder, the brake ECU and the controller
-start first and each says READY once its bus is open; the plant starts last. The plant ends
-the run (PLANT_STATUS.Phase) and every other node exits on that; a node that does not is
-stopped with SIGTERM, then SIGKILL. Each node's stderr goes to DIR/logs/<node>.log.
+The recorder starts first and says READY once its bus is open, so it sees every frame of the
+run. Then the brake ECU, the controller and the plant start together (or each after its
+``start_delays`` entry): they meet at the plant's start barrier on the bus (``hil.nodes.plant``),
+which waits for every peer up to ``startup_timeout_s`` however slow the machine is. The plant
+ends the run (PLANT_STATUS.Phase) and every other node exits on that; a node that does not is
+stopped with SIGTERM, then SIGKILL. A controller or brake ECU that exits before the plant is
+reported by name with its exit status and the end of its log, and the plant is told to stop.
+Each node's stderr goes to DIR/logs/<node>.log.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 import time
@@ -20,6 +25,7 @@ from pathlib import Path
 from hil.bus.codec import RigCodec
 from hil.bus.dbc import load_database
 from hil.errors import HilError, PeerLostError
+from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.runs.plot import plot_runs
 from hil.runs.runfolder import read_timeseries
 from hil.scenario import load_scenario
@@ -36,6 +42,8 @@ class RunPlan:
     out: Path
     dbc: Path
     duration_s: float | None = None
+    startup_timeout_s: float = STARTUP_TIMEOUT_S
+    start_delays: tuple[tuple[str, float], ...] = ()  # (node, seconds): rehearse a slow start
 
 
 class NodeProcess:
@@ -64,6 +72,17 @@ class NodeProcess:
                 return
         raise PeerLostError(f"node {self.name} not ready within {timeout_s:.0f} s: {self.tail()}")
 
+    def exit_text(self) -> str:
+        rc = self.proc.returncode
+        if rc is None:
+            return "still running"
+        if rc < 0:
+            try:
+                return f"killed by {signal.Signals(-rc).name}"
+            except ValueError:
+                return f"killed by signal {-rc}"
+        return f"exit status {rc}"
+
     def tail(self, n: int = 3) -> str:
         if not self._log.closed:
             self._log.flush()
@@ -85,6 +104,14 @@ class NodeProcess:
             self.proc.stdout.close()
 
 
+def _stop_all(nodes: list[NodeProcess]) -> None:
+    for n in nodes:
+        if n.proc.poll() is None:
+            n.proc.terminate()
+    for n in nodes:
+        n.stop(grace_s=5.0)
+
+
 def _keep_off_plant_cpu(pid: int) -> None:
     """In real time the plant takes the last CPU for itself (see plant_node); everything else
     stays off it, so no kernel work of another process sits between the plant and a deadline."""
@@ -96,38 +123,54 @@ def _keep_off_plant_cpu(pid: int) -> None:
             pass  # not permitted, or the process is gone: the run goes on, misses will show it
 
 
+NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
+
+
 def launch(plan: RunPlan) -> dict:
     out = Path(plan.out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    common = ["--bus", plan.bus, "--scenario", plan.scenario, "--mode", plan.mode, "--dbc", str(plan.dbc)]
+    common = ["--bus", plan.bus, "--scenario", plan.scenario, "--mode", plan.mode, "--dbc", str(plan.dbc),
+              "--startup-timeout", str(plan.startup_timeout_s)]  # fmt: skip
+    argvs = {}
+    if plan.brakes == "ecu":
+        argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
+    argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
+    argvs["plant"] = ["plant", *common, "--brakes", plan.brakes, "--out", str(out)]
+    if plan.duration_s is not None:
+        argvs["plant"] += ["--duration", str(plan.duration_s)]
+    delays = dict(plan.start_delays)
     nodes: list[NodeProcess] = []
     try:
-        order = [("record", ["record", "--bus", plan.bus, "--out", str(out / "bus.log")])]
-        if plan.brakes == "ecu":
-            order.append(("brake-ecu", ["brake-ecu", *common, "--out", str(out / "nodes")]))
-        order.append(("controller", ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]))
-        for name, argv in order:
-            nodes.append(NodeProcess(name, argv, out / "logs"))
-            if plan.mode == "realtime":
-                _keep_off_plant_cpu(nodes[-1].proc.pid)
-            nodes[-1].wait_ready()
-        plant_argv = ["plant", *common, "--brakes", plan.brakes, "--out", str(out)]
-        if plan.duration_s is not None:
-            plant_argv += ["--duration", str(plan.duration_s)]
-        plant = NodeProcess("plant", plant_argv, out / "logs")
-        nodes.append(plant)
-        plant.wait_ready()
-        plant_rc = plant.proc.wait()
+        recorder = NodeProcess("record", ["record", "--bus", plan.bus, "--out", str(out / "bus.log")], out / "logs")
+        nodes.append(recorder)
+        if plan.mode == "realtime":
+            _keep_off_plant_cpu(recorder.proc.pid)
+        recorder.wait_ready(plan.startup_timeout_s)
+        t0 = time.monotonic()
+        pending = sorted(argvs, key=lambda name: delays.get(name, 0.0))
+        plant = None
+        while plant is None or plant.proc.poll() is None:
+            while pending and time.monotonic() - t0 >= delays.get(pending[0], 0.0):
+                name = pending.pop(0)
+                nodes.append(NodeProcess(name, argvs[name], out / "logs"))
+                if name == "plant":
+                    plant = nodes[-1]
+                elif plan.mode == "realtime":
+                    _keep_off_plant_cpu(nodes[-1].proc.pid)
+            # a node that saw the end of the run exits 0 before the plant does; any other exit
+            # (a peer it lost, a crash, a signal) is a node gone before the run ended
+            dead = [n for n in nodes if n is not plant and n.proc.poll() not in (None, 0)]
+            if dead:
+                _stop_all(nodes)
+                raise HilError("; ".join(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}" for n in dead))
+            time.sleep(0.05)
+        plant_rc = plant.proc.returncode
         codes = {n.name: n.stop(grace_s=10.0) for n in nodes}
     except BaseException:
-        for n in nodes:
-            if n.proc.poll() is None:
-                n.proc.terminate()
-        for n in nodes:
-            n.stop(grace_s=2.0)
+        _stop_all(nodes)
         raise
     if plant_rc != 0 or not (out / "metrics.json").exists():
-        raise HilError(f"the plant node failed (exit {plant_rc}): {plant.tail()}")
+        raise HilError(f"the plant node failed ({plant.exit_text()}): {plant.tail()}")
     codec = RigCodec(load_database(plan.dbc))
     timing = write_timing(out, codec, plan.mode, plan.bus)
     metrics = json.loads((out / "metrics.json").read_text())

@@ -1,5 +1,14 @@
 """The plant as a bus node: ``hil plant``.
 
+Start barrier (both modes): before period 0 the plant announces itself (PLANT_STATUS, Phase
+INIT, every 100 ms) and waits until every peer the run needs has announced itself: the
+controller with CTRL_STATUS, the brake ECU (``brakes="ecu"``) with BRAKE_STATUS. Nodes may take
+a minute to start on a slow machine, so this wait has its own generous limit
+(``startup_timeout_s``) and, when it expires, names who is missing. In lockstep the plant then
+says "go" (Phase ROLLING) until no announcement has come for ``QUIET_S``, and starts every
+supervision afresh: lockstep counters restart at period 0, and no start-up frame may fall into
+that sequence. Run-time time-outs start only after the barrier.
+
 Lockstep: publish the sensor frames of period k (alive counter k mod 16), wait until that
 period's RUDDER_CMD and BRAKE_TORQUE_CMD (and BRAKE_STATUS with ``brakes="ecu"``) arrive with
 the same counter, then advance one control period. Deterministic whatever the machine's load,
@@ -23,19 +32,21 @@ import numpy as np
 from controllers.types import Command, Mode
 from hil.bus.codec import RigCodec
 from hil.runs.metrics import compute_metrics
-from hil.nodes.base import LOCKSTEP_PEER_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, STARTUP_TIMEOUT_S, Node, log, try_realtime_priority
 from hil.runs.runfolder import write_json, write_timeseries
 from hil.scenario import Scenario
 from hil.bus.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
 from hil.runs.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
+QUIET_S = 3 * ANNOUNCE_PERIOD_S  # no announcement for three of their periods: every peer heard "go"
+ANNOUNCERS = {"CTRL_STATUS": "the controller (CTRL_STATUS)", "BRAKE_STATUS": "the brake ECU (BRAKE_STATUS)"}
 
 
 class PlantNode:
     def __init__(
         self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
-        duration_s: float | None = None, command_timeout_s: float = 0.1,
+        duration_s: float | None = None, command_timeout_s: float = 0.1, startup_timeout_s: float = STARTUP_TIMEOUT_S,
     ):  # fmt: skip
         self.scenario = scenario
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
@@ -45,6 +56,9 @@ class PlantNode:
         self.out_dir = Path(out_dir)
         self.duration_s = duration_s
         self.command_timeout_s = command_timeout_s
+        self.startup_timeout_s = startup_timeout_s
+        self.abort_cause = ""  # why an aborted run ended: a peer that never came or went silent
+        self.startup_s: float | None = None  # wall time the start barrier took
         self.period = scenario.control_period_s
         self.steps = round(self.period / scenario.plant.physics_dt_s)
         self.rows: list[tuple] = []
@@ -66,13 +80,14 @@ class PlantNode:
         if k % round(self.node.codec.cycle_time_s("PLANT_STATUS") / self.period) == 0:
             self._status(out)
 
-    def _status(self, out: PlantOutputs) -> None:
+    def _status(self, out: PlantOutputs, announce: bool = False) -> None:
         half = 0.5 * self.scenario.plant.runway.width_m
         on = abs(out.left_main_y_m) <= half and abs(out.right_main_y_m) <= half
         self.node.send(
             "PLANT_STATUS",
             {"SimTime": min(out.t_s, 16777.0), "Phase": int(self.phase), "OnRunway": int(on),
              "CommandTimeout": int(self.timed_out), "OverrunCount": min(self.overruns, 65535)},  # fmt: skip
+            announce=announce,
         )
 
     def _command(self) -> tuple[Command, PlantInputs, float]:
@@ -90,10 +105,54 @@ class PlantNode:
             self._status(out)
             time.sleep(0.02)
 
+    # ------------------------------------------------------------------ start barrier
+    def _start_barrier(self, out: PlantOutputs, lockstep: bool) -> bool:
+        """True once every peer is there (and, in lockstep, has heard "go"); False on a stop
+        or the start-up limit, with ``abort_cause`` saying who is missing."""
+        wanted = {m: ANNOUNCERS[m] for m in ("CTRL_STATUS", "BRAKE_STATUS") if m != "BRAKE_STATUS" or self.brakes == "ecu"}
+        heard: set[str] = set()
+        start = time.monotonic()
+        deadline = start + self.startup_timeout_s
+        next_announce = start
+        quiet_since: float | None = None  # set once all are there (lockstep): the "go" phase
+        while True:
+            now = time.monotonic()
+            if self.node.stopping:
+                self.abort_cause = "stopped during start-up"
+                return False
+            if now > deadline:
+                missing = [who for m, who in wanted.items() if m not in heard]
+                self.abort_cause = (f"start-up: no {' and no '.join(missing)} within {self.startup_timeout_s:.0f} s"
+                                    if missing else f"start-up: peers still announcing {self.startup_timeout_s:.0f} s after go")  # fmt: skip
+                log("plant", self.abort_cause + "; the run does not start")
+                return False
+            if heard == set(wanted) and quiet_since is None:
+                log("plant", f"start barrier: {', '.join(wanted.values())} there after {now - start:.1f} s")
+                if not lockstep:
+                    break
+                quiet_since = now
+                self.phase = Phase.ROLLING
+            if quiet_since is not None and now - quiet_since >= QUIET_S:
+                self.node.reset_supervision()
+                break
+            if now >= next_announce:
+                self._status(out, announce=True)
+                next_announce = now + ANNOUNCE_PERIOD_S
+            dec = self.node.poll(0.01)  # wall-clock supervision: reset before a lockstep run
+            if dec is not None and dec.name in wanted:
+                heard.add(dec.name)
+                if quiet_since is not None:
+                    quiet_since = time.monotonic()
+        self.startup_s = time.monotonic() - start
+        return True
+
     # ------------------------------------------------------------------ lockstep
     def run_lockstep(self) -> str:
         plant = AircraftPlant(self.scenario.plant, steps_per_call=self.steps)
         out = plant.outputs(0.0)
+        if not self._start_barrier(out, lockstep=True):
+            self._finish("aborted", out, 0.0)
+            return "aborted"
         self.phase = Phase.ROLLING
         cmd, inputs, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), PlantInputs(), 0.0
         k = 0
@@ -126,11 +185,13 @@ class PlantNode:
         deadline = time.monotonic() + LOCKSTEP_PEER_TIMEOUT_S
         while len(got) < len(self._needed):
             if self.node.stopping:
+                self.abort_cause = "stopped"
                 return False
             if time.monotonic() > deadline:
                 # a dead peer: end the run as ABORTED, so the other nodes stop too
                 missing = sorted(set(self._needed) - got)
-                log("plant", f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s: aborting")
+                self.abort_cause = f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s"
+                log("plant", self.abort_cause + ": aborting")
                 return False
             dec = self.node.poll(0.2, t_s)
             if dec is not None and dec.name in self._needed and dec.counter == counter:
@@ -145,6 +206,9 @@ class PlantNode:
         inputs = PlantInputs()
         cmd, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0
         timed_out = False
+        if not self._start_barrier(out, lockstep=False):
+            self._finish("aborted", out, 0.0)
+            return "aborted"
         try_realtime_priority("plant", 50, cpu=0)
         gc.collect()
         gc.freeze()  # keep the collector's pauses out of the deadlines
@@ -193,7 +257,8 @@ class PlantNode:
                     _sleep_until(deadline)
         finally:
             gc.enable()
-        reason = reason or "aborted"
+        if not reason:
+            reason, self.abort_cause = "aborted", "stopped"
         self.step_timing = {"wake_late_us": _percentiles(wake_us), "work_us": _percentiles(work_us)}
         self._finish(reason, out, clock() - start)
         return reason
@@ -214,7 +279,8 @@ class PlantNode:
             self.out_dir / "nodes",
             {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing,
              "saturated_values": self.saturated, "command_timeouts": self.command_timeouts,
-             "end_reason": reason, "periods": len(self.rows)},
+             "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
+             "periods": len(self.rows)},
         )  # fmt: skip
         log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
 

@@ -4,11 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")  # files only; CI has no display
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (CI has no display), imported on first
+    use: it costs 0.2 s on the host and about 25 s in the micro-VM, and a node process that only
+    runs must not pay it at start-up."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
 
 _PANELS = (
     ("(b) longitudinal velocity", "speed_mps", "v [m/s]"),
@@ -21,6 +29,7 @@ _PANELS = (
 
 def plot_runs(runs: list[tuple[str, dict[str, np.ndarray]]], *, runway_width_m: float, title: str, path: Path) -> Path:
     """Write one figure overlaying ``runs`` (label, time series) and return its path."""
+    plt = pyplot()
     fig = plt.figure(figsize=(13, 11), constrained_layout=True)
     grid = fig.add_gridspec(4, 2)
     ax_traj = fig.add_subplot(grid[0, :])

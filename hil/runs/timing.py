@@ -58,14 +58,14 @@ def _latency(by_id: dict[int, list[can.Message]], codec: RigCodec) -> dict:
     commands = by_id.get(codec.frame_id("BRAKE_TORQUE_CMD"), [])
     lat = []
     j = 0
-    sensors = [s for s in sensors if len(s.data) == 8]
-    commands = [c for c in commands if len(c.data) == 8]
-    for s in sensors:
-        c = s.data[6] & 0xF
-        while j < len(commands) and commands[j].timestamp < s.timestamp:
+    # the counter's place is the codec's to know (a signal map moves it)
+    sensors = [(s, n) for s in sensors if (n := codec.counter(s)) is not None]
+    commands = [(c, n) for c in commands if (n := codec.counter(c)) is not None]
+    for s, c in sensors:
+        while j < len(commands) and commands[j][0].timestamp < s.timestamp:
             j += 1
-        for cmd in commands[j : j + 4]:
-            if cmd.data[6] & 0xF == c:
+        for cmd, n in commands[j : j + 4]:
+            if n == c:
                 lat.append(cmd.timestamp - s.timestamp)
                 break
     return {**_stats_ms(lat), "unanswered": len(sensors) - len(lat)}
@@ -75,13 +75,20 @@ def node_counts(stats: dict[str, dict], codec: RigCodec) -> dict:
     """Per message: sent by its sender, received and rejected (by reason) by each receiver."""
     out = {}
     for name in codec.message_names():
-        entry = {"sent": sum(s.get("sent", {}).get(name, 0) for s in stats.values()), "received": {}, "rejected": {}}
+        entry = {"sent": sum(s.get("sent", {}).get(name, 0) for s in stats.values()),
+                 "announced": sum(s.get("announced", {}).get(name, 0) for s in stats.values()),
+                 "received": {}, "rejected": {}}  # fmt: skip
         for node, s in stats.items():
             if name in s.get("supervision", {}):
                 entry["received"][node] = s.get("received", {}).get(name, 0)
                 entry["rejected"][node] = s.get("rejected", {}).get(name, {})
         out[name] = entry
     return out
+
+
+# what each node saw of the bus beyond its messages: a second sender on its ids, stray ids,
+# error frames, and sends the transmit queue refused
+BUS_HEALTH = ("foreign_senders", "unknown_ids", "error_frames", "tx_retries", "tx_dropped", "kernel_filter")
 
 
 def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str) -> dict:
@@ -94,7 +101,9 @@ def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str) -> dict:
         for name, entry in bt["messages"].items():
             timing["per_message"][name].update(entry)
         timing["sensor_to_command_latency"] = bt["sensor_to_command_latency"]
+    timing["bus_health"] = {node: {k: s.get(k) for k in BUS_HEALTH} for node, s in stats.items()}
     plant = stats.get("plant", {})
+    timing["plant_startup_s"] = plant.get("startup_s")
     timing["plant_deadline_misses"] = plant.get("deadline_misses")
     timing["plant_command_timeouts"] = plant.get("command_timeouts")
     ctrl = stats.get("ctrl", {})
