@@ -40,7 +40,7 @@ from hil.runs.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
 QUIET_S = 3 * ANNOUNCE_PERIOD_S  # no announcement for three of their periods: every peer heard "go"
-ANNOUNCERS = {"CTRL_STATUS": "the controller (CTRL_STATUS)", "BRAKE_STATUS": "the brake ECU (BRAKE_STATUS)"}
+ANNOUNCERS = {"CTRL_STATUS": "controller (CTRL_STATUS)", "BRAKE_STATUS": "brake ECU (BRAKE_STATUS)"}
 
 
 class PlantNode:
@@ -122,7 +122,7 @@ class PlantNode:
                 return False
             if now > deadline:
                 missing = [who for m, who in wanted.items() if m not in heard]
-                self.abort_cause = (f"start-up: no {' and no '.join(missing)} within {self.startup_timeout_s:.0f} s"
+                self.abort_cause = (f"start-up: nothing heard from the {' nor the '.join(missing)} within {self.startup_timeout_s:.0f} s"
                                     if missing else f"start-up: peers still announcing {self.startup_timeout_s:.0f} s after go")  # fmt: skip
                 log("plant", self.abort_cause + "; the run does not start")
                 return False
