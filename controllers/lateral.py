@@ -18,7 +18,7 @@ from controllers.braking import BrakingFunction, safe_command
 from controllers.estimator import LateralEstimate, LateralEstimator
 from controllers.none import braking_for
 from controllers.refmodel import C_D, DesignModel
-from controllers.types import Command, Fault, Measurement
+from controllers.types import Command, Diagnostics, Fault, Measurement
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,16 @@ class LateralController(ABC):
         self.rudder_limit_rad = ctx.aircraft.rudder.angle_limit_rad
         self.y_int = 0.0
         self.u_prev = np.zeros(2)
+        self._last_estimate: LateralEstimate | None = None
+
+    def diagnostics(self) -> Diagnostics:
+        """What the last step knew (built on demand: only a recorded run asks); a predicting
+        controller adds its plan."""
+        est = self._last_estimate
+        if est is None:
+            return Diagnostics()
+        return Diagnostics(est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad,
+                           est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N)  # fmt: skip
 
     @abstractmethod
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
@@ -78,6 +88,7 @@ class LateralController(ABC):
         mt = min(max(mt, lo), hi)
         b = self.braking.step(t_s, meas, mt)
         self.u_prev = np.array([delta, mt])
+        self._last_estimate = est
         return Command(
             rudder_cmd_rad=delta,
             brake_left_Nm=b.left_Nm,
@@ -91,4 +102,5 @@ class LateralController(ABC):
 
     def _safe(self, t_s: float, meas: Measurement) -> Command:
         self.u_prev = np.zeros(2)
+        self._last_estimate = None
         return safe_command(self.braking)

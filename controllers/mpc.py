@@ -26,6 +26,7 @@ changes) and only updated and warm-started in the loop. Differences from the pap
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -38,7 +39,7 @@ from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.lqr import LqrTuning, finite_horizon_gain
 from controllers.refmodel import C_D, MIN_SPEED_MPS, N_INPUTS, N_STATES
-from controllers.types import Fault
+from controllers.types import Diagnostics, Fault
 
 N_DIST = 2  # [yaw moment, side force], as the estimator carries them
 
@@ -160,6 +161,8 @@ class ConstrainedMpc(LateralController):
         settings.update(solver_settings)
         self._solver.setup(P=dense_pattern, q=np.zeros(nv), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
+        self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
+        self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
 
     def _continuous(self, v: float) -> np.ndarray:
         ae, be = self.design.continuous(v)
@@ -229,11 +232,26 @@ class ConstrainedMpc(LateralController):
         lim_lo, lim_hi = lo[:N_INPUTS] * first, hi[:N_INPUTS] * first  # this period's limits
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self.fallbacks += 1
+            self._solution = None
             u = np.clip(-self.lqr_gain(vx_mps) @ x, lim_lo, lim_hi)
             return float(u[0]), float(u[1]), Fault.SOLVER_FALLBACK
         self.plan = (np.array(res.x) * self._scale).reshape(self.n_blocks, N_INPUTS)
+        self._solution = (x, np.asarray(res.x) * self._scale, est)
         u = np.clip(self.plan[0], lim_lo, lim_hi)  # ADMM meets bounds to its tolerance; this exactly
         return float(u[0]), float(u[1]), Fault.NONE
+
+    def diagnostics(self) -> Diagnostics:
+        base = super().diagnostics()
+        if self._solution is None:
+            return dataclasses.replace(base, solver_status=self.last_status)
+        x, u, est = self._solution
+        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
+        pred = self._resp @ np.concatenate([x, u, d])  # x_{k+1} for every step, from the last qp()
+        per_step = self.plan[self.block_of_step]
+        return dataclasses.replace(
+            base, solver_status=self.last_status, plan_t_s=self._t_end, plan_y_m=pred[:, 2], plan_heading_rad=pred[:, 3],
+            plan_rudder_rad=per_step[:, 0], plan_yaw_moment_Nm=per_step[:, 1],
+        )  # fmt: skip
 
     def lqr_gain(self, vx_mps: float) -> np.ndarray:
         """``lqr``'s gain at this speed (RecedingHorizonLqr.gain), for the fallback. Computed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
@@ -55,3 +56,23 @@ class Command:
     target_slip_left: float = 0.0
     target_slip_right: float = 0.0
     estimated_vy_mps: float = 0.0  # the lateral-velocity estimate behind this command
+
+
+@dataclass(frozen=True, slots=True)
+class Diagnostics:
+    """What a controller knew when it gave its last command, for review (the recording); never
+    on the bus. The plan fields are empty for controllers that do not predict."""
+
+    est_vy_mps: float = 0.0  # the estimator's lateral velocity, yaw rate, position and heading
+    est_yaw_rate_radps: float = 0.0
+    est_y_m: float = 0.0
+    est_heading_rad: float = 0.0
+    yaw_moment_disturbance_Nm: float = 0.0  # its disturbance states
+    side_force_disturbance_N: float = 0.0
+    solver_status: str = ""  # the optimiser's own word on its last solve, "" without one
+    # sequences (numpy arrays from a predicting controller, read-only), one value per step ahead
+    plan_t_s: Sequence[float] = ()  # times ahead of now of the predicted states [s]
+    plan_y_m: Sequence[float] = ()  # predicted lateral position at those times
+    plan_heading_rad: Sequence[float] = ()
+    plan_rudder_rad: Sequence[float] = ()  # the input plan
+    plan_yaw_moment_Nm: Sequence[float] = ()

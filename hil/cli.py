@@ -9,9 +9,10 @@ from hil.errors import HilError
 
 
 def _commands():
-    from hil.commands import bench, brake_ecu, busload, compare, controller, plant, record, run, sil, sweep_m
+    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, plant, record, review, run, sil,
+                              snapshot, sweep_m)  # fmt: skip
 
-    return [run, sil, compare, sweep_m, plant, controller, brake_ecu, record, busload, bench]
+    return [run, sil, compare, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

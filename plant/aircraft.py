@@ -96,6 +96,19 @@ class PlantOutputs:
     right_main_y_m: float
     left_main_vy_mps: float  # and its lateral velocity in the runway frame
     right_main_vy_mps: float
+    nose_y_m: float = 0.0  # runway-frame lateral position of the nose gear
+    # tyre forces of the last physics step, body frame, as eq. (4) takes them: braking force
+    # (positive retards) and side force (positive pushes the wheel toward -y body)
+    fx_nose_N: float = 0.0
+    fy_nose_N: float = 0.0
+    fx_left_N: float = 0.0
+    fy_left_N: float = 0.0
+    fx_right_N: float = 0.0
+    fy_right_N: float = 0.0
+    alpha_nose_rad: float = 0.0  # slip angles, atan(vy_wheel / vx_wheel)
+    alpha_main_rad: float = 0.0  # the two main gears share one (both sit at x = -b)
+    mu_left_gear: float = 0.0  # adhesion under each main gear
+    mu_right_gear: float = 0.0
 
 
 class AircraftPlant:
@@ -126,6 +139,7 @@ class AircraftPlant:
             distance_m=0.0,
         )
         self._last: tuple = (0.0, 0.0, 0.0, *ac.static_loads_N(), ac.static_loads_N()[1], 0.0, 0.0)
+        self._forces: tuple = (0.0,) * 8 + (config.runway.mu_left, config.runway.mu_right)
 
     # ------------------------------------------------------------------ public
     def step(self, t_s: float, inputs: PlantInputs) -> PlantOutputs:
@@ -137,6 +151,7 @@ class AircraftPlant:
         s = self.state
         ac = self.config.aircraft
         slip_n, slip_l, slip_r, fz_n, fz_l, fz_r, m_brake, m_rudder = self._last
+        f = self._forces
         cos_h, sin_h = math.cos(s.heading_rad), math.sin(s.heading_rad)
         b, c = ac.main_to_cg_m, ac.half_track_m
         r = s.yaw_rate_radps
@@ -176,7 +191,10 @@ class AircraftPlant:
             right_main_y_m=y_r,
             left_main_vy_mps=dyl,
             right_main_vy_mps=dyr,
-        )
+            nose_y_m=s.y_m + ac.nose_to_cg_m * sin_h,
+            fx_nose_N=f[0], fy_nose_N=f[1], fx_left_N=f[2], fy_left_N=f[3], fx_right_N=f[4], fy_right_N=f[5],
+            alpha_nose_rad=f[6], alpha_main_rad=f[7], mu_left_gear=f[8], mu_right_gear=f[9],
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ the hot loop
     def _advance(self, inputs: PlantInputs, n: int) -> None:
@@ -268,7 +286,8 @@ class AircraftPlant:
             s_n = (vxn - r_n * w_n) / vxn_d
             s_l = (vxl - r_m * w_l) / vxl_d
             s_r = (vxr - r_m * w_r) / vxr_d
-            fbn, fsn = combined_forces(lon_n, lat_n, s_n, atan2(vyn, vxn_d), fz_n, mu_n)
+            alpha_n = atan2(vyn, vxn_d)
+            fbn, fsn = combined_forces(lon_n, lat_n, s_n, alpha_n, fz_n, mu_n)
             fbl, fsl = combined_forces(lon_m, lat_m, s_l, atan2(vyl, vxl_d), fz_l, mu_l)
             fbr, fsr = combined_forces(lon_m, lat_m, s_r, atan2(vyl, vxr_d), fz_r, mu_r)
 
@@ -346,3 +365,4 @@ class AircraftPlant:
         s.brake_left_Nm, s.brake_right_Nm = tb_l, tb_r
         s.ax_mps2, s.ay_mps2, s.distance_m = ax, ay, dist
         self._last = (s_n, s_l, s_r, fz_n, fz_l, fz_r, c * (fbl - fbr), m_rud)
+        self._forces = (fbn, fsn, fbl, fsl, fbr, fsr, alpha_n, atan2(vyl, vxl_d), mu_l, mu_r)

@@ -340,7 +340,7 @@ def test_bad_frames_are_classified(codec, kw, reason):
 @given(st.sampled_from([0x110, 0x120, 0x130, 0x140, 0x210, 0x220, 0x230, 0x310, 0x0, 0x7FF]), st.binary(max_size=8))
 def test_decode_never_raises(codec, frame_id, data):
     d = codec.decode(can.Message(arbitration_id=frame_id, is_extended_id=False, data=data))
-    assert d.reason in (None, "unknown_id", "dlc", "crc", "decode")
+    assert d.reason in (None, "unknown_id", "dlc", "crc", "decode", "range")
     assert d.ok == (d.reason is None) and (not d.ok or d.crc_ok)
 
 

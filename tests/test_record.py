@@ -18,6 +18,7 @@ from pathlib import Path
 import can
 import pytest
 
+from hil.bus.codec import RigCodec, load_codec
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.commands import record as rec_cli
 from hil.nodes import recorder as rec
@@ -25,37 +26,68 @@ from hil.errors import BusError, ConfigError
 from hil.bus.netns import run_in_private_netns
 
 
-def plant_status(phase: int, **kw) -> can.Message:
-    # Phase sits in bits 24-27 of the little-endian payload; build it that way, not by byte index.
+CODEC = RigCodec()
+STATUS = {"SimTime": 12.5, "Phase": 0, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}
+
+
+def plant_status(phase: int, counter: int = 0, **kw) -> can.Message:
+    """A PLANT_STATUS as the plant sends it: through the codec, CRC and all."""
+    msg = CODEC.encode("PLANT_STATUS", {**STATUS, "Phase": phase}, counter)
+    for k, v in kw.items():
+        setattr(msg, k, v)
+    return msg
+
+
+def with_byte(msg: can.Message, index: int, xor: int) -> can.Message:
+    data = bytearray(msg.data)
+    data[index] ^= xor
+    return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=msg.is_extended_id)
+
+
+def raw_phase(phase: int) -> can.Message:
+    # what the old byte match took for the end: Phase in byte 3's low nibble, no valid CRC
     payload = (0x1234 | (phase & 0xF) << 24 | 0x5 << 28).to_bytes(8, "little")
-    return can.Message(arbitration_id=0x140, data=payload, is_extended_id=False, **kw)
+    return can.Message(arbitration_id=0x140, data=payload, is_extended_id=False)
 
 
-@pytest.mark.parametrize("msg, ended", [
-    (plant_status(0), False), (plant_status(1), False), (plant_status(2), True), (plant_status(3), True),
-    (plant_status(15), True),
-    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0, 0x21, 0, 0, 0, 0]), is_extended_id=False), False),
-    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0, 0x12, 0, 0, 0, 0]), is_extended_id=False), True),
-    (can.Message(arbitration_id=0x141, data=plant_status(2).data, is_extended_id=False), False),
-    (can.Message(arbitration_id=0x140, data=plant_status(2).data, is_extended_id=True), False),
-    (can.Message(arbitration_id=0x140, data=bytes([0, 0, 0]), is_extended_id=False), False),
-    (can.Message(arbitration_id=0x140, data=b"", is_extended_id=False), False),
-    (can.Message(arbitration_id=0x140, is_remote_frame=True, dlc=8, is_extended_id=False), False),
-    (can.Message(arbitration_id=0x140, is_error_frame=True, data=plant_status(2).data), False),
+@pytest.mark.parametrize("msg, ended, rejected", [
+    (plant_status(0), False, 0), (plant_status(1), False, 0), (plant_status(2), True, 0), (plant_status(3), True, 0),
+    (plant_status(6), True, 0),
+    (with_byte(plant_status(2), 7, 0x01), False, 1),  # Phase 2, CRC byte wrong
+    (with_byte(plant_status(2), 0, 0x80), False, 1),  # Phase 2, a payload bit flipped: CRC no longer matches
+    (raw_phase(2), False, 1), (raw_phase(15), False, 1),  # the old byte match's end frames
+    (can.Message(arbitration_id=0x140, data=plant_status(2).data[:7], is_extended_id=False), False, 1),
+    (can.Message(arbitration_id=0x140, data=b"", is_extended_id=False), False, 1),
+    (can.Message(arbitration_id=0x141, data=plant_status(2).data, is_extended_id=False), False, 0),
+    (can.Message(arbitration_id=0x140, data=plant_status(2).data, is_extended_id=True), False, 0),
+    (can.Message(arbitration_id=0x140, is_remote_frame=True, dlc=8, is_extended_id=False), False, 0),
+    (can.Message(arbitration_id=0x140, is_error_frame=True, data=plant_status(2).data), False, 0),
 ])  # fmt: skip
-def test_run_ended(msg, ended):
-    assert rec.run_ended(msg) is ended
+def test_run_ended_needs_a_sound_plant_status(msg, ended, rejected):
+    until = rec.RunEnded(CODEC)
+    assert (until(msg), until.rejected) == (ended, rejected)
 
 
-def test_until_options_parse_to_the_default_condition_and_reject_junk():
-    assert rec_cli.parse_until("140", "3:0x0f:2") == rec_cli.parse_until("0x140", "3:15:2") == rec.RUN_ENDED
-    assert rec_cli.parse_until("none", "whatever") is None
-    for bad_id in ("zz", "800", "-1", ""):
-        with pytest.raises(ConfigError, match="--until-id"):
-            rec_cli.parse_until(bad_id, "3:0x0f:2")
-    for bad_byte in ("3:0x0f", "8:1:1", "3:0x100:1", "a:b:c", "3:1:1:1"):
-        with pytest.raises(ConfigError, match="--until-byte"):
-            rec_cli.parse_until("140", bad_byte)
+def test_run_ended_follows_a_signal_map():
+    codec = load_codec(None, Path(__file__).resolve().parents[1] / "dbc" / "examples" / "supplier_ecu.toml")
+    until = rec.RunEnded(codec)
+    assert until(codec.encode("PLANT_STATUS", {**STATUS, "Phase": 2}, 0))
+    assert not until(codec.encode("RUDDER_CMD", {"RudderAngleCmd": 0.0}, 0))
+
+
+def test_until_options_parse_and_reject_junk():
+    made = []
+    codec_of = lambda: made.append(1) or CODEC  # noqa: E731
+    assert isinstance(rec_cli.parse_until(None, None, codec_of), rec.RunEnded) and made == [1]
+    assert isinstance(rec_cli.parse_until("run-end", None, codec_of), rec.RunEnded)
+    assert rec_cli.parse_until("never", None, codec_of) is None
+    assert rec_cli.parse_until(None, "none", codec_of) is None and rec_cli.parse_until(None, " NONE ", codec_of) is None
+    assert len(made) == 2, "no codec is loaded for --until never"
+    for bad_id in ("140", "0x140", "zz", ""):
+        with pytest.raises(ConfigError, match="^--until-id: "):
+            rec_cli.parse_until(None, bad_id, codec_of)
+    with pytest.raises(ConfigError, match="^--until-id: "):
+        rec_cli.parse_until("run-end", "none", codec_of)
 
 
 def assorted_frames(n: int = 300) -> list[can.Message]:
@@ -91,10 +123,11 @@ def record_on_virtual(out: Path, frames: list[can.Message], after: list[can.Mess
 
 
 def test_candump_log_reads_back_frame_for_frame_and_stops_on_run_end(tmp_path):
-    sent = [*assorted_frames(), plant_status(1), plant_status(2)]
+    # a corrupt Phase-2 PLANT_STATUS (and the old byte pattern) must not end it; the sound one does
+    sent = [*assorted_frames(), plant_status(1), with_byte(plant_status(2), 7, 0x01), raw_phase(2), plant_status(2)]
     out = tmp_path / "bus.log"
     # Frames after the end-of-run frame are already queued: they must not reach the file.
-    result = record_on_virtual(out, sent, after=[plant_status(3), *assorted_frames(5)])
+    result = record_on_virtual(out, sent, after=[plant_status(3), *assorted_frames(5)], until=rec.RunEnded(CODEC))
     assert (result.reason, result.frames, result.bad) == ("run ended", len(sent), 0)
     got = list(can.LogReader(out))
     # python-can 4.6 writes a remote frame as "ID#R" without its DLC (the rig sends none).
@@ -108,7 +141,7 @@ def test_candump_log_reads_back_frame_for_frame_and_stops_on_run_end(tmp_path):
 @pytest.mark.parametrize("suffix", [".asc", ".blf"])
 def test_asc_and_blf_are_chosen_by_extension(tmp_path, suffix):
     sent = [*assorted_frames(50), plant_status(2)]
-    result = record_on_virtual(tmp_path / f"bus{suffix}", sent)
+    result = record_on_virtual(tmp_path / f"bus{suffix}", sent, until=rec.RunEnded(CODEC))
     assert result.frames == len(sent)
     same_frames(list(can.LogReader(tmp_path / f"bus{suffix}")), sent)
 
@@ -154,7 +187,7 @@ def test_bad_frames_are_counted_and_skipped():
              can.Message(arbitration_id=0x666), *good[2:], plant_status(2)]  # fmt: skip
     writer = PickyWriter()
     with ScriptedBus(items) as bus:
-        result = rec.record(bus, writer)
+        result = rec.record(bus, writer, until=rec.RunEnded(CODEC))
     assert (result.reason, result.frames, result.bad) == ("run ended", 21, 2)
     same_frames(writer.written, [*good, plant_status(2)])
 
@@ -177,7 +210,8 @@ def parser() -> argparse.ArgumentParser:
     (["--out", "bus.pcap"], "--out"),
     (["--out", "bus.log", "--bus", "can0"], "--bus"),
     (["--out", "bus.log", "--duration", "0"], "--duration"),
-    (["--out", "bus.log", "--until-byte", "9:1:1"], "--until-byte"),
+    (["--out", "bus.log", "--until-id", "140"], "--until-id"),
+    (["--out", "bus.log", "--signal-map", "nope.toml"], "nope.toml"),
 ])  # fmt: skip
 def test_bad_options_are_config_errors_and_write_nothing(tmp_path, argv, where):
     args = parser().parse_args(["record", *[str(tmp_path / a) if a.startswith("bus.") else a for a in argv]])

@@ -18,6 +18,12 @@ Hot paths (why the code is shaped as it is):
 - ``encode`` runs per sent frame (100 Hz per message); it validates through the same checks as
   ``quantise`` (one error text for both), then packs with cantools ``strict=True``.
 - Construction (loading and validating the DBC) is once per process.
+
+A signal map (``hil.bus.signal_map``, ``load_codec``) puts the rig's logical names on another
+DBC: the codec then holds a *logical* cantools Database, the supplier's messages with the rig's
+message and signal names (ids, scaling and byte order the supplier's), plus each message's own
+E2E scheme (``E2EScheme``). The rig's own scheme keeps its fixed-position fast path, so a codec
+without a map costs what it did; a mapped scheme pays a few attribute reads per frame.
 """
 
 from __future__ import annotations
@@ -36,6 +42,8 @@ from hil.errors import ConfigError, HilError
 FRAME_BYTES = 8
 COUNTER_START, COUNTER_LENGTH = 48, 4  # byte 6, low nibble
 CRC_START, CRC_LENGTH = 56, 8  # byte 7
+RIG_COUNTER_MODULO = 16  # the nodes count periods 0..15 and pair frames by that count
+CRC_ALGORITHMS = ("crc8_sae_j1850", "none")
 
 
 class CodecError(HilError, ValueError):
@@ -71,17 +79,51 @@ def camel_case(message_name: str) -> str:
 
 
 @dataclass(frozen=True, slots=True)
+class E2EScheme:
+    """Where one message's alive counter and CRC sit, and how the CRC is made.
+
+    ``counter_signal`` None: no counter (the supervision then judges age only, see
+    ``hil.bus.e2e``). Otherwise an unsigned field within one byte: ``(data[counter_byte] >>
+    counter_shift) & counter_mask``, counting modulo ``counter_modulo`` (a multiple of 16, so
+    its low 4 bits are the rig's period count). ``crc_algorithm`` "crc8_sae_j1850": CRC-8 SAE
+    J1850 over ``data_id`` (low byte first) and the 7 payload bytes other than ``crc_byte``, in
+    order; "none": no CRC (``crc_signal`` None).
+    """
+
+    counter_signal: str | None
+    counter_modulo: int
+    counter_byte: int
+    counter_shift: int
+    counter_mask: int
+    crc_signal: str | None
+    crc_algorithm: str
+    crc_byte: int
+    data_id: int | None
+
+
+def rig_scheme(message: Message) -> E2EScheme:
+    """The rig's ICD scheme: ``<Name>Counter`` at 48|4, ``<Name>Crc`` at 56|8, ``E2EDataId``."""
+    prefix = camel_case(message.name)
+    return E2EScheme(prefix + "Counter", RIG_COUNTER_MODULO, 6, 0, 0x0F, prefix + "Crc", "crc8_sae_j1850", 7,
+                     dbcmod.data_id(message))  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
 class _Spec:
     name: str
     message: Message
     frame_id: int
-    data_id: int
+    data_id: int | None
     cycle_s: float
-    counter_signal: str
-    crc_signal: str
+    counter_signal: str | None
+    crc_signal: str | None
     value_names: tuple[str, ...]
     # per value signal: (name, scale, offset, lo, hi, raw_lo, raw_hi, identity, choices)
     table: tuple[tuple, ...]
+    e2e: E2EScheme
+    rig_e2e: bool  # the ICD's fixed positions: decode and encode take the fast path
+    fixed: tuple[tuple[str, float], ...] = ()  # supplier signals the rig does not drive, and their values
+    physical_name: str = ""  # the message's name in the DBC on the wire
 
 
 def _signal_row(msg: Message, sig) -> tuple:
@@ -111,26 +153,49 @@ def _check_e2e_signal(msg: Message, name: str, start: int, length: int) -> None:
         raise ConfigError(msg.name, name, f"an unsigned Intel signal at {start}|{length}", got or "no such signal")
 
 
-def _build_spec(msg: Message) -> _Spec:
+def _build_spec(msg: Message, scheme: E2EScheme | None = None, fixed: dict | None = None, physical_name: str = "") -> _Spec:
+    """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
+    checked against its DBC where the map was read (``hil.bus.signal_map``)."""
     if msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES or msg.is_multiplexed():
         raise ConfigError(msg.name, "frame", "a classical, 11-bit, 8-byte, non-multiplexed frame",
                           f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}")  # fmt: skip
-    prefix = camel_case(msg.name)
-    counter, crc = prefix + "Counter", prefix + "Crc"
-    _check_e2e_signal(msg, counter, COUNTER_START, COUNTER_LENGTH)
-    _check_e2e_signal(msg, crc, CRC_START, CRC_LENGTH)
-    values = [s for s in msg.signals if s.name not in (counter, crc)]
+    rig = scheme is None
+    if rig:
+        prefix = camel_case(msg.name)
+        _check_e2e_signal(msg, prefix + "Counter", COUNTER_START, COUNTER_LENGTH)
+        _check_e2e_signal(msg, prefix + "Crc", CRC_START, CRC_LENGTH)
+        scheme = rig_scheme(msg)
+    fixed = dict(fixed or {})
+    own = {scheme.counter_signal, scheme.crc_signal, *fixed}
+    values = [s for s in msg.signals if s.name not in own]
     return _Spec(
         name=msg.name,
         message=msg,
         frame_id=msg.frame_id,
-        data_id=dbcmod.data_id(msg),
+        data_id=scheme.data_id,
         cycle_s=dbcmod.cycle_time_s(msg),
-        counter_signal=counter,
-        crc_signal=crc,
+        counter_signal=scheme.counter_signal,
+        crc_signal=scheme.crc_signal,
         value_names=tuple(s.name for s in values),
         table=tuple(_signal_row(msg, s) for s in values),
+        e2e=scheme,
+        rig_e2e=rig,
+        fixed=tuple(fixed.items()),
+        physical_name=physical_name or msg.name,
     )
+
+
+def load_codec(dbc_path: str | Path | None = None, signal_map_path: str | Path | None = None) -> RigCodec:
+    """The codec every command and node uses: the rig's DBC (default ``dbc/aog.dbc``), put onto
+    another DBC by ``signal_map_path`` if given (``hil.bus.signal_map``). ConfigError on any
+    bad file, naming it, the key and the value."""
+    rig_db = dbcmod.load_database(dbcmod.DEFAULT_DBC if dbc_path is None else dbc_path)
+    if signal_map_path is None:
+        return RigCodec(rig_db)
+    from hil.bus.signal_map import load_signal_map  # only a mapped codec needs the TOML reader
+
+    m = load_signal_map(signal_map_path, rig_db)
+    return RigCodec(m.database, schemes=m.schemes, fixed=m.fixed, physical_names=m.physical_names, signal_map=m)
 
 
 class RigCodec:
@@ -138,12 +203,21 @@ class RigCodec:
     DBC path, or None for ``hil.bus.dbc.DEFAULT_DBC``. Raises ConfigError if a message breaks the
     ICD's rules (8-byte classical frames, Counter and Crc in place, cycle time and data id set)."""
 
-    def __init__(self, db: Database | str | Path | None = None):
+    def __init__(self, db: Database | str | Path | None = None, *, schemes: dict[str, E2EScheme] | None = None,
+                 fixed: dict[str, dict] | None = None, physical_names: dict[str, str] | None = None,
+                 signal_map=None):  # fmt: skip
         if not isinstance(db, Database):
             db = dbcmod.load_database(dbcmod.DEFAULT_DBC if db is None else db)
         self.db = db
-        self._specs: dict[str, _Spec] = {m.name: _build_spec(m) for m in self.db.messages}
+        self.signal_map = signal_map  # the SignalMap this codec came from, or None
+        schemes, fixed, names = schemes or {}, fixed or {}, physical_names or {}
+        self._specs: dict[str, _Spec] = {
+            m.name: _build_spec(m, schemes.get(m.name), fixed.get(m.name), names.get(m.name, "")) for m in self.db.messages
+        }
         self._by_id: dict[int, _Spec] = {s.frame_id: s for s in self._specs.values()}
+        # A supplier counter counting to 256 (say) advances by the rig's 4-bit steps: per
+        # message, the last rig count sent and the counter value it became.
+        self._tx_counter: dict[str, tuple[int, int]] = {}
 
     # -- lookup ---------------------------------------------------------------------------
 
@@ -174,6 +248,23 @@ class RigCodec:
 
     def receivers(self, name: str) -> tuple[str, ...]:
         return tuple(sorted(self._spec(name).message.receivers))
+
+    def physical_name(self, name: str) -> str:
+        """The message's name in the DBC on the wire (the supplier's, under a signal map)."""
+        return self._spec(name).physical_name
+
+    def e2e(self, name: str) -> E2EScheme:
+        return self._spec(name).e2e
+
+    def counter(self, msg: can.Message) -> int | None:
+        """The rig's 4-bit count in a frame of a known id, CRC unchecked (for timing figures
+        from a log); None for an unknown id, a short frame or a message without a counter."""
+        spec = self._by_id.get(msg.arbitration_id)
+        data = msg.data
+        if spec is None or spec.counter_signal is None or len(data) != FRAME_BYTES:
+            return None
+        e = spec.e2e
+        return (data[e.counter_byte] >> e.counter_shift) & e.counter_mask & 0xF
 
     # -- hot path -------------------------------------------------------------------------
 
@@ -242,16 +333,36 @@ class RigCodec:
         if not isinstance(counter, int) or isinstance(counter, bool):
             raise CodecError(name, spec.counter_signal, "an int alive counter", counter)
         data = dict(values)
-        data[spec.counter_signal] = counter & 0xF
-        data[spec.crc_signal] = 0
+        if spec.rig_e2e:
+            data[spec.counter_signal] = counter & 0xF
+            data[spec.crc_signal] = 0
+        else:
+            data.update(spec.fixed)
+            if spec.counter_signal is not None:
+                data[spec.counter_signal] = self._wire_counter(spec, counter)
+            if spec.crc_signal is not None:
+                data[spec.crc_signal] = 0
         try:
             payload = bytearray(spec.message.encode(data, scaling=True, padding=False, strict=True))
         except Exception as exc:  # defence in depth: quantise should have caught it
             raise CodecError(name, "values", "values cantools encodes strictly", str(exc)) from exc
-        payload[7] = crc8(spec.data_id, payload[:7])
+        if spec.rig_e2e:
+            payload[7] = crc8(spec.data_id, payload[:7])
+        elif spec.crc_signal is not None:
+            b = spec.e2e.crc_byte
+            payload[b] = crc8(spec.data_id, payload[:b] + payload[b + 1 :])
         return can.Message(
             arbitration_id=spec.frame_id, is_extended_id=False, is_fd=False, dlc=FRAME_BYTES, data=payload
         )
+
+    def _wire_counter(self, spec: _Spec, counter: int) -> int:
+        modulo = spec.e2e.counter_modulo
+        if modulo == RIG_COUNTER_MODULO:
+            return counter & 0xF
+        last = self._tx_counter.get(spec.name)
+        wire = counter & 0xF if last is None else (last[1] + ((counter - last[0]) & 0xF)) % modulo
+        self._tx_counter[spec.name] = (counter, wire)
+        return wire
 
     def decode(self, msg: can.Message) -> Decoded:
         """Classify and decode one received frame; never raises for a bad frame."""
@@ -262,9 +373,18 @@ class RigCodec:
             return Decoded(None, {}, None, False, len(data) == FRAME_BYTES, "unknown_id", fid)
         if msg.is_remote_frame or msg.is_fd or msg.dlc != FRAME_BYTES or len(data) != FRAME_BYTES:
             return Decoded(spec.name, {}, None, False, False, "dlc", fid)
-        counter = data[6] & 0x0F
-        if data[7] != crc8(spec.data_id, data[:7]):
-            return Decoded(spec.name, {}, counter, False, True, "crc", fid)
+        if spec.rig_e2e:
+            counter = data[6] & 0x0F
+            if data[7] != crc8(spec.data_id, data[:7]):
+                return Decoded(spec.name, {}, counter, False, True, "crc", fid)
+        else:
+            e = spec.e2e
+            # the rig sees the low 4 bits: a modulo that is a multiple of 16 keeps every step
+            counter = None if e.counter_signal is None else (data[e.counter_byte] >> e.counter_shift) & e.counter_mask & 0xF
+            if e.crc_signal is not None:
+                b = e.crc_byte
+                if data[b] != crc8(e.data_id, data[:b] + data[b + 1 :]):
+                    return Decoded(spec.name, {}, counter, False, True, "crc", fid)
         try:
             raw = spec.message.decode(data, decode_choices=False, scaling=True)
             values = {k: raw[k] for k in spec.value_names}

@@ -14,6 +14,8 @@ a window of recent check results. Deviations, each for a reason:
   the NO_NEW_DATA results the gap earned, so the window does not depend on who calls ``check``.
 - A frame with a counter jump beyond ``max_delta_counter`` is rejected but becomes the new
   counter reference (as Profiles 4-7 do), so a restarted sender is accepted from its next frame.
+- A frame with a good (or no) CRC and no counter (``counter`` None: a message a signal map
+  declares without one) is OK: only its age and CRC are supervised, never its sequence.
 """
 
 from __future__ import annotations
@@ -169,8 +171,12 @@ class MessageSupervisor:
         self._book_stale(t_s)
         if not dlc_ok:
             status, reason = E2EStatus.ERROR, "dlc"
-        elif not crc_ok or counter is None:
+        elif not crc_ok:
             status, reason = E2EStatus.ERROR, "crc"
+        elif counter is None:
+            # a message whose DBC has no counter (a signal map may say so): nothing to put in
+            # sequence, so each sound frame counts as new and only its age is supervised
+            status, reason = E2EStatus.OK, None
         elif self._last_counter is None:
             status, reason = E2EStatus.OK, None
         else:
@@ -184,7 +190,7 @@ class MessageSupervisor:
                 self.counts["lost"] += delta - 1
             else:
                 status, reason = E2EStatus.WRONG_SEQUENCE, "wrong_sequence"
-        if status is not E2EStatus.ERROR:
+        if status is not E2EStatus.ERROR and counter is not None:
             self._last_counter = counter % COUNTER_MODULO  # resynchronise, also on WRONG_SEQUENCE
         if status in ACCEPTED:
             self.counts["accepted"] += 1

@@ -143,7 +143,7 @@ class WireQuantiser:
         self.ranges = SignalRanges(codec.db)
         self.saturated = 0
 
-    def _through(self, frames: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    def through(self, frames: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
         out = {}
         for msg, values in frames.items():
             values, clipped = self.ranges.clamp(msg, values)
@@ -152,7 +152,7 @@ class WireQuantiser:
         return out
 
     def measure(self, sensors: Sensors) -> Measurement:
-        return measurement_from(self._through(sensor_frames(sensors)))
+        return measurement_from(self.through(sensor_frames(sensors)))
 
     def actuate(self, cmd: Command) -> PlantInputs:
-        return plant_inputs(command_from(self._through(command_frames(cmd))))
+        return plant_inputs(command_from(self.through(command_frames(cmd))))

@@ -19,6 +19,14 @@ udp_multicast, unlike a CAN controller:
 - It has no arbitration and no bitrate: bus load and timing measured on it do not carry over.
 - Bursts overflow the default socket receive buffer (thousands of frames lost at full speed),
   so ``open_bus`` raises it to 4 MiB; it does the same for socketcan.
+
+Receive filters (``open_bus(..., can_filters=...)``, python-can's filter dicts; ``id_filters``
+builds them for exact standard ids): on socketcan they go into the kernel (CAN_RAW_FILTER), so a
+frame of another id never wakes the process, and ``open_bus`` fails rather than let python-can
+fall back to filtering in Python unnoticed; ``kernel_filters`` reads them back from the
+socket. udp_multicast and virtual have no such filter: python-can drops the other ids in
+``recv``, after they were read. Error frames (socketcan) pass any id filter: they are selected by
+the error mask, which python-can opens to every class.
 """
 
 from __future__ import annotations
@@ -27,6 +35,8 @@ import ipaddress
 import logging
 import re
 import socket
+import struct
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +54,14 @@ UDP_PORT = 43113  # python-can's default, passed explicitly so every node agrees
 RCVBUF_BYTES = 4 * 1024 * 1024  # held every frame of a 5,000-frame burst at full speed
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux value; Python does not export it
 IFF_UP = 0x1
+CAN_SFF_MASK = 0x7FF
+CAN_EFF_FLAG = 0x80000000
+# linux/can.h and linux/can/raw.h: the kernel's filter is pairs of u32 (can_id, can_mask)
+SOL_CAN_RAW = getattr(socket, "SOL_CAN_RAW", 101)
+CAN_RAW_FILTER = getattr(socket, "CAN_RAW_FILTER", 1)
+# the kernel takes up to 512 filters, but Python's getsockopt reads at most 1024 bytes, and
+# open_bus reads every filter back: 128 pairs of u32
+CAN_RAW_FILTER_MAX = 128
 SYS_CLASS_NET = Path("/sys/class/net")
 
 _IFNAME = re.compile(r"[A-Za-z0-9_.-]{1,15}")  # Linux IFNAMSIZ - 1, no '/', ':' or spaces
@@ -104,13 +122,46 @@ def describe(spec: BusSpec) -> str:
     return f"{spec} ({what})"
 
 
-def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
+def id_filters(frame_ids: Iterable[int]) -> list[dict]:
+    """python-can filters passing exactly these standard (11-bit) ids and nothing else."""
+    out = []
+    for fid in sorted(set(frame_ids)):
+        if not (isinstance(fid, int) and 0 <= fid <= CAN_SFF_MASK):
+            raise ValueError(f"id_filters: {fid!r} is not a standard (11-bit) CAN id")
+        out.append({"can_id": fid, "can_mask": CAN_SFF_MASK, "extended": False})
+    return out
+
+
+def _checked_filters(spec: BusSpec, can_filters: Sequence[Mapping] | None) -> list[dict] | None:
+    if can_filters is None:
+        return None
+    filters = [dict(f) for f in can_filters]
+    if not filters:
+        # python-can reads an empty list as "no filter": it would pass every frame
+        raise BusError(f"{spec}: can_filters is empty, which python-can takes as 'receive everything'; "
+                       "pass None for that, or at least one filter")  # fmt: skip
+    if len(filters) > CAN_RAW_FILTER_MAX:
+        raise BusError(f"{spec}: {len(filters)} filters, open_bus takes at most {CAN_RAW_FILTER_MAX}")
+    for f in filters:
+        if not (isinstance(f.get("can_id"), int) and isinstance(f.get("can_mask"), int)) or set(f) - {"can_id", "can_mask", "extended"}:
+            raise BusError(f"{spec}: a filter needs int can_id and can_mask (and optionally extended), got {f!r}")
+    return filters
+
+
+def open_bus(spec: BusSpec, *, receive_own_messages: bool = False,
+             can_filters: Sequence[Mapping] | None = None) -> can.BusABC:  # fmt: skip
     """Open the bus ``spec`` names.
 
+    ``can_filters``: python-can filter dicts (``id_filters`` makes them); the bus then delivers
+    only frames matching one of them, and error frames. None: every frame.
+
     Raises BusError: udp_multicast outside a private network namespace or with
-    ``receive_own_messages=True`` (both before any socket is made); an opening failure (the
-    message names the spec); or a python-can whose socket this module cannot find.
+    ``receive_own_messages=True`` (both before any socket is made); an empty or malformed
+    ``can_filters`` (before any socket is made); an opening failure (the message names the
+    spec); socketcan filters the kernel did not take; or a python-can whose socket this module
+    cannot find.
     """
+    filters = _checked_filters(spec, can_filters)
     if spec.interface == "udp_multicast":
         if receive_own_messages:
             raise BusError(f"{spec}: receive_own_messages=True is not supported (the bus echoes every frame "
@@ -127,16 +178,49 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     else:
         raise BusError(f"{spec}: unknown interface {spec.interface!r}; expected {FORMS}")
     try:
-        bus = can.Bus(interface=spec.interface, **kwargs)
+        bus = can.Bus(interface=spec.interface, can_filters=filters, **kwargs)
     except (OSError, can.CanError) as exc:
         raise BusError(f"{spec}: could not open the bus: {exc}") from exc
-    if spec.interface != "virtual":
-        try:
+    try:
+        if spec.interface != "virtual":
             _raise_receive_buffer(bus, spec)
-        except BaseException:
-            bus.shutdown()
-            raise
+        if filters is not None and spec.interface == "socketcan":
+            _check_kernel_filters(bus, spec, filters)
+    except BaseException:
+        bus.shutdown()
+        raise
     return bus
+
+
+def kernel_filters(bus: can.BusABC) -> list[tuple[int, int]] | None:
+    """The (can_id, can_mask) pairs in the kernel's CAN_RAW_FILTER of a socketcan bus, flags
+    included (CAN_EFF_FLAG marks "extended ids only" or, in the mask, "standard or extended
+    decided"); None for a bus without a CAN_RAW socket."""
+    sock = _socket_of(bus)
+    if sock is None or sock.family != getattr(socket, "AF_CAN", -1):
+        return None
+    raw = sock.getsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, 8 * CAN_RAW_FILTER_MAX)
+    words = struct.unpack(f"={len(raw) // 4}I", raw)
+    return list(zip(words[0::2], words[1::2]))
+
+
+def _check_kernel_filters(bus: can.BusABC, spec: BusSpec, filters: list[dict]) -> None:
+    # python-can logs and filters in Python when the setsockopt fails; a node that believes the
+    # kernel filters would then silently pay for every frame on the bus
+    want = []
+    for f in filters:
+        can_id, mask = f["can_id"], f["can_mask"]
+        if "extended" in f:
+            mask |= CAN_EFF_FLAG
+            can_id |= CAN_EFF_FLAG if f["extended"] else 0
+        want.append((can_id, mask))
+    try:
+        got = kernel_filters(bus)
+    except OSError as exc:
+        raise BusError(f"{spec}: cannot read back the kernel's receive filters: {exc}") from exc
+    if got is None or sorted(got) != sorted(want):
+        raise BusError(f"{spec}: the kernel's receive filters are {got}, expected {want} (python-can "
+                       f"{can.__version__} filtering in Python instead?)")  # fmt: skip
 
 
 def _socket_of(bus: can.BusABC) -> socket.socket | None:

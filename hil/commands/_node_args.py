@@ -7,8 +7,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from hil.bus.transport import open_bus, parse_bus_spec
-from hil.bus.codec import RigCodec
-from hil.bus.dbc import DEFAULT_DBC, load_database
+from hil.bus.codec import RigCodec, load_codec
+from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.scenario import Scenario
@@ -21,6 +21,8 @@ def add_node_arguments(p, *, out_help: str) -> None:
     p.add_argument("--scenario", required=True, help="built-in scenario name or TOML file")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
+                   help="TOML map of the rig's messages onto another DBC, e.g. a brake ECU supplier's (README: signal maps)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help=out_help)
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long to wait at the start barrier for the other nodes (default: {STARTUP_TIMEOUT_S:.0f} s)")  # fmt: skip
@@ -44,7 +46,7 @@ def node_bus(args, scenario: Scenario):
     """The codec and an open bus, closed however the node ends."""
     check_startup_timeout(args.startup_timeout)
     spec = parse_bus_spec(args.bus)
-    codec = RigCodec(load_database(args.dbc))
+    codec = load_codec(args.dbc, args.signal_map)
     check_bus_scenario(scenario, codec)
     bus = open_bus(spec)
     try:

@@ -47,10 +47,13 @@ def run(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
-    results = run_cases([Case(n, scenario, n) for n in names], workers=args.workers)
+    results = run_cases([Case(n, scenario, n, diagnostics=True) for n in names], workers=args.workers)
     out = Path(args.out)
     for name, res in results.items():
-        write_run(res, out / name, plot=False)
+        write_run(res, out / name, plot=False, record=False)  # one recording holds them all
+    from hil.runs.recording.runs import write_compare
+
+    recording = write_compare(list(results.values()), out)
     table = metrics_table({n: r.metrics for n, r in results.items()})
     (out / "compare.md").write_text(f"# {scenario.name}\n\n{table}")
     write_json({n: r.metrics for n, r in results.items()}, out / "metrics.json")
@@ -62,5 +65,5 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"{scenario.name}: {len(names)} controllers -> {out}")
     print(table, end="")
-    print(f"figure: {out / 'compare.png'}\ntable:  {out / 'compare.md'}")
+    print(f"figure: {out / 'compare.png'}\ntable:  {out / 'compare.md'}\nrecording: {recording}")
     return 0

@@ -7,11 +7,14 @@ import argparse
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
+from hil.bus.codec import RigCodec, load_codec
+from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import ConfigError
-from hil.nodes.recorder import READY, EndCondition, check_out, log_channel, open_writer, record
+from hil.nodes.recorder import READY, RunEnded, check_out, log_channel, open_writer, record
 
 
 def add_subparser(sub, common) -> None:
@@ -20,41 +23,36 @@ def add_subparser(sub, common) -> None:
         parents=[common],
         help="write every frame on the bus to a candump, ASC or BLF log",
         description="Tap the bus and write every frame to --out (format by extension: "
-        ".log candump -L, .asc, .blf) until SIGINT/SIGTERM, --duration, or the end-of-run frame.",
+        ".log candump -L, .asc, .blf) until SIGINT/SIGTERM, --duration, or the end-of-run frame "
+        "(a sound PLANT_STATUS with Phase >= 2).",
     )
     p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default)")
     p.add_argument("--out", type=Path, required=True, help="log file to write (.log, .asc or .blf)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--until-id", default="140", metavar="HEX",
-                   help="stop after a frame with this id whose --until-byte matches (default 140, PLANT_STATUS); "
-                   "'none': never")  # fmt: skip
-    p.add_argument("--until-byte", default="3:0x0f:2", metavar="INDEX:MASK:MIN",
-                   help="match when data[INDEX] & MASK >= MIN (default 3:0x0f:2, Phase >= 2)")  # fmt: skip
+    p.add_argument("--until", choices=("run-end", "never"), default=None,
+                   help="run-end (default): stop after a PLANT_STATUS with Phase >= 2 (STOPPED) whose DLC and CRC are "
+                        "good, decoded with --dbc/--signal-map; never: only SIGINT/SIGTERM or --duration")  # fmt: skip
+    p.add_argument("--until-id", default=None, metavar="none", help="'none': the same as --until never (kept for scripts)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC, to decode PLANT_STATUS (default: dbc/aog.dbc)")
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="the rig's signal map onto another DBC, if it runs on one")
     p.set_defaults(func=run)
 
 
-def parse_until(until_id: str, until_byte: str) -> EndCondition | None:
-    if until_id.strip().lower() == "none":
-        return None
-    try:
-        frame_id = int(until_id, 16)
-    except ValueError:
-        frame_id = -1
-    if not 0 <= frame_id <= 0x7FF:
-        raise ConfigError("--until-id", "id", "a standard (11-bit) id in hex, e.g. 140, or none", until_id)
-    try:
-        index, mask, minimum = (int(part, 0) for part in until_byte.split(":"))
-    except ValueError:
-        index = mask = minimum = -1
-    if not (0 <= index <= 7 and 0 <= mask <= 0xFF and 0 <= minimum <= 0xFF):
-        raise ConfigError("--until-byte", "match", "INDEX:MASK:MIN with INDEX 0-7, MASK and MIN 0-255", until_byte)
-    return EndCondition(frame_id, index, mask, minimum)
+def parse_until(until: str | None, until_id: str | None, codec_of: Callable[[], RigCodec]) -> RunEnded | None:
+    """The end condition; ``codec_of`` is called only when one is needed."""
+    if until_id is not None:
+        if until_id.strip().lower() != "none":
+            raise ConfigError("--until-id", "id", "none (the end of a run is a PLANT_STATUS decoded through the codec: --until run-end)", until_id)
+        if until == "run-end":
+            raise ConfigError("--until-id", "id", "no --until-id with --until run-end", until_id)
+        until = "never"
+    return None if until == "never" else RunEnded(codec_of())
 
 
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "seconds", "a number > 0", args.duration)
-    until = parse_until(args.until_id, args.until_byte)
+    until = parse_until(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
     check_out(args.out)  # before the bus opens; the file only once it has
     stopping = threading.Event()
@@ -78,5 +76,6 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in restore.items():
             signal.signal(sig, handler)
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
-          f"{result.seconds:.1f} s, {result.bad} bad frames skipped)")  # fmt: skip
+          f"{result.seconds:.1f} s, {result.bad} bad frames skipped"
+          f"{f', {until.rejected} corrupt PLANT_STATUS not taken as the end' if until is not None and until.rejected else ''})")  # fmt: skip
     return 0

@@ -7,10 +7,10 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.bus.transport import parse_bus_spec
-from hil.bus.codec import RigCodec
+from hil.bus.codec import load_codec
 from hil.commands._node_args import MODES, check_bus_scenario, check_startup_timeout
 from hil.commands.sil import print_headline
-from hil.bus.dbc import DEFAULT_DBC, load_database
+from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.nodes.launcher import NODES, RunPlan, launch
@@ -39,6 +39,8 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
     p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
+                   help="TOML map of the rig's messages onto another DBC, passed to every node (README: signal maps)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help="run folder to write")
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
@@ -55,7 +57,7 @@ def run(args) -> int:
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
     check_out_dir(args.out)
-    check_bus_scenario(load_scenario(args.scenario), RigCodec(load_database(args.dbc)))
+    check_bus_scenario(load_scenario(args.scenario), load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
@@ -65,7 +67,7 @@ def run(args) -> int:
         setup_loopback_multicast()
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
-                   startup_timeout_s=args.startup_timeout, start_delays=delays)  # fmt: skip
+                   startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map)  # fmt: skip
     result = launch(plan)
     m, t = result["metrics"], result["timing"]
     print(f"{m['scenario']} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: {m['end_reason']} -> {args.out}")
@@ -92,6 +94,8 @@ def _argv(args) -> list[str]:
     if args.duration is not None:
         argv += ["--duration", str(args.duration)]
     argv += ["--startup-timeout", str(args.startup_timeout)]
+    if args.signal_map is not None:
+        argv += ["--signal-map", str(args.signal_map)]
     for item in args.start_delay:
         argv += ["--start-delay", item]
     if args.debug:

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from controllers.base import controller_names
+from hil.bus.codec import load_codec
+from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 from hil.runs.runfolder import check_out_dir, write_run
 from hil.scenario import builtin_names, load_scenario
@@ -30,6 +32,12 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--controller", default="none", help=f"one of: {', '.join(controller_names())} (default: none)")
     p.add_argument("--out", type=Path, required=True, help="run folder to write (created if missing)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png (faster)")
+    p.add_argument("--brakes", choices=("internal", "ecu"), default="internal",
+                   help="internal: the plant's own brake model (default); ecu: the emulated brake ECU in the loop, "
+                        "as hil run --brakes ecu")  # fmt: skip
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC whose scaling quantises every value (default: dbc/aog.dbc)")
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
+                   help="TOML map of the rig's messages onto another DBC (README: signal maps); quantise by that DBC's scaling")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -44,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
-    result = run_sil(scenario, args.controller)
+    codec = load_codec(args.dbc, args.signal_map)
+    result = run_sil(scenario, args.controller, codec=codec, brakes=args.brakes, diagnostics=True)
     files = write_run(result, args.out, plot=not args.no_plot)
     print(f"{scenario.name} / {args.controller}: {result.end_reason} -> {args.out}")
     print_headline(result.metrics)

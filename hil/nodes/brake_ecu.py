@@ -13,6 +13,7 @@ start-up limit applies.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -27,7 +28,7 @@ _IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first c
 
 class BrakeEcuNode:
     def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
-                 startup_timeout_s: float = STARTUP_TIMEOUT_S):  # fmt: skip
+                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path, str] | None = None):  # fmt: skip
         self.ecu = BrakeEcu(scenario.plant.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
         self.realtime = realtime
@@ -40,6 +41,14 @@ class BrakeEcuNode:
         self.timeouts = 0
         self.startup_timeout_s = startup_timeout_s
         self.abort_cause = ""
+        self._log = None
+        self._t0: float | None = None  # real time: the plant's first frame is sim time 0
+        if recording is not None:
+            from hil.runs.recording import log as entities
+            from hil.runs.recording.rows import RowLog
+            from hil.runs.recording.stream import Recording
+
+            self._log = RowLog(Recording(*recording), entities.ecu_batches(realtime))
 
     def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
         if "WHEEL_SPEEDS" not in self.node.latest or not self.node.valid("WHEEL_SPEEDS", t_s):
@@ -49,6 +58,11 @@ class BrakeEcuNode:
 
     def _step(self, t_s: float, cmd, counter: int | None) -> None:
         st = self.ecu.step(t_s, self.period, cmd, self._wheels(t_s))
+        if self._log is not None:
+            sim_t = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)
+            left, right = cmd if cmd is not None else (math.nan, math.nan)
+            self._log.add((sim_t, left, right, st.left_applied_Nm, st.right_applied_Nm, float(st.antiskid_left),
+                           float(st.antiskid_right), float(st.fault)), time.time())  # fmt: skip
         self.steps += 1
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
         self.timeouts += int(st.fault != 0)
@@ -68,6 +82,8 @@ class BrakeEcuNode:
             now = time.monotonic()
             if dec is not None:
                 last_frame = now
+                if self._t0 is None and dec.name == "WHEEL_SPEEDS":
+                    self._t0 = now
                 plant_seen = plant_seen or dec.name in ("PLANT_STATUS", "WHEEL_SPEEDS")
                 going = going or dec.name == "BRAKE_TORQUE_CMD" or (dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.ROLLING)
             if not plant_seen and now - start > self.startup_timeout_s:
@@ -95,6 +111,8 @@ class BrakeEcuNode:
                     v = node.latest["BRAKE_TORQUE_CMD"].values
                     cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
                 self._step(now, cmd, None)
+        if self._log is not None:
+            self._log.close()
         node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended, "abort_cause": self.abort_cause})
         log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
         return PEER_LOST_EXIT if self.abort_cause else 0

@@ -37,7 +37,8 @@ from hil.runs.sil import controller_context
 
 class ControllerNode:
     def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
-                 out_dir: Path, stale_after_s: float = 0.05, startup_timeout_s: float = STARTUP_TIMEOUT_S):  # fmt: skip
+                 out_dir: Path, stale_after_s: float = 0.05, startup_timeout_s: float = STARTUP_TIMEOUT_S,
+                 recording: tuple[Path, str] | None = None):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
         self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
@@ -55,6 +56,15 @@ class ControllerNode:
         self.periods = 0
         self._k: int | None = None
         self._last_counter = 0
+        self._log = None
+        if recording is not None:
+            from hil.runs.recording import log as entities
+            from hil.runs.recording.rows import RowLog
+            from hil.runs.recording.stream import Recording
+
+            self._entities = entities
+            self._log = RowLog(Recording(*recording), entities.controller_batches(self.period, realtime))
+            self._diagnose = getattr(self.ctrl, "diagnostics", None)
 
     def run(self) -> int:
         if self.realtime:
@@ -132,6 +142,9 @@ class ControllerNode:
             cmd = dataclasses.replace(cmd, mode=Mode.SAFE, faults=cmd.faults | Fault.SENSOR_STALE)
             self.safe_periods += 1
         self.solve_us.append(solve_us)
+        if self._log is not None:
+            diag = self._diagnose() if self._diagnose is not None and not stale else None
+            self._log.add(self._entities.controller_row(self._t(), cmd, solve_us, meas.ground_speed_mps), (diag, time.time()))
         for msg, values in command_frames(cmd).items():
             self.node.send(msg, values, counter=counter)
         if self.periods % self.status_every == 0:
@@ -141,6 +154,8 @@ class ControllerNode:
     def _finish(self, ended: bool) -> None:
         finished = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.FINISHED)
         self.node.send("CTRL_STATUS", ctrl_status(finished, 0.0))
+        if self._log is not None:
+            self._log.close()
         solve = np.array(self.solve_us) if self.solve_us else np.zeros(1)
         self.node.write_stats(
             self.out_dir,

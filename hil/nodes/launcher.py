@@ -22,8 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.bus.codec import RigCodec
-from hil.bus.dbc import load_database
+from hil.bus.codec import load_codec
 from hil.errors import HilError, PeerLostError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.runs.plot import plot_runs
@@ -44,6 +43,7 @@ class RunPlan:
     duration_s: float | None = None
     startup_timeout_s: float = STARTUP_TIMEOUT_S
     start_delays: tuple[tuple[str, float], ...] = ()  # (node, seconds): rehearse a slow start
+    signal_map: Path | None = None  # the rig's messages on another DBC (hil.bus.signal_map)
 
 
 class NodeProcess:
@@ -131,6 +131,8 @@ def launch(plan: RunPlan) -> dict:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     common = ["--bus", plan.bus, "--scenario", plan.scenario, "--mode", plan.mode, "--dbc", str(plan.dbc),
               "--startup-timeout", str(plan.startup_timeout_s)]  # fmt: skip
+    mapped = [] if plan.signal_map is None else ["--signal-map", str(plan.signal_map)]
+    common += mapped
     argvs = {}
     if plan.brakes == "ecu":
         argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
@@ -141,7 +143,7 @@ def launch(plan: RunPlan) -> dict:
     delays = dict(plan.start_delays)
     nodes: list[NodeProcess] = []
     try:
-        recorder = NodeProcess("record", ["record", "--bus", plan.bus, "--out", str(out / "bus.log")], out / "logs")
+        recorder = NodeProcess("record", ["record", "--bus", plan.bus, "--dbc", str(plan.dbc), *mapped, "--out", str(out / "bus.log")], out / "logs")
         nodes.append(recorder)
         if plan.mode == "realtime":
             _keep_off_plant_cpu(recorder.proc.pid)
@@ -171,7 +173,7 @@ def launch(plan: RunPlan) -> dict:
         raise
     if plant_rc != 0 or not (out / "metrics.json").exists():
         raise HilError(f"the plant node failed ({plant.exit_text()}): {plant.tail()}")
-    codec = RigCodec(load_database(plan.dbc))
+    codec = load_codec(plan.dbc, plan.signal_map)
     timing = write_timing(out, codec, plan.mode, plan.bus)
     metrics = json.loads((out / "metrics.json").read_text())
     metrics["controller"] = plan.controller

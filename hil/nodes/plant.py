@@ -24,6 +24,7 @@ the last command: no yaw moment) and flagged.
 from __future__ import annotations
 
 import gc
+import sys
 import time
 from pathlib import Path
 
@@ -39,6 +40,7 @@ from hil.bus.signals import END_PHASE, Phase, SignalRanges, command_from, plant_
 from hil.runs.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
+SWITCH_INTERVAL_S = 2e-4  # real time with a recording thread: it never holds the interpreter past this
 QUIET_S = 3 * ANNOUNCE_PERIOD_S  # no announcement for three of their periods: every peer heard "go"
 ANNOUNCERS = {"CTRL_STATUS": "controller (CTRL_STATUS)", "BRAKE_STATUS": "brake ECU (BRAKE_STATUS)"}
 
@@ -47,6 +49,7 @@ class PlantNode:
     def __init__(
         self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
         duration_s: float | None = None, command_timeout_s: float = 0.1, startup_timeout_s: float = STARTUP_TIMEOUT_S,
+        recording: tuple[Path, str] | None = None,
     ):  # fmt: skip
         self.scenario = scenario
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
@@ -62,6 +65,8 @@ class PlantNode:
         self.period = scenario.control_period_s
         self.steps = round(self.period / scenario.plant.physics_dt_s)
         self.rows: list[tuple] = []
+        self.recording = recording  # (file, recording id): this node's share of the run's recording
+        self._log = None
         self.overruns = 0
         self.step_timing: dict = {}
         self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
@@ -104,6 +109,48 @@ class PlantNode:
         for _ in range(3):  # UDP has no retransmission; the end must not be missed
             self._status(out)
             time.sleep(0.02)
+
+    # ------------------------------------------------------------------ recording
+    def _open_recording(self, realtime: bool) -> None:
+        if self.recording is None:
+            return
+        from hil.runs.recording import log as entities
+        from hil.runs.recording.rows import RowLog
+        from hil.runs.recording.runs import scene
+        from hil.runs.recording.stream import Recording
+
+        path, rid = self.recording
+        rec = Recording(path, rid)
+        scene(rec, self.scenario)
+        width, period = self.scenario.plant.runway.width_m, self.period
+        columns = COLUMNS + ("command_timeout",)
+
+        def write(rec, table, walls):
+            series = {name: table[:, i] for i, name in enumerate(columns)}
+            entities.plant(rec, series, runway_width_m=width, period_s=period, wall_s=walls if realtime else None)
+
+        self._log = RowLog(rec, write)
+        if realtime:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+
+    def _row(self, values: tuple, wall_s: float | None = None) -> None:
+        self.rows.append(values)
+        if self._log is not None:
+            self._log.add(values, wall_s)
+
+    def _close_recording(self, reason: str) -> None:
+        if self._log is None:
+            return
+        from hil.runs.recording import log as entities
+
+        rec = self._log.rec
+        if self.rows:
+            table = np.array(self.rows, dtype=float)
+            x, y = table[:, COLUMNS.index("x_m")], table[:, COLUMNS.index("y_m")]
+            entities.path(rec, x, y)
+            entities.phase(rec, float(table[-1, 0]), END_PHASE[reason].name, int(END_PHASE[reason]))
+        self._log.close()
+        self._log = None
 
     # ------------------------------------------------------------------ start barrier
     def _start_barrier(self, out: PlantOutputs, lockstep: bool) -> bool:
@@ -148,6 +195,7 @@ class PlantNode:
 
     # ------------------------------------------------------------------ lockstep
     def run_lockstep(self) -> str:
+        self._open_recording(realtime=False)
         plant = AircraftPlant(self.scenario.plant, steps_per_call=self.steps)
         out = plant.outputs(0.0)
         if not self._start_barrier(out, lockstep=True):
@@ -170,7 +218,7 @@ class PlantNode:
                 inputs, unsafe = _safe_inputs(inputs), True
                 self.command_timeouts += 1
             self.timed_out = unsafe
-            self.rows.append(row(out, cmd, inputs, solve_s) + (float(unsafe),))
+            self._row(row(out, cmd, inputs, solve_s) + (float(unsafe),))
             reason = self._reason(out)
             if reason:
                 break
@@ -200,6 +248,7 @@ class PlantNode:
 
     # ------------------------------------------------------------------ real time
     def run_realtime(self) -> str:
+        self._open_recording(realtime=True)
         plant = AircraftPlant(self.scenario.plant, steps_per_call=1)
         dt = self.scenario.plant.physics_dt_s
         out = plant.outputs(0.0)
@@ -239,7 +288,7 @@ class PlantNode:
                 if i % self.steps == 0:
                     k = i // self.steps
                     self._publish(out, k)
-                    self.rows.append(row(out, cmd, inputs, solve_s) + (float(timed_out),))
+                    self._row(row(out, cmd, inputs, solve_s) + (float(timed_out),), time.time())
                     reason = self._reason(out)
                     if reason:
                         break
@@ -282,6 +331,7 @@ class PlantNode:
              "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
              "periods": len(self.rows)},
         )  # fmt: skip
+        self._close_recording(reason)
         log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
 
     def _write_run(self, reason: str, wall_s: float) -> None:

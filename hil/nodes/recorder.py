@@ -3,8 +3,10 @@
 The format follows the file's extension through python-can's writers: ``.log`` (candump -L,
 what can-utils and cantools read), ``.asc`` (Vector ASCII) or ``.blf`` (Vector binary).
 Recording stops on SIGINT or SIGTERM, after ``--duration``, or, at the normal end of a rig run,
-on the frame that ``--until-id``/``--until-byte`` describe: by default a PLANT_STATUS frame
-whose Phase is 2 or more (``run_ended``).
+on a PLANT_STATUS frame that decodes through the rig's codec (DLC, CRC and range good; the
+DBC and signal map the rig runs on) with Phase 2 (STOPPED) or more (``RunEnded``). Matching
+raw bytes instead would let one corrupt frame end a recording, and would break under a signal
+map that moves PLANT_STATUS.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from pathlib import Path
 
 import can
 
+from hil.bus.codec import RigCodec
+from hil.bus.signals import Phase
 from hil.bus.transport import BusSpec
 from hil.errors import BusError, ConfigError
 
@@ -30,32 +34,23 @@ READY = "READY"  # the launcher starts the next node on this line: frames sent b
 MAX_CONSECUTIVE_ERRORS = 1000  # a dead bus fails fast instead of spinning; a bad frame is one
 
 
-@dataclass(frozen=True)
-class EndCondition:
-    """Stop on a standard data frame ``frame_id`` with ``data[byte] & mask >= minimum``."""
+class RunEnded:
+    """``until`` for ``record``: True for a sound PLANT_STATUS (through ``codec``: DLC, CRC,
+    range) whose Phase says the run has ended. Never raises; other frames cost one id lookup."""
 
-    frame_id: int
-    byte: int
-    mask: int
-    minimum: int
+    def __init__(self, codec: RigCodec | None = None):
+        self.codec = codec or RigCodec()
+        self.frame_id = self.codec.frame_id("PLANT_STATUS")
+        self.rejected = 0  # PLANT_STATUS frames that failed the codec's checks
 
     def __call__(self, msg: can.Message) -> bool:
-        return (
-            msg.arbitration_id == self.frame_id
-            and not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame)
-            and len(msg.data) > self.byte
-            and msg.data[self.byte] & self.mask >= self.minimum
-        )
-
-
-# PLANT_STATUS (0x140): Phase is bits 24-27 of the little-endian payload, i.e. byte 3's low
-# nibble; Phase 2 and above mean the plant has ended the run.
-RUN_ENDED = EndCondition(frame_id=0x140, byte=3, mask=0x0F, minimum=2)
-
-
-def run_ended(msg: can.Message) -> bool:
-    """True for a PLANT_STATUS frame saying the run has ended (Phase >= 2). Never raises."""
-    return RUN_ENDED(msg)
+        if msg.arbitration_id != self.frame_id or msg.is_error_frame or msg.is_remote_frame:
+            return False
+        dec = self.codec.decode(msg)
+        if not dec.ok:
+            self.rejected += dec.name is not None
+            return False
+        return dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED
 
 
 @dataclass(frozen=True)
@@ -110,12 +105,13 @@ def record(
     writer: can.Listener,
     *,
     channel: str | None = None,
-    until: Callable[[can.Message], bool] | None = run_ended,
+    until: Callable[[can.Message], bool] | None = None,
     duration_s: float | None = None,
     stop: Callable[[], bool] = lambda: False,
 ) -> RecordResult:
     """Write every frame ``bus`` receives to ``writer`` until ``until(frame)`` (the frame is
-    written), ``duration_s`` has passed, or ``stop()`` is true. Does not close either.
+    written; e.g. ``RunEnded(codec)``; None: never), ``duration_s`` has passed, or ``stop()``
+    is true. Does not close either.
 
     A frame that cannot be received or written is counted in ``bad`` and skipped; BusError
     after MAX_CONSECUTIVE_ERRORS failures in a row, since then the bus itself is gone.

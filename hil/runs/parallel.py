@@ -17,10 +17,11 @@ class Case:
     scenario: Scenario
     controller: str
     options: dict = field(default_factory=dict)
+    diagnostics: bool = False  # keep the controller's diagnostics, for a recording
 
 
 def _run(case: Case) -> tuple[str, RunResult]:
-    return case.label, run_sil(case.scenario, case.controller, controller_options=case.options)
+    return case.label, run_sil(case.scenario, case.controller, controller_options=case.options, diagnostics=case.diagnostics)
 
 
 def run_cases(cases: list[Case], *, workers: int | None = None, quiet: bool = False) -> dict[str, RunResult]:

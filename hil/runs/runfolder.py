@@ -1,4 +1,4 @@
-"""What a run writes into its folder: metrics.json, timeseries.csv, plot.png."""
+"""What a run writes into its folder: metrics.json, timeseries.csv, plot.png, recording.rrd."""
 
 from __future__ import annotations
 
@@ -40,13 +40,17 @@ def write_json(data: dict, path: Path) -> Path:
     return path
 
 
-def write_run(result: RunResult, out_dir: Path, *, plot: bool = True) -> dict[str, Path]:
+def write_run(result: RunResult, out_dir: Path, *, plot: bool = True, record: bool = True) -> dict[str, Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {
         "metrics": write_json(result.metrics, out / "metrics.json"),
         "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
     }
+    if record:
+        from hil.runs.recording.runs import write_sil  # rerun loads only where a run records
+
+        files["recording"] = write_sil(result, out)
     if plot:
         files["plot"] = plot_runs(
             [(result.controller, result.series)],

@@ -14,12 +14,14 @@ from typing import Callable
 import numpy as np
 
 from controllers.base import ControllerContext, make_controller
-from controllers.types import Command, Measurement
+from controllers.types import Command, Diagnostics, Measurement
 from hil.bus.codec import RigCodec
 from hil.runs.metrics import compute_metrics
 from hil.scenario import Scenario
-from hil.bus.signals import WireQuantiser
+from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from,
+                             plant_inputs, sensor_frames)  # fmt: skip
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs, Sensors
+from plant.brake_ecu import BrakeEcu
 
 COLUMNS = (
     "t_s", "x_m", "y_m", "heading_deg", "sideslip_deg", "speed_mps", "vx_mps", "vy_mps",
@@ -28,6 +30,9 @@ COLUMNS = (
     "brake_left_Nm", "brake_right_Nm", "slip_nose", "slip_left", "slip_right", "target_slip_left",
     "target_slip_right", "fz_nose_N", "fz_left_N", "fz_right_N", "left_main_y_m", "right_main_y_m",
     "left_main_vy_mps", "right_main_vy_mps", "distance_m", "est_vy_mps", "mode", "solve_time_us",
+    "wheel_nose_radps", "wheel_left_radps", "wheel_right_radps", "fx_nose_N", "fy_nose_N", "fx_left_N",
+    "fy_left_N", "fx_right_N", "fy_right_N", "alpha_nose_deg", "alpha_main_deg", "nose_y_m", "mu_left_gear",
+    "mu_right_gear", "rudder_rate_degps", "faults",
 )  # fmt: skip
 
 
@@ -47,6 +52,7 @@ class RunResult:
     series: dict[str, np.ndarray]
     metrics: dict
     end_reason: str
+    diagnostics: list | None = None  # the controller's Diagnostics per period, if asked for
 
 
 def end_reason(out: PlantOutputs, scenario: Scenario) -> str | None:
@@ -76,6 +82,9 @@ def row(out: PlantOutputs, cmd: Command, inputs: PlantInputs, solve_s: float) ->
         out.slip_left, out.slip_right, cmd.target_slip_left, cmd.target_slip_right, out.fz_nose_N,
         out.fz_left_N, out.fz_right_N, out.left_main_y_m, out.right_main_y_m, out.left_main_vy_mps,
         out.right_main_vy_mps, s.distance_m, cmd.estimated_vy_mps, int(cmd.mode), solve_s * 1e6,
+        s.nose_wheel_radps, s.left_wheel_radps, s.right_wheel_radps, out.fx_nose_N, out.fy_nose_N, out.fx_left_N,
+        out.fy_left_N, out.fx_right_N, out.fy_right_N, deg(out.alpha_nose_rad), deg(out.alpha_main_rad), out.nose_y_m,
+        out.mu_left_gear, out.mu_right_gear, deg(s.rudder_rate_radps), int(cmd.faults),
     )  # fmt: skip
 
 
@@ -90,6 +99,28 @@ def controller_context(scenario: Scenario) -> ControllerContext:
     )
 
 
+def _ecu_loop(quantiser: WireQuantiser, ecu: BrakeEcu, period_s: float):
+    """measure/actuate with the brake ECU in between: period k's command and wheel speeds step
+    the ECU from t = k * period, and the plant applies the torques it reports."""
+    state = {"k": 0, "wheels": None}
+
+    def measure(sensors: Sensors) -> Measurement:
+        frames = quantiser.through(sensor_frames(sensors))
+        w = frames["WHEEL_SPEEDS"]
+        state["wheels"] = (w["NoseWheelSpeed"], w["LeftMainWheelSpeed"], w["RightMainWheelSpeed"])
+        return measurement_from(frames)
+
+    def actuate(cmd: Command) -> PlantInputs:
+        frames = quantiser.through(command_frames(cmd))
+        torque = frames["BRAKE_TORQUE_CMD"]
+        st = ecu.step(state["k"] * period_s, period_s, (torque["LeftBrakeTorqueCmd"], torque["RightBrakeTorqueCmd"]), state["wheels"])
+        state["k"] += 1
+        status = quantiser.through({"BRAKE_STATUS": brake_status_frame(st)})["BRAKE_STATUS"]
+        return plant_inputs(command_from(frames), status)
+
+    return measure, actuate
+
+
 def run_sil(
     scenario: Scenario,
     controller: str,
@@ -97,22 +128,36 @@ def run_sil(
     wire: bool = True,
     progress: Callable[[float], None] | None = None,
     controller_options: dict | None = None,
+    codec: RigCodec | None = None,
+    brakes: str = "internal",
+    diagnostics: bool = False,
 ) -> RunResult:
     """Run one closed loop to its end. With ``wire`` (the default) every value the plant and
-    the controller exchange is saturated and quantised as the DBC's frames carry it, so a SIL
-    run and a bus run of the same scenario give the same trajectory; without it they pass as
-    floats (``ideal_measurement``)."""
+    the controller exchange is saturated and quantised as the DBC's frames carry it (``codec``:
+    the rig's DBC, or a mapped one from ``load_codec``), so a SIL run and a lockstep bus run of
+    the same scenario give the same trajectory; without it they pass as floats
+    (``ideal_measurement``). ``brakes="ecu"``: the emulated brake ECU between command and plant,
+    stepped as the lockstep brake-ecu node steps it (the period's command and wheel speeds in,
+    its BRAKE_STATUS through the wire to the plant), so it equals ``hil run --brakes ecu``."""
+    if brakes not in ("internal", "ecu"):
+        raise ValueError(f"brakes: expected internal or ecu, got {brakes!r}")
+    if brakes == "ecu" and not wire:
+        raise ValueError("brakes='ecu' needs the wire: the ECU is stepped on the frames' values")
     cfg = scenario.plant
     steps = round(scenario.control_period_s / cfg.physics_dt_s)
     plant = AircraftPlant(cfg, steps_per_call=steps)
     ctrl = make_controller(controller, controller_context(scenario), **(controller_options or {}))
     if wire:
-        quantiser = WireQuantiser(RigCodec())
+        quantiser = WireQuantiser(codec or RigCodec())
         measure, actuate = quantiser.measure, quantiser.actuate
+        if brakes == "ecu":
+            measure, actuate = _ecu_loop(quantiser, BrakeEcu(cfg.aircraft), scenario.control_period_s)
     else:
         measure, actuate = ideal_measurement, _float_inputs
     clock = time.perf_counter
     rows: list[tuple] = []
+    diags: list | None = [] if diagnostics else None  # for the recording; costs a few us a step
+    diagnose = getattr(ctrl, "diagnostics", Diagnostics)
     out = plant.outputs(0.0)
     period = scenario.control_period_s
     k = 0
@@ -123,6 +168,8 @@ def run_sil(
         t0 = clock()
         cmd = ctrl.step(k * period, meas)  # as the controller node counts it
         solve = clock() - t0
+        if diags is not None:
+            diags.append(diagnose())
         inputs = actuate(cmd)
         rows.append(row(out, cmd, inputs, solve))
         reason = end_reason(out, scenario)
@@ -140,4 +187,5 @@ def run_sil(
         series, scenario=scenario.name, controller=controller, runway_width_m=cfg.runway.width_m, wall_time_s=wall
     )
     metrics["end_reason"] = reason
-    return RunResult(scenario=scenario, controller=controller, series=series, metrics=metrics, end_reason=reason)
+    return RunResult(scenario=scenario, controller=controller, series=series, metrics=metrics, end_reason=reason,
+                     diagnostics=diags)  # fmt: skip

@@ -1,0 +1,92 @@
+"""``hil check``: listen to a bus and judge every message of the DBC: cycle time, CRC, counter,
+jitter (``hil.bus.check``). Exit 0 healthy, 1 on a violation, 2 on bad input."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+
+from hil.bus.check import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, table
+from hil.bus.codec import load_codec
+from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
+from hil.bus.transport import open_bus, parse_bus_spec
+from hil.errors import ConfigError
+
+NETNS_MARKER = "HIL_NETNS"
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "check",
+        parents=[common],
+        help="listen to a bus and check every DBC message's cycle time, CRC and counter",
+        description="Listen for --duration and report per message of the DBC (with --signal-map: of the "
+        "mapped DBC) whether it arrives at its GenMsgCycleTime within --tolerance, with good DLC, CRC and "
+        "alive counter, and its period jitter (p50/p99/max of abs(period - cycle)). A table on stdout, "
+        "JSON with --json. Exit 0 if every message is healthy, 1 on any violation (missing, rate off, "
+        "CRC, DLC or counter errors), 2 on bad input. On udp_multicast it listens inside a private "
+        "network namespace, as hil run does (unshare -n; needs root).",
+    )
+    p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to listen (default: 5)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC (default: dbc/aog.dbc)")
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="TOML map of the rig's messages onto another DBC")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE * 100, metavar="PCT",
+                   help=f"allowed error of the mean period against the cycle time, percent (default: {DEFAULT_TOLERANCE * 100:g})")  # fmt: skip
+    p.add_argument("--messages", default=None, metavar="LIST",
+                   help="comma-separated rig message names to judge (default: all), e.g. BRAKE_STATUS with only the ECU powered")  # fmt: skip
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the report as JSON")
+    p.set_defaults(func=run)
+
+
+def _config(args) -> CheckConfig:
+    names = tuple(n.strip() for n in args.messages.split(",") if n.strip()) if args.messages is not None else ()
+    if args.messages is not None and not names:
+        raise ConfigError("--messages", "messages", "comma-separated message names", args.messages)
+    return CheckConfig(duration_s=args.duration, tolerance=args.tolerance / 100.0, messages=names)
+
+
+def run(args: argparse.Namespace) -> int:
+    # every input is judged before a namespace or a socket is made
+    config = _config(args)
+    codec = load_codec(args.dbc, args.signal_map)
+    check = BusCheck(codec, config)
+    spec = parse_bus_spec(args.bus)
+    if args.json is not None and not args.json.parent.is_dir():
+        raise ConfigError("--json", "file", "a file in an existing folder", str(args.json))
+    if spec.interface == "udp_multicast":
+        if not in_private_netns():
+            return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
+        setup_loopback_multicast()
+    stopping = threading.Event()
+    restore = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            restore[sig] = signal.signal(sig, lambda s, f: stopping.set())
+    try:
+        with open_bus(spec) as bus:
+            listen(bus, check, config.duration_s, time.monotonic, stopping.is_set)
+    finally:
+        for sig, handler in restore.items():
+            signal.signal(sig, handler)
+    report = check.report(str(spec))
+    print(table(report), flush=True)
+    if args.json is not None:
+        args.json.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+    return 0 if report.ok else 1
+
+
+def _argv(args) -> list[str]:
+    """This command again, from its parsed arguments (it may be called from Python)."""
+    argv = ["check", "--bus", args.bus, "--duration", str(args.duration), "--dbc", str(args.dbc), "--tolerance", str(args.tolerance)]
+    for opt, value in (("--signal-map", args.signal_map), ("--messages", args.messages), ("--json", args.json)):
+        if value is not None:
+            argv += [opt, str(value)]
+    if args.debug:
+        argv.append("--debug")
+    return argv

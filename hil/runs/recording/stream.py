@@ -1,0 +1,148 @@
+"""A process's rerun recording stream: a file sink, columns sent in batches, merging and
+verifying files. The only place that calls rerun-sdk's logging API."""
+
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+APPLICATION_ID = "aog-hil-rig"
+SIM_TIME = "sim_time"
+WALL_TIME = "wall_time"
+PERIOD = "period"
+RERUN_RANGE = ">=0.46,<0.47"  # what pyproject.toml pins; hil review / snapshot say so on a mismatch
+
+_rr = None
+
+
+def rerun():
+    """rerun-sdk, imported on first use, with its usage analytics off (the rig runs in CI and
+    labs that must not phone home)."""
+    global _rr
+    if _rr is None:
+        os.environ.setdefault("RERUN_ANALYTICS", "false")
+        import rerun as rr
+
+        _rr = rr
+    return _rr
+
+
+def new_recording_id() -> str:
+    return uuid.uuid4().hex
+
+
+class Recording:
+    """One process's share of a run's recording: a file sink under the run's recording id.
+    Nodes of one run each write their own file; ``merge`` joins them. ``prefix`` puts every
+    entity under ``prefix/`` (``hil compare``: one per controller)."""
+
+    def __init__(self, path: Path, recording_id: str, *, prefix: str = ""):
+        rr = rerun()
+        self.path = Path(path)
+        self.prefix = prefix.strip("/")
+        self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
+        self.stream.save(str(self.path))
+
+    def entity(self, path: str) -> str:
+        return f"{self.prefix}/{path}" if self.prefix else path
+
+    # -------------------------------------------------------------- columns
+    def _indexes(self, t_s, wall_s=None, period=None) -> list:
+        rr = rerun()
+        idx = [rr.TimeColumn(SIM_TIME, duration=np.asarray(t_s, dtype=float))]
+        if wall_s is not None:
+            idx.append(rr.TimeColumn(WALL_TIME, timestamp=np.asarray(wall_s, dtype=float)))
+        if period is not None:
+            idx.append(rr.TimeColumn(PERIOD, sequence=np.asarray(period, dtype=np.int64)))
+        return idx
+
+    def scalars(self, path: str, t_s, values, *, wall_s=None, period=None, indexes=None) -> None:
+        """One time series: ``values`` per time in ``t_s`` (seconds of simulated time)."""
+        values = np.asarray(values, dtype=float)
+        if values.size == 0:
+            return
+        rr = rerun()
+        rr.send_columns(self.entity(path), indexes=indexes or self._indexes(t_s, wall_s, period),
+                        columns=rr.Scalars.columns(scalars=values), recording=self.stream)  # fmt: skip
+
+    def table(self, paths: dict[str, str], series: dict[str, np.ndarray], t_s, **times) -> None:
+        """Every column of ``series`` that ``paths`` names, each under its path (the time
+        columns are built once for all of them)."""
+        if len(t_s) == 0:
+            return
+        indexes = self._indexes(t_s, times.get("wall_s"), times.get("period"))
+        for column, path in paths.items():
+            if column in series:
+                self.scalars(path, t_s, series[column], indexes=indexes)
+
+    def texts(self, path: str, t_s, texts: list[str], levels: list[str] | str = "INFO", *, wall_s=None) -> None:
+        if not texts:
+            return
+        rr = rerun()
+        levels = [levels] * len(texts) if isinstance(levels, str) else levels
+        rr.send_columns(self.entity(path), indexes=self._indexes(t_s, wall_s),
+                        columns=rr.TextLog.columns(text=texts, level=levels), recording=self.stream)  # fmt: skip
+
+    def strips(self, path: str, t_s, strips: list[np.ndarray], *, color=None, radius: float | None = None) -> None:
+        """One line strip per time (e.g. the MPC's prediction at each step)."""
+        if not strips:
+            return
+        rr = rerun()
+        rr.send_columns(self.entity(path), indexes=self._indexes(t_s),
+                        columns=rr.LineStrips2D.columns(strips=strips), recording=self.stream)  # fmt: skip
+        if color is not None or radius is not None:
+            self.static(path, rr.LineStrips2D.from_fields(colors=color, radii=radius))
+
+    def points(self, path: str, t_s, xy: np.ndarray) -> None:
+        """One point per time (the aircraft's trail)."""
+        if len(xy) == 0:
+            return
+        rr = rerun()
+        rr.send_columns(self.entity(path), indexes=self._indexes(t_s),
+                        columns=rr.Points2D.columns(positions=np.asarray(xy, dtype=float)), recording=self.stream)  # fmt: skip
+
+    def poses(self, path: str, t_s, x_m, y_m, heading_rad) -> None:
+        """A 2-D pose per time, as a transform of ``path``: its children move with it."""
+        rr = rerun()
+        n = len(t_s)
+        translation = np.column_stack([x_m, y_m, np.zeros(n)])
+        angles = np.asarray(heading_rad, dtype=float)
+        quats = np.column_stack([np.zeros(n), np.zeros(n), np.sin(angles / 2), np.cos(angles / 2)])
+        rr.send_columns(self.entity(path), indexes=self._indexes(t_s),
+                        columns=rr.Transform3D.columns(translation=translation, quaternion=quats), recording=self.stream)  # fmt: skip
+
+    def static(self, path: str, archetype) -> None:
+        self.stream.log(self.entity(path), archetype, static=True)
+
+    def blueprint(self, blueprint) -> None:
+        self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.flush()
+        self.stream.disconnect()
+
+
+def merge(parts: list[Path], out: Path) -> Path:
+    """Join the nodes' files of one run into one (``rerun rrd merge``); files cut short by a
+    killed node are read up to their last complete message."""
+    import subprocess
+    import sys
+
+    parts = [p for p in parts if Path(p).exists() and Path(p).stat().st_size > 0]
+    exe = Path(sys.executable).with_name("rerun")
+    cmd = [str(exe) if exe.exists() else "rerun", "rrd", "merge", *map(str, parts), "-o", str(out)]
+    env = {**os.environ, "RERUN_ANALYTICS": "false"}
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    if p.returncode != 0:
+        from hil.errors import HilError
+
+        raise HilError(f"rerun rrd merge failed ({p.returncode}): {p.stderr.strip()[-400:]}")
+    return Path(out)
+

@@ -1,0 +1,224 @@
+#!/usr/bin/env bash
+# The real-kernel SocketCAN tier: `pytest -m vcan tests/vcan` on vcan0.
+#
+#   tests/vcan/run-in-vm.sh          run the tier (on the host's vcan0 if it is up, else in a micro-VM)
+#   tests/vcan/run-in-vm.sh --guest DIR   (inside the VM only) bring up vcan0 and run the tests
+#
+# Where vcan0 is up on the host (a lab PC, a CI runner with vcan), the tests run directly.
+# Elsewhere (a kernel without CAN, as on the development machines) a throw-away QEMU VM boots
+# Debian's stock kernel over the host's file system, read-only, so .venv runs in it unchanged;
+# see /work/shared/design/VCAN_VM.md for the measured facts behind every option below.
+#
+# Exit status: pytest's (0 all passed), 77 when neither way is possible here (the reason is
+# printed), 70 when the VM did not get as far as running the tests, 124 when it overran its
+# time limit (HIL_VCAN_TIMEOUT_S, default 840 s: the tier's budget in CI is 15 minutes).
+# The last line always starts with "vcan tier:" and says what happened (./rig test repeats it).
+#
+# Environment: HIL_VCAN_VM=0 never boots a VM (skip unless vcan0 is up); HIL_VCAN_CACHE holds
+# vng's virtual environment and the extracted kernel (default ~/.cache/hil-vcan);
+# HIL_VCAN_OUT the results folder the guest writes (default runs/vcan).
+set -uo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+py="$here/.venv/bin/python"
+EXIT_IMPOSSIBLE=77
+EXIT_NO_TESTS_RAN=70
+PYTEST_ARGS=(-m vcan tests/vcan -v -rs)
+
+say() { printf 'run-in-vm: %s\n' "$*"; }
+summary() { printf 'vcan tier: %s\n' "$*"; }
+now() { date +%s.%N; }
+elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
+
+# ---------------------------------------------------------------------------------- the guest
+if [ "${1:-}" = "--guest" ]; then
+    out="$2"
+    cd "$here"
+    echo "@@guest-start@@ uptime $(cut -d' ' -f1 /proc/uptime) s"
+    echo "guest kernel: $(uname -r)"
+    uname -r >"$out/kernel"
+    if ! { modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0; }; then
+        echo "guest: could not bring up vcan0"
+        echo 70 >"$out/status"
+        exit 70
+    fi
+    # the default 212992-byte receive buffers drop frames at emulated speed
+    sysctl -q -w net.core.rmem_default=4194304 net.core.rmem_max=8388608
+    ip -details link show vcan0 | tee "$out/vcan0.txt"
+    # the root file system is read-only: matplotlib's font cache, pytest's temporary folders
+    # and every other write go to the results folder
+    # TMPDIR on a tmpfs of the guest's own: pytest's capture truncates unlinked temporary
+    # files, which 9p cannot do
+    mount -t tmpfs -o size=512m tmpfs /tmp
+    export MPLCONFIGDIR="$out/mpl" TMPDIR=/tmp HOME="$out/home" PYTHONDONTWRITEBYTECODE=1
+    export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
+    mkdir -p "$HOME"
+    echo "@@pytest-start@@"
+    "$py" -m pytest "${PYTEST_ARGS[@]}" -p no:cacheprovider --basetemp="$out/basetemp" \
+        --junitxml="$out/junit.xml" -o junit_family=xunit1
+    status=$?
+    echo "$status" >"$out/status"
+    echo "@@pytest-end@@ status $status"
+    exit "$status"
+fi
+
+# ---------------------------------------------------------------------------------- the host
+cd "$here"
+if [ ! -x "$py" ]; then
+    say "no $py: run ./rig first (it creates .venv)"
+    summary "FAILED: no .venv"
+    exit 2
+fi
+
+junit_counts() {  # "N passed, N failed, N errors, N skipped" from a junit file
+    "$py" - "$1" <<'EOF'
+import sys, xml.etree.ElementTree as ET
+try:
+    root = ET.parse(sys.argv[1]).getroot()
+except (OSError, ET.ParseError) as exc:
+    print(f"no test report ({exc})"); sys.exit()
+suites = [root] if root.tag == "testsuite" else list(root.iter("testsuite"))
+n = {k: sum(int(s.get(k, 0)) for s in suites) for k in ("tests", "failures", "errors", "skipped")}
+passed = n["tests"] - n["failures"] - n["errors"] - n["skipped"]
+print(f"{passed} passed, {n['failures']} failed, {n['errors']} errors, {n['skipped']} skipped")
+EOF
+}
+
+vcan0_up_here() {
+    [ -r /sys/class/net/vcan0/flags ] && (( $(cat /sys/class/net/vcan0/flags) & 1 ))
+}
+
+if vcan0_up_here; then
+    say "vcan0 is up on this host: running the tests here, without a VM"
+    ip -details link show vcan0
+    t0=$(now)
+    "$py" -m pytest "${PYTEST_ARGS[@]}" -p no:cacheprovider
+    status=$?
+    secs=$(elapsed "$t0" "$(now)")
+    say "tests: ${secs} s on the host's vcan0 (kernel $(uname -r))"
+    if [ "$status" = 0 ]; then summary "passed on the host's vcan0 in ${secs} s"; else summary "FAILED (pytest exit $status) on the host's vcan0"; fi
+    exit "$status"
+fi
+
+impossible() {
+    say "$1"
+    summary "skipped: no vcan0 here and no VM possible: $1"
+    exit "$EXIT_IMPOSSIBLE"
+}
+
+[ "${HIL_VCAN_VM:-1}" != 0 ] || impossible "HIL_VCAN_VM=0 and vcan0 is not up"
+[ "$(uname -s)" = Linux ] && [ "$(uname -m)" = x86_64 ] || impossible "the VM needs Linux on x86_64 (this is $(uname -sm))"
+[ "$(id -u)" = 0 ] || impossible "the VM needs root (apt-get for its packages, a private mount namespace for udev)"
+
+cache="${HIL_VCAN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/hil-vcan}"
+out="${HIL_VCAN_OUT:-$here/runs/vcan}"
+mkdir -p "$cache" "$out" || impossible "cannot create $cache or $out"
+
+# ---- packages, each only when missing
+debs=(qemu-system-x86 linux-image-amd64 can-utils busybox-static)
+missing=()
+for p in "${debs[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+    command -v apt-get >/dev/null || impossible "missing ${missing[*]} and no apt-get to install them"
+    say "installing ${missing[*]} (apt-get; about 85 MB, a minute)"
+    export DEBIAN_FRONTEND=noninteractive
+    # update once, first, only if the lists do not know a package yet
+    if ! apt-cache show "${missing[@]}" >/dev/null 2>&1; then
+        apt-get update -qq >"$cache/apt.log" 2>&1 || { tail -n 20 "$cache/apt.log"; impossible "apt-get update failed (log: $cache/apt.log)"; }
+    fi
+    apt-get install -y -qq --no-install-recommends "${missing[@]}" >>"$cache/apt.log" 2>&1 \
+        || { tail -n 20 "$cache/apt.log"; impossible "apt-get install ${missing[*]} failed (log: $cache/apt.log)"; }
+fi
+vng_venv="$cache/venv-vng"
+if [ ! -x "$vng_venv/bin/vng" ]; then
+    say "installing virtme-ng into $vng_venv (PyPI)"
+    { python3 -m venv "$vng_venv" && "$vng_venv/bin/python" -m pip install -q virtme-ng; } >"$cache/pip.log" 2>&1 \
+        || { tail -n 20 "$cache/pip.log"; impossible "installing virtme-ng failed (log: $cache/pip.log)"; }
+fi
+export PATH="$vng_venv/bin:$PATH"  # vng calls virtme-run by name
+
+# ---- the kernel, uncompressed once: TCG spends seconds decompressing it at every boot
+vmlinuz="$(ls /boot/vmlinuz-* 2>/dev/null | sort -V | tail -n 1)"
+[ -n "$vmlinuz" ] || impossible "no /boot/vmlinuz-* after installing linux-image-amd64"
+kver="${vmlinuz#/boot/vmlinuz-}"
+[ -d "/lib/modules/$kver/kernel/drivers/net/can" ] || impossible "kernel $kver has no CAN modules in /lib/modules/$kver"
+vmlinux="$cache/vmlinux-$kver"
+if [ ! -s "$vmlinux" ]; then
+    say "extracting $vmlinux from $vmlinuz"
+    "$py" - "$vmlinuz" "$vmlinux.part" <<'EOF' || impossible "could not extract vmlinux from $vmlinuz"
+import lzma, sys
+image = open(sys.argv[1], "rb").read()
+start = image.find(b"\xfd7zXZ\x00")  # the xz stream's magic, inside the bzImage
+if start < 0:
+    sys.exit(f"{sys.argv[1]}: no xz stream (another compression?)")
+elf = lzma.LZMADecompressor().decompress(image[start:])
+if elf[:4] != b"\x7fELF":
+    sys.exit(f"{sys.argv[1]}: the xz stream is not an ELF kernel")
+open(sys.argv[2], "wb").write(elf)
+EOF
+    mv "$vmlinux.part" "$vmlinux"
+fi
+
+# ---- results folder (the guest's only writable place) and a matplotlib cache it can use
+rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt"
+mkdir -p "$out/mpl"
+mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
+[ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"
+# udev with only the rule virtme-ng needs: the full rule set costs tens of seconds under TCG
+rules="$cache/udev-rules"
+mkdir -p "$rules"
+echo 'SUBSYSTEM=="virtio-ports", KERNEL=="vport*", ATTR{name}=="?*", SYMLINK+="virtio-ports/$attr{name}"' >"$rules/99-virtio-ports.rules"
+
+timeout_s="${HIL_VCAN_TIMEOUT_S:-840}"
+say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 2 GiB; limit ${timeout_s} s); results in $out"
+t_boot=$(now)
+stamp="$out/.stamps"
+: >"$stamp"
+: >"$out/console.log"
+# timeout signals its whole process group, so QEMU (vng's child) goes too; the mount namespace
+# keeps the bind mount away from the host
+timeout --kill-after=20 "$timeout_s" unshare --mount --propagation private sh -c '
+    mount --bind "$1" /usr/lib/udev/rules.d || exit 70
+    shift
+    exec "$@"' sh "$rules" \
+    vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G \
+        --run "$vmlinux" --rwdir="$out" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" 2>&1 </dev/null \
+    | while IFS= read -r line; do
+        printf '%s\n' "$line"
+        printf '%s\n' "$line" >>"$out/console.log"
+        case "$line" in
+            *@@guest-start@@*) echo "guest $(now)" >>"$stamp" ;;
+            *@@pytest-start@@*) echo "pytest $(now)" >>"$stamp" ;;
+            *@@pytest-end@@*) echo "end $(now)" >>"$stamp" ;;
+        esac
+    done
+vm_status=${PIPESTATUS[0]}
+t_end=$(now)
+stamp_of() { awk -v k="$1" '$1 == k { print $2 }' "$stamp"; }
+t_guest=$(stamp_of guest); t_pytest=$(stamp_of pytest); t_done=$(stamp_of end)
+kernel="$(cat "$out/kernel" 2>/dev/null || echo '?')"
+total=$(elapsed "$t_boot" "$t_end")
+if [ -n "$t_guest" ]; then boot=$(elapsed "$t_boot" "$t_guest"); else boot="?"; fi
+if [ -n "$t_pytest" ] && [ -n "$t_done" ]; then tests=$(elapsed "$t_pytest" "$t_done"); else tests="?"; fi
+say "wall time: boot ${boot} s (vng start to the guest script), tests ${tests} s (pytest in the guest), total ${total} s"
+say "guest kernel ${kernel}; vcan0 in the guest: $(head -n 1 "$out/vcan0.txt" 2>/dev/null || echo 'never up')"
+
+if [ "$vm_status" = 124 ] || [ "$vm_status" = 137 ]; then
+    summary "FAILED: the VM overran its ${timeout_s} s limit (HIL_VCAN_TIMEOUT_S); ran ${total} s"
+    exit 124
+fi
+if [ ! -s "$out/status" ]; then
+    summary "FAILED: the VM ended (vng exit $vm_status) before the tests ran; boot ${boot} s"
+    exit "$EXIT_NO_TESTS_RAN"
+fi
+status="$(cat "$out/status")"
+counts="$(junit_counts "$out/junit.xml")"
+where="in the VM (kernel $kernel, boot ${boot} s, tests ${tests} s)"
+if [ "$status" = 0 ]; then
+    summary "passed: $counts $where"
+else
+    summary "FAILED (pytest exit $status): $counts $where"
+fi
+exit "$status"
