@@ -26,6 +26,22 @@ def add_node_arguments(p, *, out_help: str) -> None:
     p.add_argument("--out", type=Path, required=True, help=out_help)
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long to wait at the start barrier for the other nodes (default: {STARTUP_TIMEOUT_S:.0f} s)")  # fmt: skip
+    p.add_argument("--recording", type=Path, default=None, metavar="FILE",
+                   help="write this node's signals to a rerun recording (.rrd); hil run merges the nodes' files")
+    p.add_argument("--recording-id", default=None, metavar="ID",
+                   help="the run's recording id, shared by every node's file (default: a new one)")
+
+
+def recording_arg(args) -> tuple[Path, str] | None:
+    """(file, recording id) for a node that records, else None."""
+    if args.recording is None:
+        return None
+    if args.recording.suffix != ".rrd":
+        raise ConfigError("--recording", "file", "a .rrd file", str(args.recording))
+    from hil.runs.recording.stream import new_recording_id
+
+    args.recording.parent.mkdir(parents=True, exist_ok=True)
+    return args.recording, args.recording_id or new_recording_id()
 
 
 def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:

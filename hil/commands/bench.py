@@ -68,11 +68,21 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--repeat", "repeat", "a whole number >= 1", args.repeat)
     scenario = load_scenario(args.scenario)
     report = {"scenario": scenario.name, "repeat": args.repeat, "controllers": {}}
+    from hil.runs.recording.runs import write_sil
+
+    write_sil(run_sil(scenario, "none", diagnostics=True), Path(tempfile.mkdtemp(prefix="hil-bench-")))  # rerun's import, once
     for name in names:
-        rtf, plant_us, p50, p99 = [], [], [], []
+        rtf, rtf_rec, plant_us, p50, p99 = [], [], [], [], []
         for _ in range(args.repeat):
             res = run_sil(scenario, name)
             rtf.append(res.metrics["realtime_factor"])
+            # the same loop recording everything (diagnostics each step, then the file),
+            # interleaved with the plain one so both meet the same machine load
+            with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
+                t0 = time.perf_counter()
+                rec = run_sil(scenario, name, diagnostics=True)
+                write_sil(rec, Path(tmp))
+                rtf_rec.append(rec.metrics["sim_time_s"] / (time.perf_counter() - t0))
             p50.append(res.metrics["solve_time_p50_us"])
             p99.append(res.metrics["solve_time_p99_us"])
             plant_us.append(plant_step_cost_us(scenario, res.series))
@@ -80,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
             "realtime_factor_median": statistics.median(rtf),
             "realtime_factor_min": min(rtf),
             "realtime_factor_max": max(rtf),
+            "realtime_factor_recorded_median": statistics.median(rtf_rec),
+            "recording_cost_pct": (statistics.median(rtf) / statistics.median(rtf_rec) - 1.0) * 100.0,
             "plant_us_per_physics_step_median": statistics.median(plant_us),
             "controller_solve_p50_us_median": statistics.median(p50),
             "controller_solve_p99_us_median": statistics.median(p99),
@@ -89,11 +101,13 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"SIL benchmark, scenario {scenario.name}, median of {args.repeat} runs")
-    print(f"{'controller':12s} {'RTF median':>10s} {'(min-max)':>16s} {'plant us/step':>14s} {'ctrl p50 us':>12s} {'ctrl p99 us':>12s}")
+    print(f"{'controller':12s} {'RTF median':>10s} {'(min-max)':>12s} {'RTF recorded':>12s} {'rec. cost':>9s} "
+          f"{'plant us/step':>14s} {'ctrl p50 us':>12s} {'ctrl p99 us':>12s}")  # fmt: skip
     for name, r in report["controllers"].items():
         spread = f"{r['realtime_factor_min']:.0f}-{r['realtime_factor_max']:.0f}"
-        print(f"{name:12s} {r['realtime_factor_median']:10.1f} {spread:>16s} {r['plant_us_per_physics_step_median']:14.2f} "
-              f"{r['controller_solve_p50_us_median']:12.1f} {r['controller_solve_p99_us_median']:12.1f}")
+        print(f"{name:12s} {r['realtime_factor_median']:10.1f} {spread:>12s} {r['realtime_factor_recorded_median']:12.1f} "
+              f"{r['recording_cost_pct']:8.1f}% {r['plant_us_per_physics_step_median']:14.2f} "
+              f"{r['controller_solve_p50_us_median']:12.1f} {r['controller_solve_p99_us_median']:12.1f}")  # fmt: skip
     return 0
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from controllers.base import controller_names
-from hil.commands._node_args import add_node_arguments, node_bus
+from hil.commands._node_args import add_node_arguments, node_bus, recording_arg
 from hil.nodes.controller import ControllerNode
 from hil.errors import ConfigError
 from hil.scenario import load_scenario
@@ -30,7 +30,7 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
-                              startup_timeout_s=args.startup_timeout)  # fmt: skip
+                              startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
         node.node.install_signal_handlers()
         node.node.announce_ready()
         return node.run()

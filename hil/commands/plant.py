@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hil.commands._node_args import add_node_arguments, node_bus
+from hil.commands._node_args import add_node_arguments, node_bus, recording_arg
 from hil.nodes.base import PEER_LOST_EXIT
 from hil.nodes.plant import PlantNode
 from hil.scenario import load_scenario
@@ -29,7 +29,7 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration,
-                         startup_timeout_s=args.startup_timeout)  # fmt: skip
+                         startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
         node.node.install_signal_handlers()
         node.node.announce_ready()
         reason = node.run_lockstep() if args.mode == "lockstep" else node.run_realtime()

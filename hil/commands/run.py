@@ -84,6 +84,8 @@ def run(args) -> int:
         print(f"  {'FOREIGN SENDERS':22s} {foreign} (another node sends on a rig id)")
     for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png"):
         print(f"  {name:22s} {Path(args.out) / name}")
+    verified = "verified by rerun rrd verify" if result.get("recording_verified") else "NOT verified"
+    print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
     return 0
 
 

@@ -10,6 +10,7 @@ from controllers.base import controller_names
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
+from hil.runs.progress import Progress
 from hil.runs.runfolder import check_out_dir, write_run
 from hil.scenario import builtin_names, load_scenario
 from hil.runs.sil import run_sil
@@ -53,7 +54,11 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
-    result = run_sil(scenario, args.controller, codec=codec, brakes=args.brakes, diagnostics=True)
+    bar = Progress(scenario.max_time_s, f"{scenario.name} / {args.controller}", unit="s simulated")
+    try:
+        result = run_sil(scenario, args.controller, codec=codec, brakes=args.brakes, diagnostics=True, progress=bar.update)
+    finally:
+        bar.close()
     files = write_run(result, args.out, plot=not args.no_plot)
     print(f"{scenario.name} / {args.controller}: {result.end_reason} -> {args.out}")
     print_headline(result.metrics)

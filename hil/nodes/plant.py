@@ -67,6 +67,7 @@ class PlantNode:
         self.rows: list[tuple] = []
         self.recording = recording  # (file, recording id): this node's share of the run's recording
         self._log = None
+        self._next_progress = 1.0
         self.overruns = 0
         self.step_timing: dict = {}
         self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
@@ -135,6 +136,9 @@ class PlantNode:
 
     def _row(self, values: tuple, wall_s: float | None = None) -> None:
         self.rows.append(values)
+        if values[0] >= self._next_progress:  # for hil run's progress bar: a line a simulated second
+            print(f"PROGRESS {values[0]:.2f}", flush=True)
+            self._next_progress += 1.0
         if self._log is not None:
             self._log.add(values, wall_s)
 

@@ -48,27 +48,31 @@ def bus_timing(frames: list[can.Message], codec: RigCodec) -> dict:
             entry["rate_vs_dbc"] = entry["rate_hz"] * cycle if entry["rate_hz"] else None
             entry["period_jitter"] = _stats_ms(list(np.diff(ts) - cycle))
         per_msg[name] = entry
-    return {"messages": per_msg, "sensor_to_command_latency": _latency(by_id, codec)}
+    return {"messages": per_msg, "sensor_to_command_latency": _latency(frames, codec)}
 
 
-def _latency(by_id: dict[int, list[can.Message]], codec: RigCodec) -> dict:
-    """From each WHEEL_SPEEDS to the first later BRAKE_TORQUE_CMD with the same alive counter
-    (the controller answers a period's sensors with that period's counter)."""
-    sensors = by_id.get(codec.frame_id("WHEEL_SPEEDS"), [])
-    commands = by_id.get(codec.frame_id("BRAKE_TORQUE_CMD"), [])
-    lat = []
-    j = 0
-    # the counter's place is the codec's to know (a signal map moves it)
-    sensors = [(s, n) for s in sensors if (n := codec.counter(s)) is not None]
-    commands = [(c, n) for c in commands if (n := codec.counter(c)) is not None]
-    for s, c in sensors:
+def latency_samples(frames: list[can.Message], codec: RigCodec) -> list[tuple[int, float]]:
+    """(index in ``frames`` of a WHEEL_SPEEDS, seconds to the first later BRAKE_TORQUE_CMD with
+    the same alive counter): the controller answers a period's sensors with that period's
+    counter. The counter's place is the codec's to know (a signal map moves it)."""
+    sensor_id, command_id = codec.frame_id("WHEEL_SPEEDS"), codec.frame_id("BRAKE_TORQUE_CMD")
+    sensors = [(i, m, n) for i, m in enumerate(frames) if m.arbitration_id == sensor_id and (n := codec.counter(m)) is not None]
+    commands = [(m, n) for m in frames if m.arbitration_id == command_id and (n := codec.counter(m)) is not None]
+    out, j = [], 0
+    for i, s, c in sensors:
         while j < len(commands) and commands[j][0].timestamp < s.timestamp:
             j += 1
         for cmd, n in commands[j : j + 4]:
             if n == c:
-                lat.append(cmd.timestamp - s.timestamp)
+                out.append((i, cmd.timestamp - s.timestamp))
                 break
-    return {**_stats_ms(lat), "unanswered": len(sensors) - len(lat)}
+    return out
+
+
+def _latency(frames: list[can.Message], codec: RigCodec) -> dict:
+    lat = latency_samples(frames, codec)
+    sensors = sum(1 for m in frames if m.arbitration_id == codec.frame_id("WHEEL_SPEEDS") and codec.counter(m) is not None)
+    return {**_stats_ms([s for _, s in lat]), "unanswered": sensors - len(lat)}
 
 
 def node_counts(stats: dict[str, dict], codec: RigCodec) -> dict:

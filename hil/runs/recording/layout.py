@@ -8,6 +8,8 @@ several controllers (``hil compare``) every panel overlays them, one prefix each
 
 from __future__ import annotations
 
+import functools
+
 from hil.runs.recording.stream import rerun
 
 # (title, entity paths under a run's prefix): the study's Fig. 11, in its order
@@ -19,6 +21,9 @@ PANELS = (
     ("(e) rudder angle [deg]", ("plant/actuators/rudder_deg", "controller/command/rudder_deg")),
     ("(f) additional yaw moment [N m]", ("controller/command/yaw_moment_Nm", "plant/moments/brake_yaw_moment_Nm")),
     ("(g) slip ratio of main wheels", ("plant/tyres/left/slip", "plant/tyres/right/slip")),
+    ("brake torques [N m]: commanded, applied by the ECU, at the wheels",
+     ("ecu/cmd_left_Nm", "ecu/cmd_right_Nm", "ecu/applied_left_Nm", "ecu/applied_right_Nm",
+      "plant/actuators/brake_left_Nm", "plant/actuators/brake_right_Nm")),
 )
 # the top view's window around the aircraft (screen x along the runway, screen y = -y)
 VIEW_X_M = (-40.0, 140.0)
@@ -29,9 +34,15 @@ def _contents(prefixes: list[str], paths) -> list[str]:
     return [f"+ /{p + '/' if p else ''}{path}" for p in prefixes for path in paths]
 
 
-def build(prefixes: list[str] = ("",), *, bus: bool = False, time_s: float | None = None):
+def build(prefixes: list[str] = ("",), *, bus: bool = False):
     """The blueprint for a run (``prefixes == [""]``) or a comparison (one prefix per
     controller); ``bus`` adds the CAN and timing panels."""
+    return _build(tuple(prefixes), bus)
+
+
+@functools.lru_cache(maxsize=8)
+def _build(prefixes: tuple[str, ...], bus: bool):
+    # built once per process: a layout is a few hundred small objects (3-5 ms)
     rr = rerun()
     rrb = rr.blueprint
     prefixes = list(prefixes)

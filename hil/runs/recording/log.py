@@ -169,15 +169,17 @@ def diagnostics(rec: Recording, t_s, diags: list, speed_mps=None, *, before: str
     planned = [i for i, d in enumerate(diags) if len(d.plan_t_s)]
     if not planned or speed_mps is None:
         return last
-    strips, rud, mt = [], [], []
-    for i in planned:
-        d = diags[i]
-        ahead = np.asarray(d.plan_t_s)
-        # in the moving map the aircraft is at screen x = 0: the plan lies ahead of it, at the
-        # present speed along the runway (a preview of the plan, not another prediction)
-        strips.append(np.column_stack([speed_mps[i] * ahead, -np.asarray(d.plan_y_m)]))
-        rud.append(np.column_stack([ahead, np.degrees(d.plan_rudder_rad)]))
-        mt.append(np.column_stack([ahead, np.asarray(d.plan_yaw_moment_Nm) / 1e3]))
+    # every plan has the controller's horizon: stack them, (steps, horizon) each
+    ahead = np.array([diags[i].plan_t_s for i in planned])
+    y = np.array([diags[i].plan_y_m for i in planned])
+    rudder = np.degrees(np.array([diags[i].plan_rudder_rad for i in planned]))
+    moment = np.array([diags[i].plan_yaw_moment_Nm for i in planned]) / 1e3
+    # in the moving map the aircraft is at screen x = 0: the plan lies ahead of it, at the
+    # present speed along the runway (a preview of the plan, not another prediction)
+    x = np.asarray(speed_mps)[planned][:, None] * ahead
+    strips = list(np.stack([x, -y], axis=-1))
+    rud = list(np.stack([ahead, rudder], axis=-1))
+    mt = list(np.stack([ahead, moment], axis=-1))
     tp = t_s[planned]
     rec.strips("world/prediction", tp, strips, color=[*PREDICTION_RGB, 255], radius=0.2)
     rec.strips("controller/plan/rudder_deg", tp, rud, color=[*PREDICTION_RGB, 255], radius=0.05)
@@ -192,22 +194,25 @@ def events(rec: Recording, t_s, mode, faults, *, before: tuple[int, int] = (-1, 
     from controllers.types import Fault, Mode
 
     t_s = np.asarray(t_s, dtype=float)
+    mode, faults = np.asarray(mode, dtype=int), np.asarray(faults, dtype=int)
+    prev_m = np.concatenate([[before[0]], mode[:-1]])
+    prev_f = np.concatenate([[before[1]], faults[:-1]])
     texts, times, levels = [], [], []
-    prev_mode, prev_faults = before
-    for t, m, f in zip(t_s, np.asarray(mode, dtype=int), np.asarray(faults, dtype=int)):
-        new = f & ~prev_faults
-        if m != prev_mode:
+    for i in np.flatnonzero((mode != prev_m) | (faults & ~prev_f != 0)):  # only the rows where something changed
+        m, f, new = int(mode[i]), int(faults[i]), int(faults[i] & ~prev_f[i])
+        if m != prev_m[i]:
             why = f" ({Fault(f)!s})" if f else ""
             texts.append(f"mode {Mode(m).name}{why}")
-            times.append(t)
+            times.append(t_s[i])
             levels.append("WARN" if m == Mode.SAFE else "INFO")
         if new:
             texts.append(f"fault raised: {Fault(new)!s}")
-            times.append(t)
+            times.append(t_s[i])
             levels.append("WARN")
-        prev_mode, prev_faults = int(m), int(f)
+    if len(mode):
+        before = (int(mode[-1]), int(faults[-1]))
     rec.texts("controller/events", np.array(times), texts, levels)
-    return prev_mode, prev_faults
+    return before
 
 
 # a controller node's row per period: what it said, and the speed its plan preview needs
