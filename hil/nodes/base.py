@@ -79,6 +79,10 @@ class Node:
         self.tx_dropped: dict[str, int] = defaultdict(int)
         self.stopping = False
         self.kernel_filtered = self.drop_foreign_traffic()
+        # fault injection in this node's sending (the scenario's [faults]); see hil.bus.faults.
+        # It works on frames and values before they reach the bus, so it works on every transport.
+        self.faults = None
+        self.sim_time_s = 0.0  # the sending node keeps this at its simulated time, for the faults' schedule
 
     def drop_foreign_traffic(self) -> bool:
         """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
@@ -116,7 +120,23 @@ class Node:
         if counter is None:
             counter = self._counter[message]
             self._counter[message] = (counter + 1) & 0xF
+        faults = self.faults if not announce else None
+        if faults is not None:
+            values = faults.values(message, values, self.sim_time_s)
         msg = self.codec.encode(message, values, counter)
+        frames = [msg] if faults is None else faults.frames(message, msg, self.sim_time_s)
+        for frame in frames:
+            self._transmit(message, frame)
+        (self.announced if announce else self.sent)[message] += 1
+        return msg
+
+    def send_due(self) -> None:
+        """Frames a fault injector held back (a delay fault) whose time has come."""
+        if self.faults is not None:
+            for message, frame in self.faults.due(self.sim_time_s):
+                self._transmit(message, frame)
+
+    def _transmit(self, message: str, msg: can.Message) -> None:
         for attempt in range(ENOBUFS_RETRIES + 1):
             try:
                 self.bus.send(msg)
@@ -128,12 +148,10 @@ class Node:
                     raise
                 if attempt == ENOBUFS_RETRIES:
                     self.tx_dropped[message] += 1
-                    return msg
+                    return
                 self.tx_retries += 1
                 time.sleep(ENOBUFS_BACKOFF_S)
         self._sent_data[msg.arbitration_id].append(bytes(msg.data))
-        (self.announced if announce else self.sent)[message] += 1
-        return msg
 
     # ------------------------------------------------------------------ receiving
     def poll(self, timeout_s: float, now_s: float | None = None) -> Decoded | None:
@@ -204,6 +222,7 @@ class Node:
             "rejected": {m: dict(r) for m, r in self.rejected.items()},
             "supervision": {m: s.state.name for m, s in self.supervisors.items()},
             "own_echoes_dropped": self.own_echoes,
+            "faults_injected": dict(self.faults.counts) if self.faults is not None else {},
             "foreign_senders": dict(self.foreign),
             "unknown_ids": self.unknown,
             "not_for_this_node": self.not_for_us,

@@ -79,6 +79,8 @@ class PlantNode:
 
     # ------------------------------------------------------------------ frames
     def _publish(self, out: PlantOutputs, k: int) -> None:
+        self.node.sim_time_s = out.t_s
+        self.node.send_due()
         for msg, values in sensor_frames(out.sensors).items():
             values, clipped = self.ranges.clamp(msg, values)
             self.saturated += clipped
