@@ -9,10 +9,10 @@ from hil.errors import HilError
 
 
 def _commands():
-    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, plant, record, review, run, sil,
-                              snapshot, sweep_m)  # fmt: skip
+    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, review, run,
+                              sil, snapshot, sweep_m)  # fmt: skip
 
-    return [run, sil, compare, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench]
+    return [run, sil, compare, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"hil {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return getattr(exc, "exit_code", 2)  # 2: bad input; a run that ran and failed says its own
     except KeyboardInterrupt:
         return 130
 

@@ -25,6 +25,7 @@ from importlib import resources
 from pathlib import Path, PurePath
 from typing import Any, NoReturn
 
+from hil.bus.faults import NO_FAULTS, Faults, parse_faults
 from hil.errors import ConfigError
 from plant.params import AircraftParams, PlantConfig, Runway, SurfacePatch, overridable_fields, with_overrides
 from plant.presets import PRESETS
@@ -40,6 +41,7 @@ class Scenario:
     target_decel_mps2: float  # what the braking controller is asked to hold
     control_period_s: float  # a whole multiple of plant.physics_dt_s
     max_time_s: float  # the run stops here if the aircraft has neither stopped nor left the runway
+    faults: Faults = NO_FAULTS  # [faults]: what the nodes inject into their sending (hil.bus.faults)
 
 
 _BUILTIN_PREFIX = "builtin:"
@@ -55,10 +57,49 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "model": ("weathercock",),
     "sim": ("physics_dt_s", "control_period_s", "max_time_s"),
 }
-_TOP_KEYS = ("name", "runway", "surface", "initial", "braking", "wind", "aircraft", "model", "sim")
+_TOP_KEYS = ("name", "runway", "surface", "initial", "braking", "wind", "aircraft", "model", "sim", "faults")
 _PATCH_KEYS = ("x_start_m", "x_end_m", "mu_left", "mu_right")
-_MU_RANGE = "[0.02, 1.2]"
 _DEFAULT_PRESET = "a320"
+
+# What the model means, per key: every number outside is rejected with its file and key, before
+# a run (a 1e12 kg aircraft "ran" and reported a lateral deviation of 4,900 km; a 1e-9 s step
+# hung). Intervals as in maths; the reason beside each; the README's "Scenario bounds" lists them.
+BOUNDS: dict[str, str] = {
+    "runway.width_m": "[15, 60]",  # ICAO's narrowest runway is 18 m; 60 m is the widest in use, and LateralPosition carries +-32.767 m
+    "runway.length_m": "(100, 10000]",  # 10 km is nearly twice the longest runway (5.5 km); the stop takes v0^2 / 2a
+    "surface.mu": "[0.02, 1.2]",  # 0.02 is wet ice; 1.2 is above any dry runway (eq. 13 scales the mu0 = 0.9 curve)
+    "surface.patch.x_start_m": "[0, runway.length_m)",  # a patch starting past the runway's end never applies
+    "initial.speed_mps": "(1, 120]",  # 1 m/s is the stop threshold; 120 m/s (233 kt) is above any transport's touchdown
+    "initial.lateral_offset_m": "|y| + half_track_m < runway.width_m / 2",  # both main gears start on the runway
+    "initial.heading_deg": "[-30, 30]",  # beyond 30 deg off the runway axis it is no landing roll
+    "braking.target_decel_mps2": "(0, 6]",  # autobrake MAX asks about 3 m/s^2; mu 0.9 on the main gears allows about 8
+    "wind.crosswind_mps": "[-30, 30]",  # 30 m/s (58 kt) is half again the strongest demonstrated crosswind (about 38 kt)
+    "sim.physics_dt_s": "[0.0001, 0.002]",  # below 0.1 ms a run costs 10,000+ steps a simulated second; 2 ms already moves max |y| by 0.6 % against 1 ms (lqr, 0.9/0.3)
+    "sim.control_period_s": "[sim.physics_dt_s, 0.1]",  # a whole number of physics steps; 10 Hz is the slowest the controllers were designed for
+    "sim.max_time_s": "[sim.control_period_s, 600]",  # at least one control period; 600 s stops from 120 m/s at 0.2 m/s^2
+}
+_MU_RANGE = BOUNDS["surface.mu"]
+
+# The aircraft's numeric fields a scenario may override, bounded to the class the model describes:
+# a transport aircraft on three gears, with the preset's tyres, brakes and rudder servo.
+AIRCRAFT_BOUNDS: dict[str, str] = {
+    "mass_kg": "[10000, 600000]",  # a 10 t regional aircraft to above the heaviest landing weight (An-225, 591 t)
+    "yaw_inertia_kgm2": "[100000, 200000000]",  # 1e5 for a 10 t aircraft to 2e8, above an A380's
+    "nose_to_cg_m": "[2, 40]",  # a: the wheelbase of the largest (A380, 32 m) less b, with room
+    "main_to_cg_m": "[0.2, 5]",  # b: the main gears just behind the CG, as on every tricycle gear
+    "half_track_m": "[1, 10]",  # c: half of a 2-20 m main-gear track (A380: 14.3 m)
+    "cg_height_m": "[0.5, 8]",  # h: load transfer grows with it; 8 m is above an A380's CG
+    "wing_area_m2": "[10, 1000]",  # an A380 has 845 m^2
+    "wingspan_m": "[5, 90]",  # an An-225 spans 88.4 m
+    "drag_coefficient": "[0.01, 0.5]",  # ground roll C_d: 0.07-0.14 in the presets, up to about 0.3 with spoilers
+    "rudder_area_m2": "[1, 150]",  # an A380's vertical tail has about 122 m^2
+    "rudder_arm_m": "[2, 50]",  # CG to fin aerodynamic centre, 13.6-16 m in the presets
+    "rudder_coefficient_per_rad": "(0, 6.3]",  # on the rudder's own area: at most the thin-aerofoil lift slope, 2 pi /rad
+    "fin_sideforce_per_rad": "[-3, 0)",  # C_Y_beta opposes sideslip; transports have -0.5 to -1.5 /rad on the wing area
+    "weathercock_cn_per_rad": "(0, 1]",  # C_n_beta is stabilising; transports have 0.05-0.3 /rad
+    "air_density_kgpm3": "[0.6, 1.5]",  # a 5,500 m airfield (about 0.7) to -40 C at sea level (1.5)
+    "gravity_mps2": "[9.76, 9.84]",  # Earth's surface: 9.78 at the equator to 9.83 at the poles
+}
 
 
 class _Said(str):
@@ -129,27 +170,28 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         r.fail("name", "a non-empty string", name)
 
     rw, surf, init, sim = tables["runway"], tables["surface"], tables["initial"], tables["sim"]
-    # 60 m: the widest runways in use; and the DBC's LateralPosition (+-32.767 m) must cover a
-    # gear at the edge with room to see it leave
-    width = r.number(rw, "runway.width_m", "(5, 60]", 24.0)
-    length = r.number(rw, "runway.length_m", "(100, 10000]", 3000.0)
+    width = r.number(rw, "runway.width_m", BOUNDS["runway.width_m"], 24.0)
+    length = r.number(rw, "runway.length_m", BOUNDS["runway.length_m"], 3000.0)
     runway = Runway(
         width_m=width,
         length_m=length,
         mu_left=r.number(surf, "surface.mu_left", _MU_RANGE),
         mu_right=r.number(surf, "surface.mu_right", _MU_RANGE),
-        patches=_patches(r, surf.get("patch", [])),
+        patches=_patches(r, surf.get("patch", []), length),
     )
+    aircraft = _aircraft(r, top.get("aircraft", {}))
 
-    speed = r.number(init, "initial.speed_mps", "(1, 120]", 72.0)
+    speed = r.number(init, "initial.speed_mps", BOUNDS["initial.speed_mps"], 72.0)
     lateral = r.number(init, "initial.lateral_offset_m", None, 0.0)
-    if not abs(lateral) < width / 2:
-        r.fail("initial.lateral_offset_m", f"a number with |value| < {width / 2:g} (half of runway.width_m)", lateral)
-    heading_deg = r.number(init, "initial.heading_deg", "[-30, 30]", 0.0)
+    room = width / 2 - aircraft.half_track_m  # the CG offset that puts a main gear on the edge
+    if not abs(lateral) < room:
+        r.fail("initial.lateral_offset_m", f"a number with |value| < {room:g} (runway.width_m / 2 less the aircraft's "
+               f"half_track_m {aircraft.half_track_m:g}: both main gears on the runway)", lateral)  # fmt: skip
+    heading_deg = r.number(init, "initial.heading_deg", BOUNDS["initial.heading_deg"], 0.0)
 
-    decel = r.number(tables["braking"], "braking.target_decel_mps2", "(0, 6]", 2.0)
+    decel = r.number(tables["braking"], "braking.target_decel_mps2", BOUNDS["braking.target_decel_mps2"], 2.0)
 
-    crosswind = r.number(tables["wind"], "wind.crosswind_mps", "[-30, 30]", 0.0)
+    crosswind = r.number(tables["wind"], "wind.crosswind_mps", BOUNDS["wind.crosswind_mps"], 0.0)
     weathercock = tables["model"].get("weathercock", False)
     if not isinstance(weathercock, bool):
         r.fail("model.weathercock", "true or false", weathercock)
@@ -161,15 +203,15 @@ def parse_scenario(data: dict, source: str) -> Scenario:
             crosswind,
         )
 
-    dt = r.number(sim, "sim.physics_dt_s", "(0, 0.01]", 0.001)
+    dt = r.number(sim, "sim.physics_dt_s", BOUNDS["sim.physics_dt_s"], 0.001)
     period = r.number(sim, "sim.control_period_s", "(0, 0.1]", 0.01)
     steps = round(period / dt)
     if steps < 1 or abs(period - steps * dt) > 1e-9 * period:
         r.fail("sim.control_period_s", f"a whole multiple of sim.physics_dt_s = {dt:g}, at most 0.1", period)
-    max_time = r.number(sim, "sim.max_time_s", "(0, 600]", 80.0)
+    max_time = r.number(sim, "sim.max_time_s", f"[{period!r}, 600]", 80.0)
 
     plant = PlantConfig(
-        aircraft=_aircraft(r, top.get("aircraft", {})),
+        aircraft=aircraft,
         runway=runway,
         initial_speed_mps=speed,
         initial_lateral_m=lateral,
@@ -185,6 +227,7 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         target_decel_mps2=decel,
         control_period_s=period,
         max_time_s=max_time,
+        faults=parse_faults(top["faults"], source) if "faults" in top else NO_FAULTS,
     )
 
 
@@ -194,14 +237,14 @@ def _default_name(source: str) -> str:
     return PurePath(source).stem
 
 
-def _patches(r: _Reader, raw: Any) -> tuple[SurfacePatch, ...]:
+def _patches(r: _Reader, raw: Any, runway_length_m: float) -> tuple[SurfacePatch, ...]:
     if not isinstance(raw, list) or not all(isinstance(p, dict) for p in raw):
         r.fail("surface.patch", "an array of tables, written [[surface.patch]]", raw)
     patches = []
     for i, p in enumerate(raw):
         key = f"surface.patch[{i}]"
         r.table(p, key, _PATCH_KEYS, header="[[surface.patch]]")
-        start = r.number(p, f"{key}.x_start_m", "[0, inf)")
+        start = r.number(p, f"{key}.x_start_m", f"[0, {runway_length_m!r})")
         end = r.number(p, f"{key}.x_end_m", None)
         if not end > start:
             r.fail(f"{key}.x_end_m", f"a number greater than x_start_m = {start:g}", end)
@@ -244,10 +287,13 @@ def _aircraft(r: _Reader, raw: Any) -> AircraftParams:
                 f"'preset' or a numeric field of the aircraft to override (e.g. {', '.join(hints)})",
                 _Said("an unknown key"),
             )
-        # a derivative such as C_Y_beta is negative by nature; every other field is a size
-        signed = getattr(PRESETS[preset], key) < 0.0
-        overrides[key] = r.number(raw, f"aircraft.{key}", "(-inf, 0)" if signed else "(0, inf)")
-    return with_overrides(PRESETS[preset], overrides)
+        overrides[key] = r.number(raw, f"aircraft.{key}", AIRCRAFT_BOUNDS[key])
+    aircraft = with_overrides(PRESETS[preset], overrides)
+    if not aircraft.main_to_cg_m < aircraft.nose_to_cg_m:
+        # eq. (2)-(4)'s static split: the nose gear carries b / (a + b) of the weight, less than half
+        r.fail("aircraft.main_to_cg_m", f"a number < nose_to_cg_m = {aircraft.nose_to_cg_m:g} (the main gears carry "
+               "most of the weight)", aircraft.main_to_cg_m)  # fmt: skip
+    return aircraft
 
 
 class _Reader:

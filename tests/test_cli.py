@@ -71,7 +71,7 @@ def test_compare_writes_figure_table_and_run_folders(tmp_path):
     assert "| none | True |" in rows[0] and "| lqr | False |" in rows[1], rows
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     both = json.loads((out / "metrics.json").read_text())
-    assert set(both) == {"none", "lqr"} and (out / "lqr" / "timeseries.csv").exists()
+    assert set(both) - {"run_id"} == {"none", "lqr"} and (out / "lqr" / "timeseries.csv").exists()
 
 
 def test_compare_rejects_unknown_controller(tmp_path):

@@ -162,12 +162,13 @@ def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_pa
     statuses = [d.values for d in _drain(ctrl, 1.5) if d.name == "PLANT_STATUS"]
     worker.join(3.0)
     assert answered > 10 and not worker.is_alive()
-    assert node.command_timeouts == 1, node.command_timeouts
-    assert any(s["CommandTimeout"] == 1 for s in statuses), "PLANT_STATUS must flag the safe default"
+    # with its own brakes both paths come from the controller: both time out, each once
+    assert node.command_timeouts == {"rudder": 1, "brakes": 1}, node.command_timeouts
+    assert any(s["CommandTimeout"] == 3 for s in statuses), "PLANT_STATUS must flag both paths' safe default"
     rows = node.rows  # hil.runs.sil.COLUMNS, then command_timeout
     last = rows[-1]
     idx = {n: i for i, n in enumerate(COLUMNS)}
-    assert last[-1] == 1.0, "the last rows run on the safe default"
+    assert last[-1] == 3.0, "the last rows run on both paths' safe default"
     assert last[idx["rudder_cmd_deg"]] == 0.0 and last[idx["brake_cmd_left_Nm"]] == last[idx["brake_cmd_right_Nm"]] == 35000.0
     early = [r for r in rows if r[-1] == 0.0 and r[idx["rudder_cmd_deg"]] != 0.0]
     assert early and early[-1][idx["rudder_cmd_deg"]] == pytest.approx(5.0)
@@ -201,14 +202,15 @@ def test_brake_ecu_antiskid_releases_a_skidding_gear():
     assert st.left_applied_Nm < 0.2 * st.right_applied_Nm, (st.left_applied_Nm, st.right_applied_Nm)
 
 
-def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answers(channel, tmp_path, monkeypatch):
-    import hil.nodes.plant
-
-    monkeypatch.setattr(hil.nodes.plant, "LOCKSTEP_PEER_TIMEOUT_S", 0.3)
+def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answers(channel, tmp_path):
     node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path)
     listener = channel()
     _announce_controller(listener)  # at the start barrier, then silence
+    t0 = time.monotonic()
     reason = node.run_lockstep()
+    waited = time.monotonic() - t0
+    # the peer time-out is 100 cycles of RUDDER_CMD (1 s), after the barrier's 0.3 s of quiet
+    assert 1.0 <= waited < 3.0 and "within 1 s" in node.abort_cause, (waited, node.abort_cause)
     phases = [d.values["Phase"] for d in _drain(listener, 0.1) if d.name == "PLANT_STATUS"]
     assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED
     stats = (tmp_path / "nodes" / "plant.json").read_text()
@@ -227,3 +229,51 @@ def test_a_crc_valid_frame_with_an_undefined_enum_is_rejected_not_fatal(channel)
     tx.send(can.Message(arbitration_id=msg.frame_id, data=bytes(payload), is_extended_id=False))
     assert rx.poll(0.5, 0.0) is None
     assert rx.rejected["CTRL_STATUS"] == {"range": 1} and "CTRL_STATUS" not in rx.latest
+
+
+def test_losing_the_brake_ecu_times_out_the_brake_path_alone(channel, tmp_path):
+    """Real time, brakes from the ECU: the ECU stops, the controller goes on. The brakes go to
+    their safe default (equal torques), the rudder keeps following its commands."""
+    node = PlantNode(SCENARIO, channel(), CODEC, brakes="ecu", out_dir=tmp_path, duration_s=0.8)
+    peer = channel()
+    worker = threading.Thread(target=node.run_realtime, daemon=True)
+    worker.start()
+    _announce_controller(peer)
+    peer.send(CODEC.encode("BRAKE_STATUS", {"LeftBrakeTorqueApplied": 0.0, "RightBrakeTorqueApplied": 0.0,
+                                            "AntiskidActiveLeft": 0, "AntiskidActiveRight": 0, "Fault": 0}, 0))  # fmt: skip
+    t_end, k_ecu = time.monotonic() + 2.0, 1
+    while worker.is_alive() and time.monotonic() < t_end:
+        m = peer.recv(0.05)
+        if m is None or m.arbitration_id != CODEC.frame_id("WHEEL_SPEEDS"):
+            continue
+        c = m.data[6] & 0xF
+        peer.send(CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": 4.0}, c))
+        peer.send(CODEC.encode("BRAKE_TORQUE_CMD", {"LeftBrakeTorqueCmd": 30000.0, "RightBrakeTorqueCmd": 40000.0}, c))
+        if node.rows and node.rows[-1][0] < 0.3:  # the ECU answers for 0.3 s, then is gone
+            peer.send(CODEC.encode("BRAKE_STATUS", {"LeftBrakeTorqueApplied": 30000.0, "RightBrakeTorqueApplied": 40000.0,
+                                                    "AntiskidActiveLeft": 0, "AntiskidActiveRight": 0, "Fault": 0}, k_ecu & 0xF))  # fmt: skip
+            k_ecu += 1
+    worker.join(3.0)
+    assert not worker.is_alive()
+    assert node.command_timeouts == {"rudder": 0, "brakes": 1}, node.command_timeouts
+    idx = {n: i for i, n in enumerate(COLUMNS)}
+    last = node.rows[-1]
+    assert last[-1] == 2.0, "only the brake path is flagged (CommandTimeout bit 1)"
+    assert last[idx["rudder_cmd_deg"]] == pytest.approx(4.0), "the rudder still follows the controller"
+    assert last[idx["brake_left_Nm"]] == pytest.approx(last[idx["brake_right_Nm"]], rel=1e-3), "equal brakes: no yaw moment"
+
+
+def test_brake_ecu_keeps_antiskid_on_while_it_holds_after_a_command_timeout():
+    """No command for longer than its time-out: it holds the mean torque, and a gear that
+    starts to skid still has its torque released (on both gears: the smaller scale)."""
+    ecu = BrakeEcu(A320, command_timeout_s=0.05)
+    rolling = (190.0, 125.0, 125.0)
+    for k in range(30):
+        ecu.step(k * 0.01, 0.01, (50000.0, 50000.0), rolling)
+    v_ref = 190.0 * A320.nose_gear.rolling_radius_m
+    locked_left = 0.5 * v_ref / A320.main_gear.rolling_radius_m
+    held = [ecu.step(k * 0.01, 0.01, None, rolling) for k in range(30, 40)]
+    assert held[-1].fault == EcuFault.CMD_TIMEOUT and held[-1].left_applied_Nm > 45000.0
+    skid = [ecu.step(k * 0.01, 0.01, None, (190.0, locked_left, 125.0)) for k in range(40, 60)]
+    assert skid[-1].antiskid_left and skid[-1].fault == EcuFault.CMD_TIMEOUT
+    assert skid[-1].left_applied_Nm < 10000.0 and skid[-1].right_applied_Nm < 10000.0, skid[-1]

@@ -20,9 +20,11 @@ from hil.runs.sil import run_sil
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
 # Not expected to match: wall-clock figures, and Mt*, which the plant sees only in CTRL_STATUS
-# (every 100 ms, 20 N m steps) where the SIL runner records every period's full value.
+# (every 100 ms, 20 N m steps) where the SIL runner records every period's full value; and what
+# names the run rather than its result (its id, how it ran).
 NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
-                "max_abs_yaw_moment_Nm", "controller"}  # fmt: skip
+                "max_abs_yaw_moment_Nm", "controller", "run_id", "status", "status_reason", "mode", "bus", "brakes",
+                "nodes"}  # fmt: skip
 
 
 def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import ConfigError
-from hil.scenario import Scenario, builtin_names, load_scenario, parse_scenario
+from hil.scenario import (
+    AIRCRAFT_BOUNDS,
+    BOUNDS,
+    Scenario,
+    builtin_names,
+    load_scenario,
+    parse_scenario,
+)
 from plant.params import SurfacePatch, overridable_fields
 from plant.presets import PRESETS
 
@@ -202,15 +210,15 @@ def test_name_must_be_a_non_empty_string(bad):
 # ranges, as in the key contract: (low, high, low open, high open)
 
 RANGES = {
-    "runway.width_m": (5, 60, True, False),
+    "runway.width_m": (15, 60, False, False),
     "runway.length_m": (100, 10000, True, False),
     "surface.mu_left": (0.02, 1.2, False, False),
     "surface.mu_right": (0.02, 1.2, False, False),
     "initial.speed_mps": (1, 120, True, False),
     "initial.heading_deg": (-30, 30, False, False),
     "braking.target_decel_mps2": (0, 6, True, False),
-    "sim.physics_dt_s": (0, 0.01, True, False),
-    "sim.max_time_s": (0, 600, True, False),
+    "sim.physics_dt_s": (1e-4, 2e-3, False, False),
+    "sim.max_time_s": (0.01, 600, False, False),  # at least one control period (0.01 s by default)
 }
 # Crosswind's range can only be tested with the fin model on, and the control period must stay a
 # whole multiple of dt: both get their own tests.
@@ -249,17 +257,20 @@ def test_nan_and_inf_are_rejected(bad):
     rejected(minimal(runway={"length_m": bad}), "runway.length_m")
 
 
-@pytest.mark.parametrize("width, offset, ok", [
-    (24.0, 11.9, True), (24.0, -11.9, True), (24.0, 12.0, False), (24.0, -12.0, False),
-    (50.0, 20.0, True), (10.0, 5.5, False),
+@pytest.mark.parametrize("preset, width, offset, ok", [
+    # a320: half_track_m 3.795, so the CG may start up to 12 - 3.795 = 8.205 m off on a 24 m runway
+    ("a320", 24.0, 8.2, True), ("a320", 24.0, -8.2, True), ("a320", 24.0, 8.21, False), ("a320", 24.0, -8.21, False),
+    ("a320", 24.0, 11.9, False), ("a320", 50.0, 21.2, True), ("a320", 50.0, 21.21, False),
+    ("b737-800", 24.0, 9.1, True), ("b737-800", 24.0, 9.15, False),  # half_track_m 2.86
 ])
-def test_lateral_offset_within_half_the_width(width, offset, ok):
-    data = minimal(runway={"width_m": width}, initial={"lateral_offset_m": offset})
+def test_lateral_offset_keeps_both_main_gears_on_the_runway(preset, width, offset, ok):
+    data = minimal(runway={"width_m": width}, initial={"lateral_offset_m": offset}, aircraft={"preset": preset})
     if ok:
         assert parse_scenario(data, SRC).plant.initial_lateral_m == offset
     else:
         err = rejected(data, "initial.lateral_offset_m")
-        assert f"{width / 2:g}" in err.expected
+        room = width / 2 - PRESETS[preset].half_track_m
+        assert f"{room:g}" in err.expected and repr(offset) in str(err), str(err)
 
 
 def test_crosswind_needs_the_weathercock_model():
@@ -313,7 +324,8 @@ def test_patches_become_surface_patches_in_file_order():
 
 
 @pytest.mark.parametrize("bad, key, fragment", [
-    (patch(x0=-1.0), "surface.patch[0].x_start_m", ">= 0"),
+    (patch(x0=-1.0), "surface.patch[0].x_start_m", "[0, 3000.0)"),
+    (patch(x0=3000.0, x1=3100.0), "surface.patch[0].x_start_m", "[0, 3000.0)"),  # past the runway's end
     (patch(x0=100.0, x1=100.0), "surface.patch[0].x_end_m", "greater than x_start_m"),
     (patch(x0=100.0, x1=50.0), "surface.patch[0].x_end_m", "greater than x_start_m"),
     (patch(x1=math.inf), "surface.patch[0].x_end_m", "a number"),
@@ -387,10 +399,100 @@ def test_non_numeric_aircraft_fields_cannot_be_overridden(field):
     rejected(minimal(aircraft={field: 1.0}), f"aircraft.{field}")
 
 
-@pytest.mark.parametrize("bad", [0, -64000.0, True, "heavy", math.nan])
-def test_override_must_be_a_positive_number(bad):
+@pytest.mark.parametrize("bad", [0, -64000.0, True, "heavy", math.nan, 1e12])
+def test_override_must_be_a_number_within_its_bounds(bad):
     err = rejected(minimal(aircraft={"mass_kg": bad}), "aircraft.mass_kg")
-    assert "> 0" in err.expected
+    assert "[10000, 600000]" in err.expected, str(err)
+
+
+# The aircraft class the model describes (hil.scenario.AIRCRAFT_BOUNDS); written out here so a
+# changed bound is a visible test change: (low, high, low open, high open)
+AIRCRAFT_RANGES = {
+    "mass_kg": (1e4, 6e5, False, False),
+    "yaw_inertia_kgm2": (1e5, 2e8, False, False),
+    "nose_to_cg_m": (2, 40, False, False),
+    "main_to_cg_m": (0.2, 5, False, False),
+    "half_track_m": (1, 10, False, False),
+    "cg_height_m": (0.5, 8, False, False),
+    "wing_area_m2": (10, 1000, False, False),
+    "wingspan_m": (5, 90, False, False),
+    "drag_coefficient": (0.01, 0.5, False, False),
+    "rudder_area_m2": (1, 150, False, False),
+    "rudder_arm_m": (2, 50, False, False),
+    "rudder_coefficient_per_rad": (0, 6.3, True, False),
+    "fin_sideforce_per_rad": (-3, 0, False, True),
+    "weathercock_cn_per_rad": (0, 1, True, False),
+    "air_density_kgpm3": (0.6, 1.5, False, False),
+    "gravity_mps2": (9.76, 9.84, False, False),
+}
+
+
+def test_every_overridable_aircraft_field_has_a_bound():
+    assert set(AIRCRAFT_BOUNDS) == set(overridable_fields()) == set(AIRCRAFT_RANGES)
+    for name, preset in PRESETS.items():  # the presets themselves are inside
+        parse_scenario(minimal(aircraft={"preset": name, **{k: getattr(preset, k) for k in AIRCRAFT_RANGES}}), SRC)
+
+
+def aircraft_cases():
+    for key, (lo, hi, lo_open, hi_open) in AIRCRAFT_RANGES.items():
+        span = hi - lo
+        yield pytest.param(key, lo, not lo_open, id=f"{key}=lo")
+        yield pytest.param(key, hi, not hi_open, id=f"{key}=hi")
+        yield pytest.param(key, lo - 1e-6 * span, False, id=f"{key}<lo")
+        yield pytest.param(key, hi + 1e-6 * span, False, id=f"{key}>hi")
+        yield pytest.param(key, lo + 0.5 * span, True, id=f"{key}=mid")
+
+
+@pytest.mark.parametrize("key, value, ok", list(aircraft_cases()))
+def test_aircraft_bounds(key, value, ok):
+    # a short main-gear arm and a long nose arm keep the b < a rule and the gear-on-runway rule
+    # (half_track_m up to 10 on a 60 m runway) out of the way of the bound under test
+    data = minimal(aircraft={key: value}, runway={"width_m": 60.0})
+    if key == "nose_to_cg_m":
+        data["aircraft"]["main_to_cg_m"] = 0.2
+    if ok:
+        assert getattr(parse_scenario(data, SRC).plant.aircraft, key) == value
+    else:
+        err = rejected(data, f"aircraft.{key}")
+        assert repr(value) in str(err), str(err)
+
+
+@pytest.mark.parametrize("main, nose, ok", [(1.0, 11.5, True), (5.0, 5.01, True), (5.0, 5.0, False), (4.0, 3.0, False)])
+def test_main_gear_behind_the_cg_closer_than_the_nose_gear(main, nose, ok):
+    data = minimal(aircraft={"main_to_cg_m": main, "nose_to_cg_m": nose})
+    if ok:
+        parse_scenario(data, SRC)
+    else:
+        err = rejected(data, "aircraft.main_to_cg_m")
+        assert f"{nose:g}" in err.expected and repr(main) in str(err), str(err)
+
+
+@pytest.mark.parametrize("table, key, value", [
+    ("aircraft", "mass_kg", 1e12),  # ran, and reported a lateral deviation of 4,900 km
+    ("sim", "physics_dt_s", 1e-9),  # hung
+    ("sim", "physics_dt_s", 0.01),
+    ("sim", "max_time_s", 0.005),  # shorter than one control period
+    ("initial", "speed_mps", 300.0),
+    ("braking", "target_decel_mps2", 9.81),
+])
+def test_what_the_model_cannot_mean_is_rejected_naming_file_key_and_value(tmp_path, table, key, value):
+    path = tmp_path / "absurd.toml"
+    path.write_text(f"[surface]\nmu_left = 0.9\nmu_right = 0.3\n[{table}]\n{key} = {value!r}\n"
+                    + ("control_period_s = 0.01\n" if key == "physics_dt_s" and value == 0.01 else ""))
+    with pytest.raises(ConfigError) as info:
+        load_scenario(str(path))
+    text = str(info.value)
+    assert text.startswith(f"{path}: {table}.{key}: expected a number in ") and repr(value) in text and "\n" not in text, text
+
+
+def test_the_readme_lists_every_bound():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table = readme[readme.index("### Scenario bounds"):]
+    table = table[: table.index("\n\n", table.index("|"))].replace("\\|", "|")  # a bar escaped in a cell
+    for key, interval in BOUNDS.items():
+        assert f"`{key}`" in table and interval in table, (key, interval)
+    for key, interval in AIRCRAFT_BOUNDS.items():
+        assert f"`aircraft.{key}`" in table and interval in table, (key, interval)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,11 +511,11 @@ mu = in_range(0.02, 1.2)
 @st.composite
 def documents(draw):
     """A valid document, and what each field must come out as."""
-    width = draw(in_range(5, 60, lo_open=True))
-    dt = draw(st.floats(1e-5, 0.01))
+    width = draw(in_range(15, 60))
+    dt = draw(st.floats(1e-4, 2e-3))
     steps = draw(st.integers(1, max(1, math.floor(0.1 / dt) - 1)))
     weathercock = draw(st.booleans())
-    starts = sorted(draw(st.lists(st.floats(0, 9000), max_size=4, unique=True)))
+    starts = sorted(draw(st.lists(st.floats(0, 99), max_size=4, unique=True)))  # within any runway (> 100 m)
     ends = starts[1:] + [draw(st.floats(starts[-1] + 1, 10000))] if starts else []
     patches = [{"x_start_m": a, "x_end_m": b, "mu_left": draw(mu), "mu_right": draw(mu)} for a, b in zip(starts, ends)]
     draw(st.randoms()).shuffle(patches)
@@ -422,14 +524,14 @@ def documents(draw):
         "surface": {"mu_left": draw(mu), "mu_right": draw(mu), "patch": patches},
         "initial": {
             "speed_mps": draw(in_range(1, 120, lo_open=True)),
-            "lateral_offset_m": draw(st.floats(-0.499, 0.499)),  # of the width, set below
+            "lateral_offset_m": draw(st.floats(-0.24, 0.24)),  # of the width, set below: gears on the runway
             "heading_deg": draw(in_range(-30, 30)),
         },
         "braking": {"target_decel_mps2": draw(in_range(0, 6, lo_open=True))},
         "wind": {"crosswind_mps": draw(in_range(-30, 30)) if weathercock else 0.0},
-        "aircraft": {"preset": draw(st.sampled_from(sorted(PRESETS))), "mass_kg": draw(st.floats(1e3, 1e6))},
+        "aircraft": {"preset": draw(st.sampled_from(sorted(PRESETS))), "mass_kg": draw(st.floats(1e4, 6e5))},
         "model": {"weathercock": weathercock},
-        "sim": {"physics_dt_s": dt, "control_period_s": steps * dt, "max_time_s": draw(in_range(0, 600, lo_open=True))},
+        "sim": {"physics_dt_s": dt, "control_period_s": steps * dt, "max_time_s": draw(in_range(0.1, 600))},
     }
     # Leave out optional keys and whole optional tables at random; the parser must fill in defaults.
     required = {("surface", "mu_left"), ("surface", "mu_right")}

@@ -28,10 +28,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "dbc" / "examples"
 MAP = EXAMPLES / "supplier_ecu.toml"
 SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 
-# Not expected to match between runs (as tests/test_rig.py): wall-clock figures, and Mt*, which
-# the plant sees only in CTRL_STATUS (every 100 ms) where the SIL runner records every period's.
-NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
-                "max_abs_yaw_moment_Nm", "controller"}  # fmt: skip
+from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
 
 
 def crc8_j1850_bitwise(data: bytes) -> int:

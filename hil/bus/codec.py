@@ -45,6 +45,22 @@ CRC_START, CRC_LENGTH = 56, 8  # byte 7
 RIG_COUNTER_MODULO = 16  # the nodes count periods 0..15 and pair frames by that count
 CRC_ALGORITHMS = ("crc8_sae_j1850", "none")
 
+# The messages the nodes use (hil.nodes: each Node's sends= and receives=, hil.bus.signals):
+# message -> (sender, receivers the nodes need, the value signals hil.bus.signals fills). A DBC
+# without one of them, or with another set of value signals (quantise and encode want every
+# value signal, no more), would fail in a node after start-up; the codec names it at load.
+RIG_MESSAGES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "WHEEL_SPEEDS": ("PLANT", ("CTRL", "BECU"), ("NoseWheelSpeed", "LeftMainWheelSpeed", "RightMainWheelSpeed")),
+    "INERTIAL": ("PLANT", ("CTRL",), ("YawRate", "LongitudinalAccel", "LateralAccel")),
+    "RUNWAY_POSITION": ("PLANT", ("CTRL",), ("LateralPosition", "Heading", "GroundSpeed")),
+    "PLANT_STATUS": ("PLANT", ("CTRL", "BECU"), ("SimTime", "Phase", "OnRunway", "CommandTimeout", "OverrunCount")),
+    "RUDDER_CMD": ("CTRL", ("PLANT",), ("RudderAngleCmd",)),
+    "BRAKE_TORQUE_CMD": ("CTRL", ("BECU", "PLANT"), ("LeftBrakeTorqueCmd", "RightBrakeTorqueCmd")),
+    "CTRL_STATUS": ("CTRL", ("PLANT",), ("Mode", "FaultFlags", "SolveTimeUs", "YawMomentCmd")),
+    "BRAKE_STATUS": ("BECU", ("PLANT",), ("LeftBrakeTorqueApplied", "RightBrakeTorqueApplied", "AntiskidActiveLeft",
+                                          "AntiskidActiveRight", "Fault")),
+}  # fmt: skip
+
 
 class CodecError(HilError, ValueError):
     """Values that cannot be encoded: names the message, the signal and the value."""
@@ -101,11 +117,29 @@ class E2EScheme:
     data_id: int | None
 
 
-def rig_scheme(message: Message) -> E2EScheme:
+def rig_scheme(message: Message, source: str = "DBC") -> E2EScheme:
     """The rig's ICD scheme: ``<Name>Counter`` at 48|4, ``<Name>Crc`` at 56|8, ``E2EDataId``."""
     prefix = camel_case(message.name)
     return E2EScheme(prefix + "Counter", RIG_COUNTER_MODULO, 6, 0, 0x0F, prefix + "Crc", "crc8_sae_j1850", 7,
-                     dbcmod.data_id(message))  # fmt: skip
+                     dbcmod.data_id(message, source))  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Where:
+    """Where a logical message lives, for error messages: its DBC file and its name there, and
+    its signals' names there (a signal map renames them; the rig's DBC does not)."""
+
+    source: str
+    physical: str
+    signals: tuple[tuple[str, str], ...] = ()  # (logical, physical) where they differ
+
+    def key(self, message: str, signal: str | None = None) -> str:
+        """``MESSAGE: Signal`` as the file spells them, the rig's names beside where they differ."""
+        phys_sig = dict(self.signals).get(signal, signal)
+        text = self.physical if signal is None else f"{self.physical}: {phys_sig}"
+        if self.physical != message or phys_sig != signal:
+            text += f" (the rig's {message}{'' if signal is None else '.' + signal})"
+        return text
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,45 +160,108 @@ class _Spec:
     physical_name: str = ""  # the message's name in the DBC on the wire
 
 
-def _signal_row(msg: Message, sig) -> tuple:
+def _raw_bounds(sig) -> tuple[int, int]:
+    if sig.is_signed:
+        return -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    return 0, (1 << sig.length) - 1
+
+
+def _check_scaling(where: Where, msg: Message, sig) -> None:
+    """Scale, offset and [minimum, maximum] must mean something and fit the raw bits: a scale of
+    0 would divide by zero in the first encode (in the plant, long after start-up), and a range
+    the bits cannot hold fails only once a value near its end is sent, with a message about
+    that value rather than the DBC."""
+    key = where.key(msg.name, sig.name)
+    src = where.source
+    conv = sig.conversion
+    scale, offset = conv.scale, conv.offset
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale != 0):
+        raise ConfigError(src, key, "a finite, non-zero scale (factor)", scale)
+    if not (isinstance(offset, (int, float)) and math.isfinite(offset)):
+        raise ConfigError(src, key, "a finite offset", offset)
+    lo, hi = sig.minimum, sig.maximum
+    for bound, value in (("minimum", lo), ("maximum", hi)):
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(src, key, f"a finite {bound}", value)
+    unit = f" {sig.unit}" if sig.unit else ""
+    if lo is not None and hi is not None and lo > hi:
+        raise ConfigError(src, key, "minimum <= maximum", _Said(f"[{lo:g}|{hi:g}]{unit}"))
+    raw_lo, raw_hi = _raw_bounds(sig)
+    for value in (lo, hi):
+        # the ends of the range must encode: round() as cantools does, then the bits must hold it
+        if value is not None and not raw_lo <= round((value - offset) / scale) <= raw_hi:
+            a, b = sorted((raw_lo * scale + offset, raw_hi * scale + offset))
+            kind = "signed" if sig.is_signed else "unsigned"
+            raise ConfigError(src, key, f"a range the raw bits can hold ({sig.length} bits {kind} at ({scale:g},{offset:g}) "
+                              f"carry [{a:g}, {b:g}]{unit})", _Said(f"[{lo:g}|{hi:g}]{unit}"))  # fmt: skip
+
+
+class _Said(str):
+    """A description in the "got" part of a message, shown without quotes."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+def _signal_row(where: Where, msg: Message, sig) -> tuple:
     conv = sig.conversion
     if conv.is_float:  # quantise replays integer rounding; IEEE float signals have none
-        raise ConfigError(msg.name, sig.name, "an integer signal", "a float signal")
+        raise ConfigError(where.source, where.key(msg.name, sig.name), "an integer signal", "a float signal")
+    _check_scaling(where, msg, sig)
     # The same tolerance cantools applies in its strict range check (message.py), so a value
     # quantise accepts is exactly one encode accepts.
     tol = abs(conv.scale) * 1e-6
     lo = -math.inf if sig.minimum is None else sig.minimum - tol
     hi = math.inf if sig.maximum is None else sig.maximum + tol
-    if sig.is_signed:
-        raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
-    else:
-        raw_lo, raw_hi = 0, (1 << sig.length) - 1
+    raw_lo, raw_hi = _raw_bounds(sig)
     identity = conv.scale == 1 and conv.offset == 0  # cantools then returns the raw int itself
     choices = frozenset(conv.choices) if conv.choices else None
     return (sig.name, conv.scale, conv.offset, lo, hi, raw_lo, raw_hi, identity, choices)
 
 
-def _check_e2e_signal(msg: Message, name: str, start: int, length: int) -> None:
+def _check_e2e_signal(where: Where, msg: Message, name: str, start: int, length: int) -> None:
     sig = next((s for s in msg.signals if s.name == name), None)
     got = None
     if sig is not None:
         got = f"{sig.start}|{sig.length}@{1 if sig.byte_order == 'little_endian' else 0}{'-' if sig.is_signed else '+'}"
     if got != f"{start}|{length}@1+":
-        raise ConfigError(msg.name, name, f"an unsigned Intel signal at {start}|{length}", got or "no such signal")
+        raise ConfigError(where.source, where.key(msg.name, name), f"an unsigned Intel signal at {start}|{length}", got or "no such signal")
 
 
-def _build_spec(msg: Message, scheme: E2EScheme | None = None, fixed: dict | None = None, physical_name: str = "") -> _Spec:
+def _check_e2e_range(where: Where, msg: Message, name: str | None, top: int) -> None:
+    """The codec writes the counter (0..modulo-1) and the CRC (0..255) raw and strictly: their
+    signals must be raw (factor 1, offset 0) and their ranges must let every such value through."""
+    if name is None:
+        return
+    sig = msg.get_signal_by_name(name)
+    key = where.key(msg.name, name)
+    conv = sig.conversion
+    if conv.scale != 1 or conv.offset != 0:
+        raise ConfigError(where.source, key, "a raw field, factor 1 and offset 0 (the codec writes it raw)",
+                          _Said(f"({conv.scale:g},{conv.offset:g})"))  # fmt: skip
+    lo = 0 if sig.minimum is None else sig.minimum
+    hi = top if sig.maximum is None else sig.maximum
+    if lo > 0 or hi < top:
+        raise ConfigError(where.source, key, f"a range covering [0, {top}], every value the codec writes there",
+                          _Said(f"[{lo:g}|{hi:g}]"))  # fmt: skip
+
+
+def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixed: dict | None = None,
+                physical_name: str = "") -> _Spec:  # fmt: skip
     """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
-    checked against its DBC where the map was read (``hil.bus.signal_map``)."""
+    checked against its DBC where the map was read (``hil.bus.signal_map``). ``where`` names
+    the file and the message in every error."""
     if msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES or msg.is_multiplexed():
-        raise ConfigError(msg.name, "frame", "a classical, 11-bit, 8-byte, non-multiplexed frame",
-                          f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}")  # fmt: skip
+        raise ConfigError(where.source, where.key(msg.name), "a classical, 11-bit, 8-byte (DLC 8), non-multiplexed frame",
+                          _Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
     rig = scheme is None
     if rig:
         prefix = camel_case(msg.name)
-        _check_e2e_signal(msg, prefix + "Counter", COUNTER_START, COUNTER_LENGTH)
-        _check_e2e_signal(msg, prefix + "Crc", CRC_START, CRC_LENGTH)
-        scheme = rig_scheme(msg)
+        _check_e2e_signal(where, msg, prefix + "Counter", COUNTER_START, COUNTER_LENGTH)
+        _check_e2e_signal(where, msg, prefix + "Crc", CRC_START, CRC_LENGTH)
+        scheme = rig_scheme(msg, where.source)
+    _check_e2e_range(where, msg, scheme.counter_signal, scheme.counter_modulo - 1)
+    _check_e2e_range(where, msg, scheme.crc_signal, 0xFF)
     fixed = dict(fixed or {})
     own = {scheme.counter_signal, scheme.crc_signal, *fixed}
     values = [s for s in msg.signals if s.name not in own]
@@ -173,11 +270,11 @@ def _build_spec(msg: Message, scheme: E2EScheme | None = None, fixed: dict | Non
         message=msg,
         frame_id=msg.frame_id,
         data_id=scheme.data_id,
-        cycle_s=dbcmod.cycle_time_s(msg),
+        cycle_s=dbcmod.cycle_time_s(msg, where.source),
         counter_signal=scheme.counter_signal,
         crc_signal=scheme.crc_signal,
         value_names=tuple(s.name for s in values),
-        table=tuple(_signal_row(msg, s) for s in values),
+        table=tuple(_signal_row(where, msg, s) for s in values),
         e2e=scheme,
         rig_e2e=rig,
         fixed=tuple(fixed.items()),
@@ -189,35 +286,93 @@ def load_codec(dbc_path: str | Path | None = None, signal_map_path: str | Path |
     """The codec every command and node uses: the rig's DBC (default ``dbc/aog.dbc``), put onto
     another DBC by ``signal_map_path`` if given (``hil.bus.signal_map``). ConfigError on any
     bad file, naming it, the key and the value."""
-    rig_db = dbcmod.load_database(dbcmod.DEFAULT_DBC if dbc_path is None else dbc_path)
+    path = dbcmod.DEFAULT_DBC if dbc_path is None else dbc_path
+    rig_db = dbcmod.load_database(path)
     if signal_map_path is None:
-        return RigCodec(rig_db)
+        return RigCodec(rig_db, source=str(path))
     from hil.bus.signal_map import load_signal_map  # only a mapped codec needs the TOML reader
 
+    # the rig's DBC on its own first: a map read against a broken DBC would blame the map
+    RigCodec(rig_db, source=str(path))
     m = load_signal_map(signal_map_path, rig_db)
-    return RigCodec(m.database, schemes=m.schemes, fixed=m.fixed, physical_names=m.physical_names, signal_map=m)
+    return RigCodec(m.database, schemes=m.schemes, fixed=m.fixed, physical_names=m.physical_names, signal_map=m,
+                    source=str(path))  # fmt: skip
 
 
 class RigCodec:
     """Encode, decode and quantise the rig's messages by name. ``db``: a cantools Database, a
-    DBC path, or None for ``hil.bus.dbc.DEFAULT_DBC``. Raises ConfigError if a message breaks the
-    ICD's rules (8-byte classical frames, Counter and Crc in place, cycle time and data id set)."""
+    DBC path, or None for ``hil.bus.dbc.DEFAULT_DBC``; ``source`` names the DBC file in errors
+    (taken from ``db`` when that is a path). Raises ConfigError, naming the file, the message and
+    the signal, if the DBC breaks the ICD's rules: every message the rig uses (``RIG_MESSAGES``)
+    present with its sender, receivers and value signals; 8-byte classical frames; Counter and
+    Crc in place and raw; cycle time and data id set; every value signal with a finite non-zero
+    scale, a finite offset and a range its raw bits hold; and the ranges the rig's own codes
+    need (``hil.bus.ranges.FIXED_NEEDS``: phases, modes, flags, counts)."""
 
     def __init__(self, db: Database | str | Path | None = None, *, schemes: dict[str, E2EScheme] | None = None,
                  fixed: dict[str, dict] | None = None, physical_names: dict[str, str] | None = None,
-                 signal_map=None):  # fmt: skip
+                 signal_map=None, source: str | None = None):  # fmt: skip
         if not isinstance(db, Database):
-            db = dbcmod.load_database(dbcmod.DEFAULT_DBC if db is None else db)
+            path = dbcmod.DEFAULT_DBC if db is None else db
+            source = source or str(path)
+            db = dbcmod.load_database(path)
         self.db = db
+        self.source = source or "DBC"  # a Database given without its file
         self.signal_map = signal_map  # the SignalMap this codec came from, or None
         schemes, fixed, names = schemes or {}, fixed or {}, physical_names or {}
+        self._where: dict[str, Where] = {m.name: Where(self.source, m.name) for m in db.messages}
+        if signal_map is not None:  # mapped messages live in the supplier's DBC, under its names
+            for mm in signal_map.messages:
+                renamed = tuple((lo, ph) for lo, ph in mm.signals if lo != ph)
+                self._where[mm.logical] = Where(str(signal_map.dbc), mm.physical, renamed)
+        self._check_rig_messages()
         self._specs: dict[str, _Spec] = {
-            m.name: _build_spec(m, schemes.get(m.name), fixed.get(m.name), names.get(m.name, "")) for m in self.db.messages
+            m.name: _build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""))
+            for m in self.db.messages
         }
+        self._check_value_signals()
         self._by_id: dict[int, _Spec] = {s.frame_id: s for s in self._specs.values()}
         # A supplier counter counting to 256 (say) advances by the rig's 4-bit steps: per
         # message, the last rig count sent and the counter value it became.
         self._tx_counter: dict[str, tuple[int, int]] = {}
+        from hil.bus.ranges import FIXED_NEEDS, check_needs  # ranges reads the enums of the nodes' codes
+
+        check_needs(self, FIXED_NEEDS)
+
+    def _check_rig_messages(self) -> None:
+        names = {m.name: m for m in self.db.messages}
+        for name, (sender, receivers, _) in RIG_MESSAGES.items():
+            msg = names.get(name)
+            if msg is None:
+                raise ConfigError(self.source, name, "a message the rig uses (BO_ ... " + name + ")",
+                                  _Said(f"no such message (the DBC has {', '.join(names)})"))  # fmt: skip
+            where = self._where[name]
+            if sender not in msg.senders:
+                raise ConfigError(where.source, where.key(name) + ": sender", f"{sender} (the rig's node that sends it)",
+                                  _Said(", ".join(msg.senders) or "none"))  # fmt: skip
+            missing = [r for r in receivers if r not in msg.receivers]
+            if missing:
+                raise ConfigError(where.source, where.key(name) + ": receivers", f"{', '.join(receivers)} among them "
+                                  "(the rig's nodes that read it)", _Said(", ".join(sorted(msg.receivers)) or "none"))  # fmt: skip
+
+    def _check_value_signals(self) -> None:
+        for name, (_, _, signals) in RIG_MESSAGES.items():
+            have = self._specs[name].value_names
+            where = self._where[name]
+            missing = [s for s in signals if s not in have]
+            if missing:
+                raise ConfigError(where.source, where.key(name, missing[0]), "a signal the rig sends in " + name,
+                                  _Said("no such signal"))  # fmt: skip
+            extra = [s for s in have if s not in signals]
+            if extra:
+                raise ConfigError(where.source, where.key(name, extra[0]),
+                                  f"only the rig's signals in {name} ({', '.join(signals)}, Counter, Crc): nothing sends it",
+                                  _Said("a signal the rig does not know"))  # fmt: skip
+
+    def where(self, message: str, signal: str | None = None) -> tuple[str, str]:
+        """(the DBC file, ``MESSAGE: Signal`` as that file names them) for error messages."""
+        w = self._where[message]
+        return w.source, w.key(message, signal)
 
     # -- lookup ---------------------------------------------------------------------------
 

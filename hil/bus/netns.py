@@ -100,18 +100,22 @@ def run_in_private_netns(cmd: list[str], **popen_kwargs) -> subprocess.Completed
 def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER) -> int:
     """Run ``hil`` with ``argv`` again inside a fresh private namespace; return its exit code.
 
-    SIGTERM to this process is passed on to the child. SIGINT is ignored here while waiting:
-    Ctrl-C reaches the child through the terminal's process group, and it decides what to do.
+    SIGTERM, SIGINT and SIGHUP to this process are passed on to the child, which decides
+    what to do (``hil run`` stops its nodes in order); this process exits with the child's
+    status once it has ended, so nothing of the run outlives it.
     """
     if os.environ.get(env_marker):
         # The marker says we are the re-executed child; a second re-exec would loop.
         raise BusError(f"{env_marker} is set but this process is not in a private network namespace")
     full, marker = _prelude([sys.executable, "-m", "hil.cli", *argv], env_marker)
-    child = subprocess.Popen(full, env={**os.environ, **marker})
+    # its own process group: a Ctrl-C on the terminal reaches it once, through this process
+    from hil.nodes.process import die_with_parent  # and it goes when this process goes, however
+
+    child = subprocess.Popen(full, env={**os.environ, **marker}, start_new_session=True, preexec_fn=die_with_parent)
     restore = {}
     if threading.current_thread() is threading.main_thread():
-        restore[signal.SIGTERM] = signal.signal(signal.SIGTERM, lambda s, f: child.send_signal(s))
-        restore[signal.SIGINT] = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            restore[sig] = signal.signal(sig, lambda s, f: child.send_signal(s) if child.poll() is None else None)
     try:
         code = child.wait()
     finally:

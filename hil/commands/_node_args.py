@@ -9,6 +9,7 @@ from pathlib import Path
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.ranges import check_ranges
 from hil.errors import ConfigError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.scenario import Scenario
@@ -28,8 +29,8 @@ def add_node_arguments(p, *, out_help: str) -> None:
                    help=f"how long to wait at the start barrier for the other nodes (default: {STARTUP_TIMEOUT_S:.0f} s)")  # fmt: skip
     p.add_argument("--recording", type=Path, default=None, metavar="FILE",
                    help="write this node's signals to a rerun recording (.rrd); hil run merges the nodes' files")
-    p.add_argument("--recording-id", default=None, metavar="ID",
-                   help="the run's recording id, shared by every node's file (default: a new one)")
+    p.add_argument("--run-id", default=None, metavar="ID",
+                   help="the run's id (hil run passes it): stamps every file the node writes, and is the recording id")
 
 
 def recording_arg(args) -> tuple[Path, str] | None:
@@ -41,15 +42,20 @@ def recording_arg(args) -> tuple[Path, str] | None:
     from hil.runs.recording.stream import new_recording_id
 
     args.recording.parent.mkdir(parents=True, exist_ok=True)
-    return args.recording, args.recording_id or new_recording_id()
+    if args.run_id is None:
+        args.run_id = new_recording_id()
+    return args.recording, args.run_id
 
 
 def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
     """On a bus one control period is one sensor and command cycle: the plant matches commands
-    to sensors period by period, and the receivers judge age by the DBC's cycle times."""
+    to sensors period by period, and the receivers judge age by the DBC's cycle times. And every
+    value the scenario's physics sends must fit the DBC's ranges (``hil.bus.ranges``): a brake
+    torque beyond them would stop the controller on its first frame."""
     cycle = codec.cycle_time_s("WHEEL_SPEEDS")
     if abs(scenario.control_period_s - cycle) > 1e-9:
         raise ConfigError(scenario.source, "sim.control_period_s", f"the DBC's sensor cycle, {cycle:g} s, for a bus run", scenario.control_period_s)
+    check_ranges(codec, scenario)
 
 
 def check_startup_timeout(seconds: float, option: str = "--startup-timeout") -> None:

@@ -24,6 +24,7 @@ def run(args) -> int:
     with node_bus(args, scenario) as (codec, bus):
         node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
                             startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
+        node.node.run_id = args.run_id
         node.node.install_signal_handlers()
         node.node.announce_ready()
         return node.run()

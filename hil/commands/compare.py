@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 from pathlib import Path
 
 from controllers.base import controller_names
@@ -10,6 +12,7 @@ from hil.errors import ConfigError
 from hil.runs.parallel import Case, run_cases
 from hil.runs.plot import plot_runs
 from hil.runs.report import metrics_table
+from hil.runs.folder import add_out_arguments, check_workers, prepare, prepare_out, write_text
 from hil.runs.runfolder import check_out_dir, write_json, write_run
 from hil.scenario import load_scenario
 
@@ -27,7 +30,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
     p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated (default: {DEFAULT})")
-    p.add_argument("--out", type=Path, required=True, help="folder to write")
+    add_out_arguments(p, out_help="folder to write")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
     p.set_defaults(func=run)
 
@@ -45,18 +48,21 @@ def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
+    check_workers(args.workers)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
+    run_id = prepare_out(args, "hil compare " + shlex.join(sys.argv[2:]))
     results = run_cases([Case(n, scenario, n, diagnostics=True) for n in names], workers=args.workers)
     out = Path(args.out)
     for name, res in results.items():
-        write_run(res, out / name, plot=False, record=False)  # one recording holds them all
+        sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")
+        write_run(res, sub, run_id=run_id, plot=False, record=False)  # one recording holds them all
     from hil.runs.recording.runs import write_compare
 
-    recording = write_compare(list(results.values()), out)
+    recording = write_compare(list(results.values()), out, recording_id=run_id)
     table = metrics_table({n: r.metrics for n, r in results.items()})
-    (out / "compare.md").write_text(f"# {scenario.name}\n\n{table}")
-    write_json({n: r.metrics for n, r in results.items()}, out / "metrics.json")
+    write_text(f"# {scenario.name}\n\n{table}", out / "compare.md")
+    write_json({n: r.metrics for n, r in results.items()}, out / "metrics.json", run_id)
     plot_runs(
         [(n, r.series) for n, r in results.items()],
         runway_width_m=scenario.plant.runway.width_m,

@@ -30,6 +30,7 @@ def run(args) -> int:
     with node_bus(args, scenario) as (codec, bus):
         node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration,
                          startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
+        node.node.run_id = args.run_id
         node.node.install_signal_handlers()
         node.node.announce_ready()
         reason = node.run_lockstep() if args.mode == "lockstep" else node.run_realtime()

@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import math
+import shlex
 from pathlib import Path
 
 from controllers.base import controller_names
 from hil.bus.transport import parse_bus_spec
 from hil.bus.codec import load_codec
 from hil.commands._node_args import MODES, check_bus_scenario, check_startup_timeout
+from hil.bus.faults import check_mode
 from hil.commands.sil import print_headline
 from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 from hil.nodes.base import STARTUP_TIMEOUT_S
-from hil.nodes.launcher import NODES, RunPlan, launch
+from hil.nodes.launcher import NODES, RunFailed, RunPlan, launch
+from hil.runs.folder import add_out_arguments, new_run_id, prepare
 from hil.runs.runfolder import check_out_dir
 from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.scenario import load_scenario
@@ -41,12 +44,15 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
                    help="TOML map of the rig's messages onto another DBC, passed to every node (README: signal maps)")  # fmt: skip
-    p.add_argument("--out", type=Path, required=True, help="run folder to write")
+    add_out_arguments(p)
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
                    f"is missing (default: {STARTUP_TIMEOUT_S:.0f} s; run-time time-outs start after it)")  # fmt: skip
     p.add_argument("--start-delay", action="append", default=[], metavar="NODE=S",
                    help=f"start NODE ({', '.join(NODES)}) S seconds after the others, to rehearse a slow machine; repeatable")  # fmt: skip
+    p.epilog = ("exit status: 0 the run completed; 1 it did not (a node lost, the plant aborted: metrics.json says "
+                "status and why); 2 bad input, before anything ran; 128+N stopped by signal N (130 Ctrl-C, 143 SIGTERM), "
+                "the nodes stopped in order and the folder complete")
     p.set_defaults(func=run)
 
 
@@ -56,8 +62,11 @@ def run(args) -> int:
     # a bad scenario, DBC or run folder fails here, before any process starts
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
+    check_duration(args.duration)
     check_out_dir(args.out)
-    check_bus_scenario(load_scenario(args.scenario), load_codec(args.dbc, args.signal_map))
+    scenario = load_scenario(args.scenario)
+    check_bus_scenario(scenario, load_codec(args.dbc, args.signal_map))
+    check_mode(scenario.faults, args.mode, scenario.source)  # faults a lockstep run cannot take
     spec = parse_bus_spec(args.bus)
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
@@ -66,12 +75,27 @@ def run(args) -> int:
             return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
         setup_loopback_multicast()
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
+    run_id = new_run_id()
+    prepare(args.out, run_id=run_id, command=shlex.join(["hil", *_argv(args)]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
-                   startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map)  # fmt: skip
-    result = launch(plan)
+                   startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
+                   run_id=run_id)  # fmt: skip
+    try:
+        result = launch(plan)
+    except RunFailed as failed:
+        report(args, bus, failed.result)
+        raise
+    report(args, bus, result)
+    return 0
+
+
+def report(args, bus: str, result: dict) -> None:
+    """What a run gave, on stdout, also for a run that did not complete."""
     m, t = result["metrics"], result["timing"]
-    print(f"{m['scenario']} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: {m['end_reason']} -> {args.out}")
-    print_headline(m)
+    print(f"{m.get('scenario', args.scenario)} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: "
+          f"{m.get('end_reason', 'no result')} -> {args.out}  [status {m['status']}]")  # fmt: skip
+    if "left_runway" in m:
+        print_headline(m)
     lat = t.get("sensor_to_command_latency", {})
     if lat.get("n"):
         print(f"  {'latency p50/p99/max':22s} {lat['p50_ms']:.3f} / {lat['p99_ms']:.3f} / {lat['max_ms']:.3f} ms (sensor to command)")
@@ -86,7 +110,6 @@ def run(args) -> int:
         print(f"  {name:22s} {Path(args.out) / name}")
     verified = "verified by rerun rrd verify" if result.get("recording_verified") else "NOT verified"
     print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
-    return 0
 
 
 def _argv(args) -> list[str]:
@@ -100,6 +123,8 @@ def _argv(args) -> list[str]:
         argv += ["--signal-map", str(args.signal_map)]
     for item in args.start_delay:
         argv += ["--start-delay", item]
+    if args.force:
+        argv.append("--force")
     if args.debug:
         argv.append("--debug")
     return argv
@@ -117,3 +142,8 @@ def parse_start_delays(items: list[str]) -> tuple[tuple[str, float], ...]:
             raise ConfigError("--start-delay", "NODE=S", f"NODE one of {', '.join(NODES)} and S seconds >= 0", item)
         delays[name] = seconds
     return tuple(delays.items())
+
+
+def check_duration(seconds: float | None, option: str = "--duration") -> None:
+    if seconds is not None and not 0.0 < seconds < math.inf:
+        raise ConfigError(option, "seconds", "a number of simulated seconds > 0", seconds)

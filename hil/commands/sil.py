@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
 from controllers.base import controller_names
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.ranges import check_ranges
 from hil.errors import ConfigError
+from hil.runs.folder import add_out_arguments, prepare_out
 from hil.runs.progress import Progress
 from hil.runs.runfolder import check_out_dir, write_run
 from hil.scenario import builtin_names, load_scenario
@@ -31,7 +34,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", required=True, help="a built-in scenario name or a TOML file")
     p.add_argument("--controller", default="none", help=f"one of: {', '.join(controller_names())} (default: none)")
-    p.add_argument("--out", type=Path, required=True, help="run folder to write (created if missing)")
+    add_out_arguments(p, out_help="run folder to write (created if missing)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png (faster)")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="internal",
                    help="internal: the plant's own brake model (default); ecu: the emulated brake ECU in the loop, "
@@ -54,12 +57,16 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
-    bar = Progress(scenario.max_time_s, f"{scenario.name} / {args.controller}", unit="s simulated")
+    check_ranges(codec, scenario)  # SIL saturates where a bus node would stop: name the DBC instead
+    run_id = prepare_out(args, "hil sil " + shlex.join(sys.argv[2:]))
+    # a stop takes v0 / decel (the run may end sooner, off the runway)
+    expected = min(scenario.max_time_s, scenario.plant.initial_speed_mps / scenario.target_decel_mps2)
+    bar = Progress(expected, f"{scenario.name} / {args.controller}", unit="s simulated")
     try:
         result = run_sil(scenario, args.controller, codec=codec, brakes=args.brakes, diagnostics=True, progress=bar.update)
     finally:
         bar.close()
-    files = write_run(result, args.out, plot=not args.no_plot)
+    files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
     print(f"{scenario.name} / {args.controller}: {result.end_reason} -> {args.out}")
     print_headline(result.metrics)
     for kind, path in files.items():

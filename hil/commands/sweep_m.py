@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import shlex
+import sys
 import math
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from hil.errors import ConfigError
 from hil.runs.parallel import Case, run_cases
 from hil.runs.plot import pyplot
 from hil.runs.report import metrics_table
+from hil.runs.folder import add_out_arguments, check_workers, prepare_out, write_text
 from hil.runs.runfolder import check_out_dir
 from hil.scenario import load_scenario
 
@@ -28,7 +31,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
     p.add_argument("--values", default=DEFAULT_VALUES, help=f"comma-separated M >= 0 (default: {DEFAULT_VALUES})")
-    p.add_argument("--out", type=Path, required=True, help="folder to write")
+    add_out_arguments(p, out_help="folder to write")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
     p.set_defaults(func=run)
 
@@ -51,11 +54,12 @@ def sweep(scenario, values: list[float], workers: int | None = None) -> dict[flo
 
 def run(args: argparse.Namespace) -> int:
     values = parse_values(args.values)
+    check_workers(args.workers)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
+    prepare_out(args, "hil sweep-m " + shlex.join(sys.argv[2:]))
     rows = sweep(scenario, values, args.workers)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     keys = ("min_tlc_s", "max_abs_lateral_m", "rms_lateral_m", "max_abs_heading_deg", "max_abs_yaw_moment_Nm", "left_runway")
     with open(out / "sweep_m.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         for m, met in rows.items():
             w.writerow([m, *(met[k] for k in keys)])
     table = metrics_table({f"{m:g}": met for m, met in rows.items()}, first_header="M")
-    (out / "sweep_m.md").write_text(f"# {scenario.name}: mpc-paper, minimum TLC against M\n\n{table}")
+    write_text(f"# {scenario.name}: mpc-paper, minimum TLC against M\n\n{table}", out / "sweep_m.md")
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     xs = list(range(len(values)))

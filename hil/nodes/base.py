@@ -19,7 +19,6 @@ limit (``STARTUP_TIMEOUT_S``, generous) applies. Run-time time-outs start with t
 from __future__ import annotations
 
 import errno
-import json
 import os
 import signal
 import sys
@@ -35,7 +34,11 @@ from hil.errors import ConfigError
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
-LOCKSTEP_PEER_TIMEOUT_S = 10.0  # wall time a lockstep node waits for a peer once the run has started
+# A dead peer, from the DBC's cycle time of the message it should send (README "Supervision"):
+REALTIME_PEER_CYCLES = 5  # real time: one lost frame and the E2E age limit (3 cycles) plus the
+# scheduling jitter seen here (latency max 16 ms): 50 ms for a 10 ms message
+LOCKSTEP_PEER_CYCLES = 100  # lockstep: an answer takes about 1 ms here and 30 ms in the micro-VM,
+# so 100 cycles (1 s for a 10 ms message) is 30 times the slowest seen, and no lockstep wait is long
 STARTUP_TIMEOUT_S = 300.0  # wall time nodes wait for each other at the start barrier: a node
 # takes about 1 s to import and build on this machine and 40-60 s in the micro-VM (30-odd times
 # slower); 300 s covers a loaded CI runner with room, and names who is missing when it expires.
@@ -83,6 +86,7 @@ class Node:
         # It works on frames and values before they reach the bus, so it works on every transport.
         self.faults = None
         self.sim_time_s = 0.0  # the sending node keeps this at its simulated time, for the faults' schedule
+        self.run_id: str | None = None  # stamps what the node writes (hil run passes it to every node)
 
     def drop_foreign_traffic(self) -> bool:
         """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
@@ -223,6 +227,7 @@ class Node:
             "supervision": {m: s.state.name for m, s in self.supervisors.items()},
             "own_echoes_dropped": self.own_echoes,
             "faults_injected": dict(self.faults.counts) if self.faults is not None else {},
+            "faults_by_message": dict(getattr(self.faults, "by_message", {})) if self.faults is not None else {},
             "foreign_senders": dict(self.foreign),
             "unknown_ids": self.unknown,
             "not_for_this_node": self.not_for_us,
@@ -233,11 +238,17 @@ class Node:
         }
 
     def write_stats(self, folder: Path, extra: dict | None = None) -> Path:
+        """nodes/<name>.json, atomically, stamped with the run's id (``run_id``)."""
+        from hil.runs.folder import write_json
+
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"{self.name.lower()}.json"
-        path.write_text(json.dumps({**self.stats(), **(extra or {})}, indent=2) + "\n")
-        return path
+        return write_json({**self.stats(), **(extra or {})}, folder / f"{self.name.lower()}.json", self.run_id)
+
+
+def peer_timeout_s(codec: RigCodec, message: str, realtime: bool) -> float:
+    """How long a node goes without ``message`` before it treats its sender as gone."""
+    return codec.cycle_time_s(message) * (REALTIME_PEER_CYCLES if realtime else LOCKSTEP_PEER_CYCLES)
 
 
 def log(node: str, text: str) -> None:

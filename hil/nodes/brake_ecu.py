@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from hil.bus.codec import RigCodec
-from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log
+from hil.bus.faults import injector_for
+from hil.nodes.base import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
 from hil.scenario import Scenario
 from hil.bus.signals import Phase, brake_status_frame
 from plant.brake_ecu import BrakeEcu, BrakeStatus, EcuFault
@@ -31,6 +32,7 @@ class BrakeEcuNode:
                  startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path, str] | None = None):  # fmt: skip
         self.ecu = BrakeEcu(scenario.plant.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
+        self.node.faults = injector_for(scenario.faults, "BECU", codec)  # the scenario's [faults] in its sending
         self.realtime = realtime
         self.out_dir = Path(out_dir)
         # the plant holds each BRAKE_STATUS for a control period (lockstep), which the bus
@@ -40,6 +42,7 @@ class BrakeEcuNode:
         self.antiskid_periods = 0
         self.timeouts = 0
         self.startup_timeout_s = startup_timeout_s
+        self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
         self.abort_cause = ""
         self._log = None
         self._t0: float | None = None  # real time: the plant's first frame is sim time 0
@@ -57,6 +60,7 @@ class BrakeEcuNode:
         return v["NoseWheelSpeed"], v["LeftMainWheelSpeed"], v["RightMainWheelSpeed"]
 
     def _step(self, t_s: float, cmd, counter: int | None) -> None:
+        self.node.sim_time_s = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)  # for the faults' schedule
         st = self.ecu.step(t_s, self.period, cmd, self._wheels(t_s))
         if self._log is not None:
             sim_t = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)
@@ -93,8 +97,8 @@ class BrakeEcuNode:
             if not going and now >= next_announce:
                 node.send("BRAKE_STATUS", brake_status_frame(_IDLE), announce=True)
                 next_announce = now + ANNOUNCE_PERIOD_S
-            if plant_seen and dec is None and not self.realtime and now - last_frame > LOCKSTEP_PEER_TIMEOUT_S:
-                self.abort_cause = f"lockstep: no frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the rig is gone"
+            if plant_seen and dec is None and not self.realtime and now - last_frame > self.lockstep_timeout_s:
+                self.abort_cause = f"lockstep: no frames for {self.lockstep_timeout_s:g} s; the rig is gone"
                 log("brake-ecu", self.abort_cause)
                 break
             if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:

@@ -13,7 +13,7 @@ SENSOR_STALE. It ends when PLANT_STATUS announces the end of the run.
 
 Start-up: until the run starts (the first sensor frame, or the plant's "go", PLANT_STATUS Phase
 ROLLING) it announces itself with CTRL_STATUS (Mode INIT) every 100 ms; only the start-up limit
-applies then. In lockstep, sensor frames that stop for ``LOCKSTEP_PEER_TIMEOUT_S`` once the run
+applies then. In lockstep, sensor frames that stop for 100 cycle times (``peer_timeout_s``) once the run
 has started mean the plant is gone.
 """
 
@@ -29,7 +29,8 @@ import numpy as np
 from controllers.base import make_controller
 from controllers.types import Command, Fault, Mode
 from hil.bus.codec import RigCodec
-from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.bus.faults import injector_for
+from hil.nodes.base import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.scenario import Scenario
 from hil.bus.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
 from hil.runs.sil import controller_context
@@ -37,16 +38,18 @@ from hil.runs.sil import controller_context
 
 class ControllerNode:
     def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
-                 out_dir: Path, stale_after_s: float = 0.05, startup_timeout_s: float = STARTUP_TIMEOUT_S,
+                 out_dir: Path, stale_after_s: float | None = None, startup_timeout_s: float = STARTUP_TIMEOUT_S,
                  recording: tuple[Path, str] | None = None):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
         self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
         self.node = Node("CTRL", bus, codec, sends=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS"),
                          receives=(*SENSOR_MESSAGES, "PLANT_STATUS"))  # fmt: skip
+        self.node.faults = injector_for(scenario.faults, "CTRL", codec)  # the scenario's [faults] in its sending
         self.realtime = realtime
         self.out_dir = Path(out_dir)
-        self.stale_after_s = stale_after_s
+        self.stale_after_s = stale_after_s or peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=True)
+        self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
         self.startup_timeout_s = startup_timeout_s
         self.abort_cause = ""
         self.period = scenario.control_period_s
@@ -56,6 +59,10 @@ class ControllerNode:
         self.periods = 0
         self._k: int | None = None
         self._last_counter = 0
+        self._last_cmd: Command | None = None
+        self._brake_status_seen = False
+        self._brake_status_was_lost = False
+        self.brake_status_lost_periods = 0
         self._log = None
         if recording is not None:
             from hil.runs.recording import log as entities
@@ -91,8 +98,8 @@ class ControllerNode:
                 if now >= next_announce:
                     node.send("CTRL_STATUS", ctrl_status(Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0), announce=True)
                     next_announce = now + ANNOUNCE_PERIOD_S
-            elif not self.realtime and dec is None and now - last_set_wall > LOCKSTEP_PEER_TIMEOUT_S:
-                self.abort_cause = f"lockstep: no sensor frames for {LOCKSTEP_PEER_TIMEOUT_S:.0f} s; the plant is gone"
+            elif not self.realtime and dec is None and now - last_set_wall > self.lockstep_timeout_s:
+                self.abort_cause = f"lockstep: no sensor frames for {self.lockstep_timeout_s:g} s; the plant is gone"
                 log("controller", self.abort_cause)
                 break
             if dec is not None:
@@ -136,12 +143,21 @@ class ControllerNode:
 
     def _answer(self, meas, counter: int, stale: bool = False) -> None:
         t0 = time.perf_counter()
+        self.node.sim_time_s = self._t()  # the faults' schedule runs on simulated time
         cmd = self.ctrl.step(self._t(), meas)
         solve_us = (time.perf_counter() - t0) * 1e6
         if stale:
             cmd = dataclasses.replace(cmd, mode=Mode.SAFE, faults=cmd.faults | Fault.SENSOR_STALE)
             self.safe_periods += 1
+        if self._brake_status_lost():
+            # without the ECU's report the controller cannot know what the gears get, so it
+            # stops asking for a yaw moment from them: both brakes at the mean, the rudder on
+            mean = 0.5 * (cmd.brake_left_Nm + cmd.brake_right_Nm)
+            cmd = dataclasses.replace(cmd, brake_left_Nm=mean, brake_right_Nm=mean, yaw_moment_cmd_Nm=0.0,
+                                      faults=cmd.faults | Fault.BRAKE_STATUS_LOST)  # fmt: skip
+            self.brake_status_lost_periods += 1
         self.solve_us.append(solve_us)
+        self._last_cmd = cmd
         if self._log is not None:
             diag = self._diagnose() if self._diagnose is not None and not stale else None
             self._log.add(self._entities.controller_row(self._t(), cmd, solve_us, meas.ground_speed_mps), (diag, time.time()))
@@ -151,7 +167,28 @@ class ControllerNode:
             self.node.send("CTRL_STATUS", ctrl_status(cmd, solve_us))
         self.periods += 1
 
+    def _brake_status_lost(self) -> bool:
+        """BRAKE_STATUS came and stopped (or turned INVALID): the brake ECU, or its report, is
+        gone. A rig without an ECU (the plant's own brakes) sends none, and that is not a loss."""
+        now = time.monotonic() if self.realtime else self._t()
+        if self.node.valid("BRAKE_STATUS", now):
+            self._brake_status_seen = True
+            return False
+        if self._brake_status_seen and not self._brake_status_was_lost:
+            log("controller", f"BRAKE_STATUS lost at t = {self._t():.2f} s: no differential braking (BRAKE_STATUS_LOST)")
+        self._brake_status_was_lost = self._brake_status_seen
+        return self._brake_status_seen
+
     def _finish(self, ended: bool) -> None:
+        if not ended and self._last_cmd is not None:
+            # stopped (a signal, a lost plant): leave the actuators safe, rudder neutral and
+            # symmetric braking, in case anything still applies commands from the bus
+            mean = 0.5 * (self._last_cmd.brake_left_Nm + self._last_cmd.brake_right_Nm)
+            safe = Command(0.0, mean, mean, 0.0, mode=Mode.SAFE, faults=self._last_cmd.faults)
+            counter = (self._last_counter + 1) & 0xF
+            for msg, values in command_frames(safe).items():
+                self.node.send(msg, values, counter=counter)
+            self.node.send("CTRL_STATUS", ctrl_status(safe, 0.0))
         finished = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.FINISHED)
         self.node.send("CTRL_STATUS", ctrl_status(finished, 0.0))
         if self._log is not None:
@@ -168,6 +205,7 @@ class ControllerNode:
                 "solve_time_p99_us": float(np.percentile(solve, 99)),
                 "solve_time_max_us": float(solve.max()),
                 "ended_by_plant": ended,
+                "brake_status_lost_periods": self.brake_status_lost_periods,
                 "abort_cause": self.abort_cause,
             },
         )

@@ -1,36 +1,52 @@
-"""``hil run``'s engine: start the nodes as processes, watch them, gather their outputs.
+"""``hil run``'s engine: start the nodes as processes, supervise them, gather their outputs.
 
 The recorder starts first and says READY once its bus is open, so it sees every frame of the
 run. Then the brake ECU, the controller and the plant start together (or each after its
 ``start_delays`` entry): they meet at the plant's start barrier on the bus (``hil.nodes.plant``),
-which waits for every peer up to ``startup_timeout_s`` however slow the machine is. The plant
-ends the run (PLANT_STATUS.Phase) and every other node exits on that; a node that does not is
-stopped with SIGTERM, then SIGKILL. A controller or brake ECU that exits before the plant is
-reported by name with its exit status and the end of its log, and the plant is told to stop.
-Each node's stderr goes to DIR/logs/<node>.log.
+which waits for every peer up to ``startup_timeout_s`` however slow the machine is.
+
+Supervision (``hil.nodes.process``): the plant ends the run (PLANT_STATUS.Phase) and every
+other node exits on that. A node that exits before the run ends is reported at once, by name,
+with its exit status or signal and the end of its log; the survivors go on in their safe state
+(the plant applies its safe default when commands stop; in lockstep it aborts once the peer
+time-out passes) and the run ends with status ``node_lost``. SIGTERM, SIGINT or SIGHUP to
+``hil run`` stops the nodes in order (controller, plant, brake ECU, recorder) and the run ends
+``interrupted``. Whatever happened, the run folder gets metrics.json (with ``status`` and
+``status_reason``), timing.json, plot.png and recording.rrd from what the nodes left.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import select
-import signal
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from hil.bus.codec import load_codec
-from hil.errors import HilError, PeerLostError
+from hil.errors import HilError
 from hil.nodes.base import STARTUP_TIMEOUT_S
-from hil.runs.recording.stream import new_recording_id
+from hil.nodes.process import NodeProcess, StopRequest, stop_in_order
+from hil.runs import folder
 from hil.runs.plot import plot_runs
 from hil.runs.progress import Progress
 from hil.runs.runfolder import read_timeseries
-from hil.scenario import load_scenario
 from hil.runs.timing import write_timing
+from hil.scenario import load_scenario
+
+NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
+END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
+
+
+class RunFailed(HilError):
+    """The run did not complete: a node was lost, the plant aborted, or hil run was stopped.
+    ``exit_code``: 1, or 128 + the signal that stopped hil run (the shell's convention)."""
+
+    def __init__(self, message: str, exit_code: int, result: dict):
+        super().__init__(message)
+        self.exit_code = exit_code
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -46,93 +62,114 @@ class RunPlan:
     startup_timeout_s: float = STARTUP_TIMEOUT_S
     start_delays: tuple[tuple[str, float], ...] = ()  # (node, seconds): rehearse a slow start
     signal_map: Path | None = None  # the rig's messages on another DBC (hil.bus.signal_map)
+    run_id: str = ""  # stamps every file of the run; the recording id (default: a new one)
 
 
-class NodeProcess:
-    def __init__(self, name: str, argv: list[str], logs: Path):
-        self.name = name
-        self.log_path = logs / f"{name}.log"
-        self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=self._log, bufsize=0
-        )
+def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, list[str]]]:
+    mapped = [] if plan.signal_map is None else ["--signal-map", str(plan.signal_map)]
+    common = ["--bus", plan.bus, "--scenario", plan.scenario, "--mode", plan.mode, "--dbc", str(plan.dbc),
+              "--startup-timeout", str(plan.startup_timeout_s), "--run-id", run_id, *mapped]  # fmt: skip
+    argvs = {}
+    if plan.brakes == "ecu":
+        argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
+    argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
+    argvs["plant"] = ["plant", *common, "--brakes", plan.brakes, "--out", str(out)]
+    for name, argv in argvs.items():
+        argv += ["--recording", str(out / "recordings" / f"{name}.rrd")]
+    if plan.duration_s is not None:
+        argvs["plant"] += ["--duration", str(plan.duration_s)]
+    recorder = ["record", "--bus", plan.bus, "--dbc", str(plan.dbc), *mapped, "--out", str(out / "bus.log")]
+    return recorder, argvs
 
-    def wait_ready(self, timeout_s: float = 60.0) -> None:
-        """Wait for the node's READY line; read the pipe unbuffered so no line hides in a buffer."""
-        fd = self.proc.stdout.fileno()
-        seen = b""
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            if not select.select([fd], [], [], left)[0]:
-                break
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                self.proc.wait()
-                raise HilError(f"node {self.name} exited with {self.proc.returncode} before it was ready: {self.tail()}")
-            seen += chunk
-            if b"READY\n" in seen:
-                return
-        raise PeerLostError(f"node {self.name} not ready within {timeout_s:.0f} s: {self.tail()}")
 
-    def progress(self) -> float | None:
-        """The last simulated time the node reported (``PROGRESS t`` lines), without blocking."""
-        fd = self.proc.stdout.fileno()
-        got = None
-        while select.select([fd], [], [], 0)[0]:
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                break
-            for line in chunk.decode(errors="replace").splitlines():
-                if line.startswith("PROGRESS "):
-                    try:
-                        got = float(line.split()[1])
-                    except (IndexError, ValueError):
-                        pass
-        return got
-
-    def exit_text(self) -> str:
-        rc = self.proc.returncode
-        if rc is None:
-            return "still running"
-        if rc < 0:
-            try:
-                return f"killed by {signal.Signals(-rc).name}"
-            except ValueError:
-                return f"killed by signal {-rc}"
-        return f"exit status {rc}"
-
-    def tail(self, n: int = 3) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        lines = self.log_path.read_text().strip().splitlines()
-        return " | ".join(lines[-n:]) if lines else "(no output)"
-
-    def stop(self, grace_s: float) -> int:
+def launch(plan: RunPlan) -> dict:
+    """Run the nodes; the result dict (metrics, timing, recording, status...) on a completed
+    run, RunFailed (carrying the same dict) otherwise."""
+    out = Path(plan.out)
+    run_id = plan.run_id or folder.new_run_id()
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    (out / "recordings").mkdir(exist_ok=True)
+    recorder_argv, argvs = _argvs(plan, out, run_id)
+    delays = dict(plan.start_delays)
+    nodes: list[NodeProcess] = []
+    lost: list[str] = []
+    status, reason = "completed", ""
+    with StopRequest() as stop:
         try:
-            return self.proc.wait(grace_s)
-        except subprocess.TimeoutExpired:
-            self.proc.terminate()
-            try:
-                return self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                return self.proc.wait()
+            nodes.append(NodeProcess("record", recorder_argv, out / "logs"))
+            _wait_ready(nodes[0], plan.startup_timeout_s, stop)
+            plant = _supervise(plan, argvs, delays, nodes, lost, stop, out)
+            if stop.signum:
+                status, reason = "interrupted", f"{stop.name} to hil run: the nodes were stopped in order"
+                stop_in_order(nodes)
+            else:
+                stop_in_order(nodes, wait_first_s=END_GRACE_S)  # they follow the plant's end
+                if lost:
+                    status, reason = "node_lost", "; ".join(lost)
+                elif plant.proc.returncode != 0:
+                    status, reason = "aborted", f"the plant ended with {plant.exit_text()}: {plant.tail()}"
+        except BaseException as exc:  # KeyboardInterrupt, a node that never got ready...
+            stop_in_order(nodes)
+            status, reason = ("interrupted" if isinstance(exc, KeyboardInterrupt) else "aborted"), str(exc) or type(exc).__name__
         finally:
-            self._log.close()
-            self.proc.stdout.close()
+            for n in nodes:
+                n.close()  # reaped, whatever happened
+    for n in nodes:  # an early exit the loop did not catch (the recorder dying at the very end)
+        if n.name != "plant" and n.proc.returncode not in (0, None) and not n.reported:
+            lost.append(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}")
+            if status == "completed":
+                status, reason = "node_lost", "; ".join(lost)
+    result = _gather(plan, out, run_id, status, reason)
+    result["exit_codes"] = {n.name: n.proc.returncode for n in nodes}
+    if status != "completed":
+        code = 128 + stop.signum if stop.signum else 1
+        raise RunFailed(f"run {status}: {reason} (the run's files are in {out})", code, result)
+    return result
 
 
-def _stop_all(nodes: list[NodeProcess]) -> None:
-    for n in nodes:
-        if n.proc.poll() is None:
-            n.proc.terminate()
-    for n in nodes:
-        n.stop(grace_s=5.0)
+def _wait_ready(node: NodeProcess, timeout_s: float, stop: StopRequest) -> None:
+    node.wait_ready(timeout_s)
+    if stop.signum:
+        raise KeyboardInterrupt
+
+
+def _supervise(plan, argvs, delays, nodes, lost, stop, out) -> NodeProcess:
+    """Start the nodes on their delays and watch them until the plant has ended (or a stop is
+    asked for); returns the plant's process."""
+    t0 = time.monotonic()
+    pending = sorted(argvs, key=lambda name: delays.get(name, 0.0))
+    plant = None
+    bar = Progress(plan.duration_s or load_scenario(plan.scenario).max_time_s, f"{plan.controller} {plan.mode}", unit="s simulated")
+    try:
+        while (plant is None or plant.alive) and not stop.signum:
+            while pending and time.monotonic() - t0 >= delays.get(pending[0], 0.0):
+                name = pending.pop(0)
+                nodes.append(NodeProcess(name, argvs[name], out / "logs"))
+                if name == "plant":
+                    plant = nodes[-1]
+                elif plan.mode == "realtime":
+                    _keep_off_plant_cpu(nodes[-1].proc.pid)
+            if plant is not None and (t := plant.progress()) is not None:
+                bar.update(t)
+            # a node that saw the end of the run exits 0 before the plant does; any other exit
+            # (a peer it lost, a crash, a signal) is a node gone before the run ended
+            for n in nodes:
+                if n is not plant and not n.reported and n.proc.poll() not in (None, 0):
+                    n.reported = True
+                    lost.append(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}")
+                    bar.close()
+                    print(f"hil run: {lost[-1]}; the others go on in their safe state", file=sys.stderr, flush=True)
+            time.sleep(0.05)
+    finally:
+        bar.close()
+    if plant is None:  # stopped before the plant was started
+        raise KeyboardInterrupt
+    return plant
 
 
 def _keep_off_plant_cpu(pid: int) -> None:
-    """In real time the plant takes the last CPU for itself (see plant_node); everything else
-    stays off it, so no kernel work of another process sits between the plant and a deadline."""
+    """In real time the plant takes the last CPU for itself (see hil.nodes.plant); everything
+    else stays off it, so no kernel work of another process sits between the plant and a deadline."""
     n = os.cpu_count() or 1
     if n >= 2:
         try:
@@ -141,97 +178,25 @@ def _keep_off_plant_cpu(pid: int) -> None:
             pass  # not permitted, or the process is gone: the run goes on, misses will show it
 
 
-NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
-
-
-def launch(plan: RunPlan) -> dict:
-    out = Path(plan.out)
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    recordings = out / "recordings"
-    recordings.mkdir(exist_ok=True)
-    recording_id = new_recording_id()
-    common = ["--bus", plan.bus, "--scenario", plan.scenario, "--mode", plan.mode, "--dbc", str(plan.dbc),
-              "--startup-timeout", str(plan.startup_timeout_s), "--recording-id", recording_id]  # fmt: skip
-    mapped = [] if plan.signal_map is None else ["--signal-map", str(plan.signal_map)]
-    common += mapped
-    argvs = {}
-    if plan.brakes == "ecu":
-        argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
-    argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
-    argvs["plant"] = ["plant", *common, "--brakes", plan.brakes, "--out", str(out)]
-    for name, argv in argvs.items():
-        argv += ["--recording", str(recordings / f"{name}.rrd")]
-    if plan.duration_s is not None:
-        argvs["plant"] += ["--duration", str(plan.duration_s)]
-    delays = dict(plan.start_delays)
-    nodes: list[NodeProcess] = []
-    failure: str | None = None
-    try:
-        recorder = NodeProcess("record", ["record", "--bus", plan.bus, "--dbc", str(plan.dbc), *mapped, "--out", str(out / "bus.log")], out / "logs")
-        nodes.append(recorder)
-        if plan.mode == "realtime":
-            _keep_off_plant_cpu(recorder.proc.pid)
-        recorder.wait_ready(plan.startup_timeout_s)
-        t0 = time.monotonic()
-        pending = sorted(argvs, key=lambda name: delays.get(name, 0.0))
-        plant = None
-        bar = Progress(plan.duration_s or load_scenario(plan.scenario).max_time_s, f"{plan.controller} {plan.mode}",
-                       unit="s simulated")  # fmt: skip
-        bar.note = "starting"
-        while plant is None or plant.proc.poll() is None:
-            if plant is not None and (t := plant.progress()) is not None:
-                bar.update(t, note="")
-            while pending and time.monotonic() - t0 >= delays.get(pending[0], 0.0):
-                name = pending.pop(0)
-                nodes.append(NodeProcess(name, argvs[name], out / "logs"))
-                if name == "plant":
-                    plant = nodes[-1]
-                elif plan.mode == "realtime":
-                    _keep_off_plant_cpu(nodes[-1].proc.pid)
-            # a node that saw the end of the run exits 0 before the plant does; any other exit
-            # (a peer it lost, a crash, a signal) is a node gone before the run ended
-            dead = [n for n in nodes if n is not plant and n.proc.poll() not in (None, 0)]
-            if dead:
-                bar.close()
-                failure = "; ".join(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}" for n in dead)
-                _stop_all(nodes)
-                break
-            time.sleep(0.05)
-        else:
-            bar.close()
-            plant_rc = plant.proc.returncode
-            if plant_rc != 0 or not (out / "metrics.json").exists():
-                failure = f"the plant node failed ({plant.exit_text()}): {plant.tail()}"
-        codes = {n.name: n.stop(grace_s=10.0) for n in nodes}
-    except BaseException:
-        _stop_all(nodes)
-        try:
-            _record(plan, out, recording_id)  # what was recorded up to here is kept
-        except Exception as exc:  # noqa: BLE001 - the first error is the one to report
-            print(f"hil run: the recording could not be merged: {exc}", file=sys.stderr)
-        raise
-    result = _gather(plan, out, recording_id)
-    result["exit_codes"] = codes
-    if failure:
-        raise HilError(f"{failure} (what the run left is in {out}; recording {result.get('recording')})")
-    return result
-
-
-def _gather(plan: RunPlan, out: Path, recording_id: str) -> dict:
+def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str) -> dict:
     """What the nodes left, put together: timing.json, metrics.json with the controller's
-    solve times, plot.png and the merged recording; each only from what exists, so a run that
-    lost a node still leaves everything its survivors wrote."""
-    result: dict = {}
+    solve times and the run's status, plot.png and the merged recording; each from what
+    exists, so a run that lost a node still leaves everything its survivors wrote. Only files
+    stamped with this run's id are read."""
+    result: dict = {"status": status, "status_reason": reason, "run_id": run_id}
     codec = load_codec(plan.dbc, plan.signal_map)
-    if (out / "nodes").is_dir():
-        result["timing"] = timing = write_timing(out, codec, plan.mode, plan.bus)
-        if (out / "metrics.json").exists():
-            metrics = json.loads((out / "metrics.json").read_text())
-            metrics["controller"] = plan.controller
-            for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
-                metrics[key] = timing["controller"].get(key)  # the controller's own measurements, every period
-            (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-            result["metrics"] = metrics
+    result["timing"] = timing = write_timing(out, codec, plan.mode, plan.bus, run_id)
+    metrics = {}
+    if (out / "metrics.json").exists():
+        metrics = json.loads((out / "metrics.json").read_text())
+        if metrics.get("run_id") != run_id:
+            metrics = {}  # not this run's: an earlier run's file cannot be in a prepared folder, but be sure
+    metrics.update(status=status, status_reason=reason, controller=plan.controller, mode=plan.mode, bus=plan.bus,
+                   brakes=plan.brakes, nodes=timing["nodes"])  # fmt: skip
+    for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
+        metrics[key] = timing["controller"].get(key)  # the controller's own measurements, every period
+    folder.write_json(metrics, out / "metrics.json", run_id)
+    result["metrics"] = metrics
     if (out / "timeseries.csv").exists():
         scenario = load_scenario(plan.scenario)
         plot_runs(
@@ -240,7 +205,12 @@ def _gather(plan: RunPlan, out: Path, recording_id: str) -> dict:
             title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
             path=out / "plot.png",
         )
-    result["recording"] = _record(plan, out, recording_id, codec)
+    try:
+        result["recording"] = _record(plan, out, run_id, codec)
+    except HilError as exc:  # the run's other files stand; say what is missing
+        print(f"hil run: no merged recording: {exc}", file=sys.stderr)
+        result["recording"], result["recording_verified"] = None, False
+        return result
     from hil.runs.recording.read import verify
 
     result["recording_verified"], said = verify(result["recording"])

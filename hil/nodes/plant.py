@@ -16,27 +16,31 @@ and the same trajectory as ``hil sil``.
 
 Real time: 1 kHz physics on wall-clock deadlines, the sensor frames every 10 ms, the latest
 valid command applied at once. A step that ends after its deadline is an overrun: counted and
-reported in PLANT_STATUS.OverrunCount, never absorbed. A command older than
-``command_timeout_s`` is replaced by the safe default (rudder neutral, both brakes at the mean of
-the last command: no yaw moment) and flagged.
+reported in PLANT_STATUS.OverrunCount, never absorbed. The rudder path (RUDDER_CMD) and the brake
+path (BRAKE_STATUS from the ECU, or BRAKE_TORQUE_CMD with internal brakes) time out apart: a path
+without a VALID frame for ``command_timeout_s`` (5 cycle times) goes to its safe default (rudder
+neutral; both brakes at the mean of the last torques: no yaw moment) and PLANT_STATUS.CommandTimeout
+flags it (bit 0 rudder, bit 1 brakes).
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from controllers.types import Command, Mode
+from controllers.types import Command, Fault, Mode
 from hil.bus.codec import RigCodec
+from hil.bus.faults import injector_for
 from hil.runs.metrics import compute_metrics
-from hil.nodes.base import ANNOUNCE_PERIOD_S, LOCKSTEP_PEER_TIMEOUT_S, STARTUP_TIMEOUT_S, Node, log, try_realtime_priority
+from hil.nodes.base import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.runs.runfolder import write_json, write_timeseries
 from hil.scenario import Scenario
-from hil.bus.signals import END_PHASE, Phase, SignalRanges, command_from, plant_inputs, sensor_frames
+from hil.bus.signals import END_PHASE, Phase, SignalRanges, sensor_frames
 from hil.runs.sil import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
 
@@ -48,17 +52,20 @@ ANNOUNCERS = {"CTRL_STATUS": "controller (CTRL_STATUS)", "BRAKE_STATUS": "brake 
 class PlantNode:
     def __init__(
         self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
-        duration_s: float | None = None, command_timeout_s: float = 0.1, startup_timeout_s: float = STARTUP_TIMEOUT_S,
+        duration_s: float | None = None, command_timeout_s: float | None = None, startup_timeout_s: float = STARTUP_TIMEOUT_S,
         recording: tuple[Path, str] | None = None,
     ):  # fmt: skip
         self.scenario = scenario
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
                          receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS"))  # fmt: skip
+        self.node.faults = injector_for(scenario.faults, "PLANT", codec)  # the scenario's [faults] in its sending
         self.ranges = SignalRanges(codec.db)
         self.brakes = brakes
         self.out_dir = Path(out_dir)
         self.duration_s = duration_s
-        self.command_timeout_s = command_timeout_s
+        # real time: a path without a VALID frame for this long goes to its safe default
+        self.command_timeout_s = command_timeout_s or peer_timeout_s(codec, "RUDDER_CMD", realtime=True)
+        self.lockstep_timeout_s = peer_timeout_s(codec, "RUDDER_CMD", realtime=False)
         self.startup_timeout_s = startup_timeout_s
         self.abort_cause = ""  # why an aborted run ended: a peer that never came or went silent
         self.startup_s: float | None = None  # wall time the start barrier took
@@ -72,10 +79,15 @@ class PlantNode:
         self.step_timing: dict = {}
         self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
         self.saturated = 0
-        self.command_timeouts = 0
-        self.timed_out = False
+        self.command_timeouts = {"rudder": 0, "brakes": 0}  # entries into each path's safe default
+        self.timed_out = (False, False)  # (rudder path, brake path) on their safe default now
         self.phase = Phase.INIT
         self._needed = ["RUDDER_CMD", "BRAKE_TORQUE_CMD"] + (["BRAKE_STATUS"] if brakes == "ecu" else [])
+        # the two command paths, timed out apart: the rudder comes from the controller, the
+        # brake torques from the brake ECU (BRAKE_STATUS) or, with internal brakes, the controller
+        self._brake_msgs = ("BRAKE_TORQUE_CMD", "BRAKE_STATUS") if brakes == "ecu" else ("BRAKE_TORQUE_CMD",)
+        self._held = {"rudder_rad": 0.0, "cmd_l": 0.0, "cmd_r": 0.0, "app_l": 0.0, "app_r": 0.0}
+        self._ctrl_status: dict | None = None
 
     # ------------------------------------------------------------------ frames
     def _publish(self, out: PlantOutputs, k: int) -> None:
@@ -94,18 +106,58 @@ class PlantNode:
         self.node.send(
             "PLANT_STATUS",
             {"SimTime": min(out.t_s, 16777.0), "Phase": int(self.phase), "OnRunway": int(on),
-             "CommandTimeout": int(self.timed_out), "OverrunCount": min(self.overruns, 65535)},  # fmt: skip
+             "CommandTimeout": self.timeout_flags, "OverrunCount": min(self.overruns, 65535)},  # fmt: skip
             announce=announce,
         )
 
-    def _command(self) -> tuple[Command, PlantInputs, float]:
-        latest = self.node.latest
-        frames = {m: latest[m].values for m in ("RUDDER_CMD", "BRAKE_TORQUE_CMD")}
-        status = latest["CTRL_STATUS"].values if "CTRL_STATUS" in latest else None
-        cmd = command_from(frames, status)
-        ecu = latest["BRAKE_STATUS"].values if self.brakes == "ecu" else None
-        solve_s = (status or {}).get("SolveTimeUs", 0.0) * 1e-6
-        return cmd, plant_inputs(cmd, ecu), solve_s
+    @property
+    def timeout_flags(self) -> int:
+        """PLANT_STATUS.CommandTimeout: bit 0 the rudder path, bit 1 the brake path."""
+        return int(self.timed_out[0]) | int(self.timed_out[1]) << 1
+
+    def _take(self, t: float) -> tuple[bool, bool]:
+        """Hold each path's latest values where its frames are VALID at ``t``; (rudder ok,
+        brakes ok)."""
+        latest, valid, held = self.node.latest, self.node.valid, self._held
+        ok_r = "RUDDER_CMD" in latest and valid("RUDDER_CMD", t)
+        ok_b = all(m in latest and valid(m, t) for m in self._brake_msgs)
+        if ok_r:
+            held["rudder_rad"] = math.radians(latest["RUDDER_CMD"].values["RudderAngleCmd"])
+        if ok_b:
+            v = latest["BRAKE_TORQUE_CMD"].values
+            held["cmd_l"], held["cmd_r"] = float(v["LeftBrakeTorqueCmd"]), float(v["RightBrakeTorqueCmd"])
+            if self.brakes == "ecu":
+                a = latest["BRAKE_STATUS"].values
+                held["app_l"], held["app_r"] = float(a["LeftBrakeTorqueApplied"]), float(a["RightBrakeTorqueApplied"])
+        if "CTRL_STATUS" in latest:
+            self._ctrl_status = latest["CTRL_STATUS"].values
+        return ok_r, ok_b
+
+    def _inputs(self, rudder_timed_out: bool, brakes_timed_out: bool) -> tuple[Command, PlantInputs, float]:
+        """What the plant applies: each path's held values, or its safe default where it timed
+        out (rudder neutral; both brakes at the mean of the last torques, so no yaw moment and
+        no loss of deceleration). The command as the plant knows it, and the solve time."""
+        h = self._held
+        rudder = 0.0 if rudder_timed_out else h["rudder_rad"]
+        cmd_l, cmd_r, app_l, app_r = h["cmd_l"], h["cmd_r"], h["app_l"], h["app_r"]
+        if brakes_timed_out:
+            cmd_l = cmd_r = 0.5 * (cmd_l + cmd_r)
+            app_l = app_r = 0.5 * (app_l + app_r)
+        st = self._ctrl_status or {}
+        cmd = Command(rudder_cmd_rad=h["rudder_rad"], brake_left_Nm=h["cmd_l"], brake_right_Nm=h["cmd_r"],
+                      yaw_moment_cmd_Nm=float(st.get("YawMomentCmd", 0.0)), mode=Mode(int(st.get("Mode", Mode.ACTIVE))),
+                      faults=Fault(int(st.get("FaultFlags", 0))))  # fmt: skip
+        external = self.brakes == "ecu"
+        inputs = PlantInputs(rudder_cmd_rad=rudder, brake_cmd_left_Nm=cmd_l, brake_cmd_right_Nm=cmd_r,
+                             brake_applied_left_Nm=app_l if external else None, brake_applied_right_Nm=app_r if external else None)  # fmt: skip
+        return cmd, inputs, st.get("SolveTimeUs", 0.0) * 1e-6
+
+    def _set_timeouts(self, rudder: bool, brakes: bool) -> None:
+        for path, now, before in (("rudder", rudder, self.timed_out[0]), ("brakes", brakes, self.timed_out[1])):
+            if now and not before:
+                self.command_timeouts[path] += 1
+                log("plant", f"{path} commands timed out at t = {self.node.sim_time_s:.2f} s: applying its safe default")
+        self.timed_out = (rudder, brakes)
 
     def _end(self, reason: str, out: PlantOutputs) -> None:
         self.phase = END_PHASE[reason]
@@ -216,15 +268,11 @@ class PlantNode:
             if not self._await_commands(k, k * self.period):
                 reason = "aborted"
                 break
-            t = k * self.period
-            if all(self.node.valid(m, t) for m in self._needed):
-                cmd, inputs, solve_s = self._command()
-                unsafe = False
-            else:  # the frames came, but their supervision says not to trust them
-                inputs, unsafe = _safe_inputs(inputs), True
-                self.command_timeouts += 1
-            self.timed_out = unsafe
-            self._row(row(out, cmd, inputs, solve_s) + (float(unsafe),))
+            # the frames came; a path whose supervision does not hold them VALID goes safe
+            ok_r, ok_b = self._take(k * self.period)
+            self._set_timeouts(not ok_r, not ok_b)
+            cmd, inputs, solve_s = self._inputs(*self.timed_out)
+            self._row(row(out, cmd, inputs, solve_s) + (float(self.timeout_flags),))
             reason = self._reason(out)
             if reason:
                 break
@@ -235,22 +283,34 @@ class PlantNode:
 
     def _await_commands(self, k: int, t_s: float) -> bool:
         counter = k & 0xF
+        needed, faults = self._needed, self.node.faults
+        if faults is not None:
+            # injected faults: wait for exactly the answers that will be sent, and for their
+            # arrival even where E2E rejects them, so a lockstep run repeats (hil.bus.faults)
+            needed = faults.awaited(self._needed, counter, t_s)
+            before = {m: self._arrived(m) for m in needed}
         got: set[str] = set()
-        deadline = time.monotonic() + LOCKSTEP_PEER_TIMEOUT_S
-        while len(got) < len(self._needed):
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        while len(got) < len(needed):
             if self.node.stopping:
                 self.abort_cause = "stopped"
                 return False
             if time.monotonic() > deadline:
                 # a dead peer: end the run as ABORTED, so the other nodes stop too
-                missing = sorted(set(self._needed) - got)
-                self.abort_cause = f"lockstep period {k}: no {', '.join(missing)} within {LOCKSTEP_PEER_TIMEOUT_S:.0f} s"
+                missing = sorted(set(needed) - got)
+                self.abort_cause = f"lockstep period {k}: no {', '.join(missing)} within {self.lockstep_timeout_s:g} s"
                 log("plant", self.abort_cause + ": aborting")
                 return False
             dec = self.node.poll(0.2, t_s)
-            if dec is not None and dec.name in self._needed and dec.counter == counter:
+            if dec is not None and dec.name in needed and dec.counter == counter:
                 got.add(dec.name)
+            if faults is not None:
+                got.update(m for m in needed if self._arrived(m) > before[m])
         return True
+
+    def _arrived(self, message: str) -> int:
+        """Frames of ``message`` received so far, taken or rejected."""
+        return self.node.received.get(message, 0) + sum(self.node.rejected.get(message, {}).values())
 
     # ------------------------------------------------------------------ real time
     def run_realtime(self) -> str:
@@ -260,7 +320,6 @@ class PlantNode:
         out = plant.outputs(0.0)
         inputs = PlantInputs()
         cmd, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0
-        timed_out = False
         if not self._start_barrier(out, lockstep=False):
             self._finish("aborted", out, 0.0)
             return "aborted"
@@ -272,29 +331,36 @@ class PlantNode:
         clock = time.monotonic
         start = clock() + 0.05
         _sleep_until(start)
-        last_cmd_wall = start  # a controller that never answers times out like one that stops
+        last_r = last_b = start  # a peer that never answers times out like one that stops
         wake_us: list[float] = []  # how late each step began, and how long its work took
         work_us: list[float] = []
         i = 0
         reason = ""
+        new_inputs = False
         try:
             while not self.node.stopping:
                 now = clock()
                 wake_us.append((now - start - i * dt) * 1e6)
-                fresh = False
+                fresh_r = fresh_b = False
                 while (dec := self.node.poll(0.0, now)) is not None:
-                    fresh = fresh or dec.name in self._needed
-                if fresh and all(m in self.node.latest and self.node.valid(m, now) for m in self._needed):
-                    cmd, inputs, solve_s = self._command()
-                    last_cmd_wall, timed_out = now, False
-                if not timed_out and now - last_cmd_wall > self.command_timeout_s:
-                    inputs, timed_out = _safe_inputs(inputs), True
-                    self.command_timeouts += 1
-                self.timed_out = timed_out
+                    fresh_r = fresh_r or dec.name == "RUDDER_CMD"
+                    fresh_b = fresh_b or dec.name in self._brake_msgs
+                if fresh_r or fresh_b:
+                    ok_r, ok_b = self._take(now)
+                    last_r = now if fresh_r and ok_r else last_r
+                    last_b = now if fresh_b and ok_b else last_b
+                    new_inputs = True
+                timeouts = (now - last_r > self.command_timeout_s, now - last_b > self.command_timeout_s)
+                if timeouts != self.timed_out:
+                    self._set_timeouts(*timeouts)
+                    new_inputs = True
+                if new_inputs:
+                    cmd, inputs, solve_s = self._inputs(*self.timed_out)
+                    new_inputs = False
                 if i % self.steps == 0:
                     k = i // self.steps
                     self._publish(out, k)
-                    self._row(row(out, cmd, inputs, solve_s) + (float(timed_out),), time.time())
+                    self._row(row(out, cmd, inputs, solve_s) + (float(self.timeout_flags),), time.time())
                     reason = self._reason(out)
                     if reason:
                         break
@@ -348,7 +414,7 @@ class PlantNode:
             series, scenario=self.scenario.name, controller="(bus)", runway_width_m=self.scenario.plant.runway.width_m, wall_time_s=wall_s
         )
         metrics["end_reason"] = reason
-        write_json(metrics, self.out_dir / "metrics.json")
+        write_json(metrics, self.out_dir / "metrics.json", self.node.run_id)
         write_timeseries(series, self.out_dir / "timeseries.csv")
 
 
@@ -357,11 +423,6 @@ def _percentiles(values: list[float]) -> dict:
         return {}
     v = np.asarray(values)
     return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "p99.9": float(np.percentile(v, 99.9)), "max": float(v.max())}
-
-
-def _safe_inputs(last: PlantInputs) -> PlantInputs:
-    mean = 0.5 * (last.brake_cmd_left_Nm + last.brake_cmd_right_Nm)
-    return PlantInputs(rudder_cmd_rad=0.0, brake_cmd_left_Nm=mean, brake_cmd_right_Nm=mean)
 
 
 def _sleep_until(deadline: float) -> None:

@@ -63,7 +63,8 @@ def plot_runs(runs: list[tuple[str, dict[str, np.ndarray]]], *, runway_width_m: 
     ax_slip.set(title="(g) slip ratio of main wheels (solid left, dashed right)", xlabel="t [s]", ylabel="slip")
     ax_slip.grid(alpha=0.3)
     fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=90)
+    from hil.runs.folder import replace_with
+
+    path = replace_with(Path(path), lambda tmp: fig.savefig(tmp, dpi=90, format="png"))
     plt.close(fig)
     return path

@@ -3,31 +3,26 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
-from hil.errors import ConfigError
+from hil.runs import folder
 from hil.runs.plot import plot_runs
 from hil.runs.sil import RunResult
 
-
-def check_out_dir(path: Path, option: str = "--out") -> Path:
-    """Refuse a run folder that cannot be one before any work is done."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ConfigError(option, "out", "a folder to write (new or existing)", f"{path} (an existing file)")
-    return path
+check_out_dir = folder.check_writable
 
 
 def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
-    names = list(series)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(names)
-        w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
-    return path
+    def write(tmp: Path) -> None:
+        names = list(series)
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(names)
+            w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
+
+    return folder.replace_with(path, write)
 
 
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:
@@ -35,22 +30,21 @@ def read_timeseries(path: Path) -> dict[str, np.ndarray]:
     return {name: np.atleast_1d(table[name]) for name in table.dtype.names}
 
 
-def write_json(data: dict, path: Path) -> Path:
-    Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
-    return path
+write_json = folder.write_json
 
 
-def write_run(result: RunResult, out_dir: Path, *, plot: bool = True, record: bool = True) -> dict[str, Path]:
+def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = True, record: bool = True) -> dict[str, Path]:
+    """A SIL run's folder (``out_dir`` already prepared, see ``hil.runs.folder``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {
-        "metrics": write_json(result.metrics, out / "metrics.json"),
+        "metrics": write_json({**result.metrics, "status": "completed"}, out / "metrics.json", run_id),
         "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
     }
     if record:
         from hil.runs.recording.runs import write_sil  # rerun loads only where a run records
 
-        files["recording"] = write_sil(result, out)
+        files["recording"] = write_sil(result, out, recording_id=run_id)
     if plot:
         files["plot"] = plot_runs(
             [(result.controller, result.series)],

@@ -95,10 +95,23 @@ def node_counts(stats: dict[str, dict], codec: RigCodec) -> dict:
 BUS_HEALTH = ("foreign_senders", "unknown_ids", "error_frames", "tx_retries", "tx_dropped", "kernel_filter")
 
 
-def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str) -> dict:
+def node_stats(out_dir: Path, run_id: str | None) -> dict[str, dict]:
+    """nodes/*.json of this run: a file another run left (another id, or none) is not read."""
+    stats = {}
+    for p in sorted((Path(out_dir) / "nodes").glob("*.json")):
+        try:
+            data = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue  # a node killed mid-write: atomic writes leave no half file, but be sure
+        if run_id is None or data.get("run_id") == run_id:
+            stats[p.stem] = data
+    return stats
+
+
+def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str | None = None) -> dict:
     out_dir = Path(out_dir)
-    stats = {p.stem: json.loads(p.read_text()) for p in sorted((out_dir / "nodes").glob("*.json"))}
-    timing: dict = {"mode": mode, "bus": bus, "per_message": node_counts(stats, codec)}
+    stats = node_stats(out_dir, run_id)
+    timing: dict = {"mode": mode, "bus": bus, "nodes": sorted(stats), "per_message": node_counts(stats, codec)}
     log = out_dir / "bus.log"
     if log.exists():
         bt = bus_timing(read_log(log), codec)
@@ -113,5 +126,7 @@ def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str) -> dict:
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
                                                      "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us")}  # fmt: skip
-    (out_dir / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
+    from hil.runs.folder import write_json
+
+    write_json(timing, out_dir / "timing.json", run_id)
     return timing
