@@ -10,9 +10,9 @@ from hil.errors import HilError
 
 def _commands():
     from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, review, run,
-                              sil, snapshot, sweep_m)  # fmt: skip
+                              sil, snapshot, sweep, sweep_m)  # fmt: skip
 
-    return [run, sil, compare, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults]
+    return [run, sil, compare, sweep, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -209,8 +209,8 @@ def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answ
     t0 = time.monotonic()
     reason = node.run_lockstep()
     waited = time.monotonic() - t0
-    # the peer time-out is 100 cycles of RUDDER_CMD (1 s), after the barrier's 0.3 s of quiet
-    assert 1.0 <= waited < 3.0 and "within 1 s" in node.abort_cause, (waited, node.abort_cause)
+    # the peer time-out is 500 cycles of RUDDER_CMD (5 s), after the barrier's 0.3 s of quiet
+    assert 5.0 <= waited < 8.0 and "within 5 s" in node.abort_cause, (waited, node.abort_cause)
     phases = [d.values["Phase"] for d in _drain(listener, 0.1) if d.name == "PLANT_STATUS"]
     assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED
     stats = (tmp_path / "nodes" / "plant.json").read_text()

@@ -29,15 +29,7 @@ MAP = EXAMPLES / "supplier_ecu.toml"
 SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 
 from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
-
-
-def crc8_j1850_bitwise(data: bytes) -> int:
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+from tests.test_codec import crc8_j1850_bitwise  # noqa: E402 - the independent CRC the codec is checked by
 
 
 @pytest.fixture(scope="module")

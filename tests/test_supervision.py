@@ -118,9 +118,9 @@ def test_a_dead_controller_is_named_and_the_plant_aborts_in_lockstep(tmp_path):
     assert "node controller ended before the run did (killed by SIGKILL)" in stderr, stderr[-800:]
     metrics = _complete(out, "node_lost")
     plant = json.loads((out / "nodes" / "plant.json").read_text())
-    # the plant's lockstep peer time-out is 100 cycle times of RUDDER_CMD: 1 s
-    assert plant["end_reason"] == "aborted" and "within 1 s" in plant["abort_cause"], plant["abort_cause"]
-    assert time.monotonic() - t0 < 30, "a dead peer is seen in seconds, not tens of seconds"
+    # hil run sees the exit and has the plant end the run at once, before its peer time-out (5 s)
+    assert plant["end_reason"] == "aborted" and plant["abort_cause"] == "stopped", plant["abort_cause"]
+    assert time.monotonic() - t0 < 15, "a dead peer is seen in seconds, not tens of seconds"
     assert "controller" in metrics["status_reason"] and not _processes_of(out)
 
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import threading
 import time
 from pathlib import Path
 
@@ -16,6 +14,7 @@ from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.errors import ConfigError
+from hil.nodes.process import StopRequest
 
 NETNS_MARKER = "HIL_NETNS"
 
@@ -63,17 +62,8 @@ def run(args: argparse.Namespace) -> int:
         if not in_private_netns():
             return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
         setup_loopback_multicast()
-    stopping = threading.Event()
-    restore = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            restore[sig] = signal.signal(sig, lambda s, f: stopping.set())
-    try:
-        with open_bus(spec) as bus:
-            listen(bus, check, config.duration_s, time.monotonic, stopping.is_set)
-    finally:
-        for sig, handler in restore.items():
-            signal.signal(sig, handler)
+    with StopRequest() as stop, open_bus(spec) as bus:
+        listen(bus, check, config.duration_s, time.monotonic, stop.is_set)
     report = check.report(str(spec))
     print(table(report), flush=True)
     if args.json is not None:

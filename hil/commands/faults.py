@@ -33,11 +33,12 @@ from hil.bus.netns import (
     setup_loopback_multicast,
 )
 from hil.errors import ConfigError
+from hil.nodes.base import REALTIME_PEER_CYCLES
 
 NETNS_MARKER = "HIL_NETNS"
 BUS = "udp_multicast"
-STALE_AFTER_S = 0.05  # the controller's sensor time-out in real time (5 cycles, hil.nodes.controller)
-CYCLE_S = 0.01
+CYCLE_S = 0.01  # the rig DBC's sensor cycle (the campaign runs on it)
+STALE_AFTER_S = REALTIME_PEER_CYCLES * CYCLE_S  # the controller's sensor time-out in real time
 RUN_TIMEOUT_S = 240.0  # wall time one case may take before it is stopped and failed
 SENSORS = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION")
 ROLE_OF = {"controller": "ctrl", "brake-ecu": "becu", "record": None}  # launcher name -> nodes/*.json stem

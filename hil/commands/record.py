@@ -4,9 +4,7 @@ node, ``hil.nodes.recorder``)."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,6 +12,7 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import ConfigError
+from hil.nodes.process import StopRequest
 from hil.nodes.recorder import READY, RunEnded, check_out, log_channel, open_writer, record
 
 
@@ -55,12 +54,7 @@ def run(args: argparse.Namespace) -> int:
     until = parse_until(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
     check_out(args.out)  # before the bus opens; the file only once it has
-    stopping = threading.Event()
-    restore = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            restore[sig] = signal.signal(sig, lambda s, f: stopping.set())
-    try:
+    with StopRequest() as stop:
         with open_bus(spec) as bus:
             writer = open_writer(args.out)
             try:
@@ -69,12 +63,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"hil record: {describe(spec)} -> {args.out}", file=sys.stderr, flush=True)
                 print(READY, flush=True)
                 result = record(bus, writer, channel=log_channel(spec), until=until,
-                                duration_s=args.duration, stop=stopping.is_set)  # fmt: skip
+                                duration_s=args.duration, stop=stop.is_set)  # fmt: skip
             finally:
                 writer.stop()
-    finally:
-        for sig, handler in restore.items():
-            signal.signal(sig, handler)
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
           f"{result.seconds:.1f} s, {result.bad} bad frames skipped"
           f"{f', {until.rejected} corrupt PLANT_STATUS not taken as the end' if until is not None and until.rejected else ''})")  # fmt: skip

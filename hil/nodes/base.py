@@ -37,8 +37,10 @@ _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 # A dead peer, from the DBC's cycle time of the message it should send (README "Supervision"):
 REALTIME_PEER_CYCLES = 5  # real time: one lost frame and the E2E age limit (3 cycles) plus the
 # scheduling jitter seen here (latency max 16 ms): 50 ms for a 10 ms message
-LOCKSTEP_PEER_CYCLES = 100  # lockstep: an answer takes about 1 ms here and 30 ms in the micro-VM,
-# so 100 cycles (1 s for a 10 ms message) is 30 times the slowest seen, and no lockstep wait is long
+LOCKSTEP_PEER_CYCLES = 500  # lockstep: an answer takes about 1 ms here, but up to 0.8 s was seen in
+# the micro-VM (four nodes on two emulated CPUs, 30 times slower): 5 s for a 10 ms message. Under
+# hil run a peer that dies is seen at once anyway (its exit); this is for one that hangs, or
+# nodes run apart
 STARTUP_TIMEOUT_S = 300.0  # wall time nodes wait for each other at the start barrier: a node
 # takes about 1 s to import and build on this machine and 40-60 s in the micro-VM (30-odd times
 # slower); 300 s covers a loaded CI runner with room, and names who is missing when it expires.
@@ -129,9 +131,9 @@ class Node:
             values = faults.values(message, values, self.sim_time_s)
         msg = self.codec.encode(message, values, counter)
         frames = [msg] if faults is None else faults.frames(message, msg, self.sim_time_s)
-        for frame in frames:
-            self._transmit(message, frame)
-        (self.announced if announce else self.sent)[message] += 1
+        delivered = [self._transmit(message, frame) for frame in frames]
+        if not frames or any(delivered):  # a frame a fault dropped counts as sent (the fault is counted)
+            (self.announced if announce else self.sent)[message] += 1
         return msg
 
     def send_due(self) -> None:
@@ -140,7 +142,8 @@ class Node:
             for message, frame in self.faults.due(self.sim_time_s):
                 self._transmit(message, frame)
 
-    def _transmit(self, message: str, msg: can.Message) -> None:
+    def _transmit(self, message: str, msg: can.Message) -> bool:
+        """Put one frame on the bus; False if the transmit queue refused it for good."""
         for attempt in range(ENOBUFS_RETRIES + 1):
             try:
                 self.bus.send(msg)
@@ -152,10 +155,11 @@ class Node:
                     raise
                 if attempt == ENOBUFS_RETRIES:
                     self.tx_dropped[message] += 1
-                    return
+                    return False
                 self.tx_retries += 1
                 time.sleep(ENOBUFS_BACKOFF_S)
         self._sent_data[msg.arbitration_id].append(bytes(msg.data))
+        return True
 
     # ------------------------------------------------------------------ receiving
     def poll(self, timeout_s: float, now_s: float | None = None) -> Decoded | None:
@@ -167,6 +171,23 @@ class Node:
         msg = self.bus.recv(timeout_s)
         if msg is None:
             return None
+        return self._receive(msg, now_s)
+
+    def poll_all(self, now_s: float | None = None, max_frames: int = 512) -> list[Decoded]:
+        """Every frame waiting now (up to ``max_frames``, so a babbling sender cannot hold a
+        real-time loop), and of those the ones this node takes: a rejected or foreign frame does
+        not stop the draining, as it would a loop on ``poll``."""
+        taken = []
+        for _ in range(max_frames):
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            dec = self._receive(msg, now_s)
+            if dec is not None:
+                taken.append(dec)
+        return taken
+
+    def _receive(self, msg: can.Message, now_s: float | None) -> Decoded | None:
         if now_s is None:
             now_s = time.monotonic()
         if msg.is_error_frame:

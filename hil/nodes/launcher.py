@@ -158,7 +158,13 @@ def _supervise(plan, argvs, delays, nodes, lost, stop, out) -> NodeProcess:
                     n.reported = True
                     lost.append(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}")
                     bar.close()
-                    print(f"hil run: {lost[-1]}; the others go on in their safe state", file=sys.stderr, flush=True)
+                    if plan.mode == "lockstep" and n.name != "record" and plant is not None:
+                        # lockstep cannot go on without it: the plant ends the run as ABORTED
+                        # now, rather than after its peer time-out
+                        print(f"hil run: {lost[-1]}; lockstep cannot go on: stopping the run", file=sys.stderr, flush=True)
+                        plant.terminate()
+                    else:
+                        print(f"hil run: {lost[-1]}; the others go on in their safe state", file=sys.stderr, flush=True)
             time.sleep(0.05)
     finally:
         bar.close()

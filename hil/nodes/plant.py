@@ -342,7 +342,7 @@ class PlantNode:
                 now = clock()
                 wake_us.append((now - start - i * dt) * 1e6)
                 fresh_r = fresh_b = False
-                while (dec := self.node.poll(0.0, now)) is not None:
+                for dec in self.node.poll_all(now):
                     fresh_r = fresh_r or dec.name == "RUDDER_CMD"
                     fresh_b = fresh_b or dec.name in self._brake_msgs
                 if fresh_r or fresh_b:

@@ -17,6 +17,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -142,8 +143,10 @@ def stop_in_order(nodes: list[NodeProcess], *, wait_first_s: float = 0.0) -> Non
 
 
 class StopRequest:
-    """SIGTERM, SIGINT and SIGHUP to ``hil run`` become a request the launcher acts on (an
-    ordered stop), not an exit that leaves the nodes behind. Restores the handlers on exit."""
+    """SIGTERM, SIGINT and SIGHUP become a request the process acts on (``hil run``: an ordered
+    stop; ``hil record``, ``hil check``: finish the file or the report), not an exit that leaves
+    children or half a file behind. Restores the handlers on exit. Off the main thread (a test
+    calling a command from a thread) signals cannot be caught: it does nothing there."""
 
     SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
@@ -152,9 +155,13 @@ class StopRequest:
         self._old = {}
 
     def __enter__(self):
-        for s in self.SIGNALS:
-            self._old[s] = signal.signal(s, self._set)
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._set)
         return self
+
+    def is_set(self) -> bool:
+        return self.signum is not None
 
     def _set(self, signum, frame) -> None:
         self.signum = signum

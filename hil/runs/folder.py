@@ -29,6 +29,8 @@ MARKER = ".hil-run.json"
 OWNED = frozenset({
     MARKER, "metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png", "recording.rrd", "nodes", "logs",
     "recordings", "compare.md", "compare.png", "sweep_m.csv", "sweep_m.md", "sweep_m.png", "faults.json", "faults.md",
+    "campaign.json", "cases", "results.parquet", "results.csv", "summary.md", "max_abs_lateral.png", "exit_share.png",
+    "exit_share_by_axis.png",
 })  # fmt: skip
 
 

@@ -7,17 +7,13 @@ or can-utils is an error instead: a tier that skips there would pass without tes
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
-import subprocess
-from pathlib import Path
 
-import can
 import pytest
 
 from hil.bus.transport import parse_bus_spec
-from tests.vcan.peers import Candump, HilRecord, finish_run, run_cmd
+from tests.vcan.peers import InjectedRun, fault_frames, load_dbc, run_with_injections
 
 SCRIPT = "tests/vcan/run-in-vm.sh"
 CAN_UTILS = ("candump", "cansend", "canplayer")
@@ -47,33 +43,12 @@ def pytest_collection_modifyitems(config, items):
 # once per session and several test files read it.
 
 
-@dataclasses.dataclass(frozen=True)
-class LockstepRun:
-    out: Path  # the run folder (metrics.json, bus.log, nodes/*.json, ...)
-    capture: list[can.Message]  # candump -L, started before anything else
-    asc: Path  # hil record, started before the run
-    blf: Path
-    stdout: str
-
-
 @pytest.fixture(scope="session")
-def lockstep_run(tmp_path_factory) -> LockstepRun:
+def lockstep_run(tmp_path_factory) -> InjectedRun:
     """`hil run --brakes internal --controller lqr` on vcan0, with candump and two more `hil
-    record`s (ASC, BLF) listening from before the first frame. Nothing else is sent meanwhile."""
+    record`s (ASC, BLF) listening from before the first frame, and the faults of
+    ``fault_frames`` injected with cansend a few periods in. Every injected frame is one a
+    node must reject or ignore, so the closed loop is still SIL's."""
     d = tmp_path_factory.mktemp("lockstep")
-    out = d / "run"
-    recorders: list[HilRecord] = []
-    try:
-        with Candump(d / "capture.log") as capture:
-            recorders = [HilRecord(d / "bus.asc"), HilRecord(d / "bus.blf")]
-            for r in recorders:
-                r.wait_ready()
-            proc = subprocess.Popen(run_cmd(out, "--controller", "lqr", "--brakes", "internal"),
-                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-            stdout = finish_run(proc, out)
-            for r in recorders:
-                r.wait()
-        return LockstepRun(out, capture.frames(), d / "bus.asc", d / "bus.blf", stdout)
-    finally:
-        for r in recorders:
-            r.kill()
+    return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "internal"),
+                               list(fault_frames(load_dbc()).values()), record_to=(d / "bus.asc", d / "bus.blf"))  # fmt: skip

@@ -20,7 +20,7 @@ import cantools
 import pytest
 
 from hil.bus.dbc import DEFAULT_DBC
-from hil.bus.transport import BusSpec, open_bus
+from hil.bus.transport import BusSpec, id_filters, open_bus
 from tests.test_codec import crc8_j1850_bitwise
 
 CHANNEL = "vcan0"
@@ -47,7 +47,7 @@ def cansend(frame: str) -> None:
 
 
 class Candump:
-    """``candump -L vcan0`` writing to a file, as a context manager.
+    """``candump -L vcan0`` (error frames too) writing to a file, as a context manager.
 
     On entry it sends marker frames until candump has written one, so the capture is known to
     be listening; ``frames()`` are the frames after the last marker. On exit it waits until
@@ -59,7 +59,8 @@ class Candump:
 
     def __enter__(self) -> "Candump":
         self._out = open(self.path, "w")
-        self.proc = subprocess.Popen(["candump", "-L", CHANNEL], stdout=self._out, stderr=subprocess.PIPE)
+        # ",0:0,#FFFFFFFF": every data frame and every error class (candump takes no error frames unasked)
+        self.proc = subprocess.Popen(["candump", "-L", f"{CHANNEL},0:0,#FFFFFFFF"], stdout=self._out, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 60
         with open_bus(SPEC) as bus:
             while f"{MARK_ID:03X}#" not in self.path.read_text():
@@ -230,29 +231,97 @@ class InjectedRun:
     injected: list[str]  # cansend notation, in the order sent
     sensors_before: int  # WHEEL_SPEEDS frames seen before the first injection
     sensor_after: bool  # a WHEEL_SPEEDS frame came after the last injection: the run was still going
+    recordings: tuple[Path, ...] = ()  # `hil record`s of the run, listening before its first frame
 
 
-def run_with_injections(out: Path, capture_path: Path, run_args: tuple[str, ...], frames: list[str],
-                        after_sensors: int = 3) -> InjectedRun:  # fmt: skip
-    """`hil run` on vcan0 with candump listening; once ``after_sensors`` WHEEL_SPEEDS frames
-    have passed (the run has started and every node's supervision is fresh), ``frames`` go out
-    through cansend, one process each, while the run goes on."""
-    from hil.bus.transport import id_filters
+def run_with_injections(out: Path, capture_path: Path, run_args: tuple[str, ...], frames: list[str], *,
+                        record_to: tuple[Path, ...] = (), after_sensors: int = 40) -> InjectedRun:  # fmt: skip
+    """`hil run` on vcan0 with candump (and a `hil record` per ``record_to``) listening from
+    before its first frame; once ``after_sensors`` WHEEL_SPEEDS frames have passed (the run has
+    started and every node's supervision is fresh), ``frames`` go out through cansend, one
+    process each, while the run goes on.
 
-    with Candump(capture_path) as capture, open_bus(SPEC, can_filters=id_filters([0x110])) as watch:
-        proc = subprocess.Popen(run_cmd(out, *run_args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            seen, deadline = 0, time.monotonic() + RUN_TIMEOUT_S
-            while seen < after_sensors and time.monotonic() < deadline and proc.poll() is None:
-                seen += watch.recv(1.0) is not None
-            for frame in frames:
-                cansend(frame)
-            sent_at = time.time()
-            after = False
-            while not after and proc.poll() is None:
-                msg = watch.recv(1.0)
-                # kernel receive stamps: frames queued before the injections do not count
-                after = msg is not None and msg.timestamp > sent_at
-        finally:
-            stdout = finish_run(proc, out)
-    return InjectedRun(out, stdout, capture.frames(), frames, seen, after)
+    Not earlier than period 40 or so: in the VM a controller step takes 0.1-0.4 s in the first
+    periods (against 36 ms later), each cansend process costs 0.2-0.5 s of the guest's two
+    CPUs, and a lockstep peer silent for 1 s (100 cycles) ends the run; injected at period 3,
+    both runs of one session aborted that way on a loaded host."""
+    recorders: list[HilRecord] = []
+    try:
+        with Candump(capture_path) as capture, open_bus(SPEC, can_filters=id_filters([0x110])) as watch:
+            recorders = [HilRecord(path) for path in record_to]
+            for r in recorders:
+                r.wait_ready()
+            proc = subprocess.Popen(run_cmd(out, *run_args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                seen, deadline = 0, time.monotonic() + RUN_TIMEOUT_S
+                while seen < after_sensors and time.monotonic() < deadline and proc.poll() is None:
+                    seen += watch.recv(1.0) is not None
+                for frame in frames:
+                    cansend(frame)
+                sent_at = time.time()
+                after = False
+                while not after and proc.poll() is None:
+                    msg = watch.recv(1.0)
+                    # kernel receive stamps: frames queued before the injections do not count
+                    after = msg is not None and msg.timestamp > sent_at
+            finally:
+                stdout = finish_run(proc, out)
+            for r in recorders:
+                r.wait()
+    finally:
+        for r in recorders:
+            r.kill()
+    return InjectedRun(out, stdout, capture.frames(), frames, seen, after, tuple(record_to))
+
+
+def fault_frames(db: cantools.database.Database, *, repeated: bool = False) -> dict[str, str]:
+    """Frames for cansend, one per fault, by name; each one a node must reject or ignore.
+    ``repeated`` adds a BRAKE_STATUS pair (the first frame taken, the same again a repeated
+    counter): only where nobody else sends BRAKE_STATUS, and not in a run compared with SIL,
+    since a controller that saw a valid BRAKE_STATUS and then lost it stops differential
+    braking (BRAKE_STATUS_LOST), as it should."""
+    fields = {f.name: f for f in e2e_fields(db).values()}
+
+    def good(name: str, counter: int) -> bytes:
+        # every signal zero (in range for each message of this DBC) but the alive counter
+        return with_good_crc(fields[name], bytes(6) + bytes([counter]))
+
+    def bad_crc(name: str, counter: int) -> bytes:
+        g = good(name, counter)
+        return g[:7] + bytes([g[7] ^ 0x5A])
+
+    fid = {name: db.get_message_by_name(name).frame_id for name in fields}
+    out = {
+        "crc": frame_text(fid["WHEEL_SPEEDS"], bad_crc("WHEEL_SPEEDS", 5)),
+        "dlc": frame_text(fid["INERTIAL"], bytes([1, 2])),
+        "unknown": frame_text(0x555, bytes.fromhex("DEADBEEF")),
+        "foreign": frame_text(fid["RUDDER_CMD"], bad_crc("RUDDER_CMD", 7)),  # on the controller's own id
+    }
+    if repeated:
+        out["first"] = out["repeated"] = frame_text(fid["BRAKE_STATUS"], good("BRAKE_STATUS", 3))
+    return out
+
+
+def injected_keys(run: InjectedRun) -> list[tuple]:
+    """``key``s of the injected data frames (not error frames), in the order sent."""
+    out = []
+    for text in run.injected:
+        fid, data = text.split("#")
+        if len(fid) == 3:
+            out.append((int(fid, 16), False, False, bytes.fromhex(data)))
+    return out
+
+
+def without_injected(run: InjectedRun) -> list[can.Message]:
+    """The capture minus one copy of each injected frame, each of which must be in it."""
+    rest = list(run.capture)
+    for k in injected_keys(run):
+        i = next((i for i, m in enumerate(rest) if key(m) == k), None)
+        assert i is not None, f"injected frame {k} is not in candump's capture"
+        del rest[i]
+    return rest
+
+
+def ignored_by(db: cantools.database.Database, node: str) -> list[str]:
+    """The DBC's messages ``node`` neither sends nor receives: what its kernel filter drops."""
+    return [m.name for m in db.messages if node not in m.senders and node not in m.receivers]

@@ -10,8 +10,9 @@
 # see /work/shared/design/VCAN_VM.md for the measured facts behind every option below.
 #
 # Exit status: pytest's (0 all passed), 77 when neither way is possible here (the reason is
-# printed), 70 when the VM did not get as far as running the tests, 124 when it overran its
-# time limit (HIL_VCAN_TIMEOUT_S, default 840 s: the tier's budget in CI is 15 minutes).
+# printed), 70 when the VM did not get as far as running the tests, 124 when the tier overran
+# its time budget (HIL_VCAN_BUDGET_S, default 870 s from the script's start, installs
+# included: the tier's budget in CI is 15 minutes).
 # The last line always starts with "vcan tier:" and says what happened (./rig test repeats it).
 #
 # Environment: HIL_VCAN_VM=0 never boots a VM (skip unless vcan0 is up); HIL_VCAN_CACHE holds
@@ -23,7 +24,8 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 py="$here/.venv/bin/python"
 EXIT_IMPOSSIBLE=77
 EXIT_NO_TESTS_RAN=70
-PYTEST_ARGS=(-m vcan tests/vcan -v -rs)
+PYTEST_ARGS=(-m vcan tests/vcan -v -rs --durations=8)
+T_START=$(date +%s)
 
 say() { printf 'run-in-vm: %s\n' "$*"; }
 summary() { printf 'vcan tier: %s\n' "$*"; }
@@ -171,7 +173,9 @@ rules="$cache/udev-rules"
 mkdir -p "$rules"
 echo 'SUBSYSTEM=="virtio-ports", KERNEL=="vport*", ATTR{name}=="?*", SYMLINK+="virtio-ports/$attr{name}"' >"$rules/99-virtio-ports.rules"
 
-timeout_s="${HIL_VCAN_TIMEOUT_S:-840}"
+budget_s="${HIL_VCAN_BUDGET_S:-870}"
+timeout_s=$(( budget_s - ($(date +%s) - T_START) ))
+[ "$timeout_s" -gt 60 ] || { summary "FAILED: the installs used up the ${budget_s} s budget (HIL_VCAN_BUDGET_S)"; exit 124; }
 say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 2 GiB; limit ${timeout_s} s); results in $out"
 t_boot=$(now)
 stamp="$out/.stamps"
@@ -206,7 +210,7 @@ say "wall time: boot ${boot} s (vng start to the guest script), tests ${tests} s
 say "guest kernel ${kernel}; vcan0 in the guest: $(head -n 1 "$out/vcan0.txt" 2>/dev/null || echo 'never up')"
 
 if [ "$vm_status" = 124 ] || [ "$vm_status" = 137 ]; then
-    summary "FAILED: the VM overran its ${timeout_s} s limit (HIL_VCAN_TIMEOUT_S); ran ${total} s"
+    summary "FAILED: the VM overran its ${timeout_s} s limit (HIL_VCAN_BUDGET_S ${budget_s} s in all); ran ${total} s"
     exit 124
 fi
 if [ ! -s "$out/status" ]; then

@@ -1,5 +1,7 @@
 """The rig in lockstep on the kernel's vcan0, watched by can-utils' candump and two more
-recorders: the same metrics as SIL, and every frame on the wire sound by the ICD alone."""
+recorders, with faulty frames injected by cansend while it runs: the same metrics as SIL,
+each fault counted under its reason, and every frame the rig put on the wire sound by the ICD
+alone."""
 
 from __future__ import annotations
 
@@ -11,7 +13,8 @@ import pytest
 from hil.runs.sil import run_sil
 from hil.scenario import load_scenario
 from tests.test_rig import NOT_COMPARED
-from tests.vcan.peers import BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, key, load_dbc, read_log
+from tests.vcan.peers import (BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
+                              read_log, without_injected)  # fmt: skip
 
 pytestmark = pytest.mark.vcan
 
@@ -19,7 +22,12 @@ PERIODIC = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "RUDDER_CMD", "BRAKE_
 PERIODS = round(DURATION_S / 0.01)
 
 
+def _nodes(run) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in (run.out / "nodes").glob("*.json")}
+
+
 def test_lockstep_on_vcan0_gives_the_metrics_of_sil(lockstep_run):
+    """Rejected and ignored frames leave the closed loop as it is: still SIL's, exactly."""
     bus = json.loads((lockstep_run.out / "metrics.json").read_text())
     sil = run_sil(dataclasses.replace(load_scenario(SCENARIO), max_time_s=DURATION_S), "lqr").metrics
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
@@ -28,36 +36,52 @@ def test_lockstep_on_vcan0_gives_the_metrics_of_sil(lockstep_run):
     assert f"on {BUS}" in lockstep_run.stdout, lockstep_run.stdout[:300]
 
 
-def test_nodes_on_vcan0_lose_reject_and_echo_nothing(lockstep_run):
-    nodes = {p.stem: json.loads(p.read_text()) for p in (lockstep_run.out / "nodes").glob("*.json")}
-    assert {"plant", "ctrl"} <= set(nodes), sorted(nodes)
+def test_injected_faults_are_counted_by_reason_and_nothing_else_is_lost(lockstep_run):
+    """Injected some 40 periods in, while the run went on: a WHEEL_SPEEDS with a bad CRC, an
+    INERTIAL with DLC 2, an unknown id, and a RUDDER_CMD with a bad CRC (the controller's own
+    id). The repeated counter is in test_socket_options_on_vcan (see ``fault_frames``)."""
+    assert lockstep_run.sensors_before >= 3 and lockstep_run.sensor_after, \
+        f"injected after {lockstep_run.sensors_before} sensor frames; sensors after: {lockstep_run.sensor_after}"  # fmt: skip
+    without_injected(lockstep_run)  # each injected frame is on the wire
+    nodes = _nodes(lockstep_run)
     plant, ctrl = nodes["plant"], nodes["ctrl"]
+    want_ctrl = {"WHEEL_SPEEDS": {"crc": 1}, "INERTIAL": {"dlc": 1}}
+    want_plant = {"RUDDER_CMD": {"crc": 1}}
+    assert ctrl["rejected"] == want_ctrl, f"ctrl rejected {ctrl['rejected']}, expected {want_ctrl}"
+    assert plant["rejected"] == want_plant, f"plant rejected {plant['rejected']}, expected {want_plant}"
+    # a frame on a node's own id that it did not send is a second sender: the bad WHEEL_SPEEDS
+    # and the short INERTIAL for the plant, the bad RUDDER_CMD for the controller
+    assert plant["foreign_senders"] == {"WHEEL_SPEEDS": 1, "INERTIAL": 1}, f"plant foreign_senders {plant['foreign_senders']}"
+    assert ctrl["foreign_senders"] == {"RUDDER_CMD": 1}, f"ctrl foreign_senders {ctrl['foreign_senders']}"
     for name, st in (("plant", plant), ("ctrl", ctrl)):
-        assert st["kernel_filter"] is True, f"{name}: no kernel filter on its SocketCAN socket"
-        # SocketCAN gives no echo of a node's own frames; the others' must all be sound
-        bad = {k: st[k] for k in ("rejected", "foreign_senders", "tx_dropped") if st[k]}
-        bad |= {k: st[k] for k in ("own_echoes_dropped", "unknown_ids", "not_for_this_node", "error_frames") if st[k]}
-        assert not bad, f"{name}: {bad}"
+        assert "BRAKE_STATUS" not in st["received"], f"{name}: BRAKE_STATUS received {st['received']['BRAKE_STATUS']}, sent by nobody"
+        assert st["unknown_ids"] == 1, f"{name}: unknown_ids {st['unknown_ids']}, expected the one 0x555"
+        # both send or read every DBC message, so a kernel filter would drop nothing
+        assert st["kernel_filter"] is bool(ignored_by(load_dbc(), name.upper())), f"{name}: kernel_filter {st['kernel_filter']}"
+        # SocketCAN gives no echo of a node's own frames
+        rest = {k: st[k] for k in ("own_echoes_dropped", "not_for_this_node", "error_frames", "tx_retries") if st[k]}
+        assert not rest and not st["tx_dropped"], f"{name}: {rest}, tx_dropped {st['tx_dropped']}"
     for m in ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION"):
         assert plant["sent"][m] == ctrl["received"][m] >= PERIODS, f"{m}: plant sent {plant['sent'][m]}, ctrl received {ctrl['received'].get(m)}"
     for m in ("RUDDER_CMD", "BRAKE_TORQUE_CMD"):
         assert ctrl["sent"][m] == plant["received"][m] >= PERIODS, f"{m}: ctrl sent {ctrl['sent'][m]}, plant received {plant['received'].get(m)}"
+    assert any(f[0] == 0x555 for f in map(key, read_log(lockstep_run.out / "bus.log"))), "the run's recorder missed the unknown id"
 
 
-def test_candump_sees_every_frame_sound_by_the_icd_alone(lockstep_run):
+def test_candump_sees_every_frame_of_the_rig_sound_by_the_icd_alone(lockstep_run):
     """candump (can-utils, its own socket) captured the run from before the first frame; each
-    frame decodes with cantools against the DBC, carries a good CRC-8 (computed here from the
-    DBC's data id), and every message's alive counter advances by one. The start barrier's
-    announcements come before the run's first WHEEL_SPEEDS; a sender may restart its counter
-    there (lockstep counters are the period number), nowhere else."""
-    frames = lockstep_run.capture
+    frame the rig sent (the capture without the injected ones) decodes with cantools against
+    the DBC, carries a good CRC-8 (computed here from the DBC's data id), and every message's
+    alive counter advances by one. The start barrier's announcements come before the run's
+    first WHEEL_SPEEDS; a sender may restart its counter there (lockstep counters are the
+    period number), nowhere else."""
+    frames = without_injected(lockstep_run)
     counters_all = check_e2e(load_dbc(), frames)
     first = next(i for i, m in enumerate(frames) if m.arbitration_id == 0x110)
     before = check_e2e(load_dbc(), frames[:first])
     for name, seq in counters_all.items():
         n_before = len(before.get(name, []))
-        startup, run = seq[:n_before], seq[n_before:]
-        for part, s in (("start-up", startup), ("run", run)):
+        for part, s in (("start-up", seq[:n_before]), ("run", seq[n_before:])):
             assert not counter_breaks(s), f"{name} ({part}): counter breaks (index, previous, this) {counter_breaks(s)[:5]}"
     for name in PERIODIC:
         seq = counters_all.get(name, [])
@@ -67,13 +91,15 @@ def test_candump_sees_every_frame_sound_by_the_icd_alone(lockstep_run):
 
 def test_three_recorders_agree_frame_for_frame(lockstep_run):
     """candump -L, hil record to .asc and to .blf, all listening before the first frame: the
-    two hil recordings are the capture up to the end-of-run frame, and the run's own bus.log
-    (its recorder starts with the run) is the tail of it."""
+    two hil recordings are the capture up to the end-of-run frame, injected frames included,
+    and the run's own bus.log (its recorder starts with the run) is a contiguous part of it."""
     capture = [key(m) for m in lockstep_run.capture]
-    for path in (lockstep_run.asc, lockstep_run.blf):
+    assert set(injected_keys(lockstep_run)) <= set(capture)
+    for path in lockstep_run.recordings:
         got = [key(m) for m in read_log(path)]
         assert got and got == capture[: len(got)], f"{path.name}: {len(got)} frames, first difference at {_first_diff(got, capture)}"
         assert got[-1][0] == 0x140, f"{path.name} ends with id {got[-1][0]:#x}, not the end-of-run PLANT_STATUS"
+        assert set(injected_keys(lockstep_run)) <= set(got), f"{path.name} lacks injected frames"
     own = [key(m) for m in read_log(lockstep_run.out / "bus.log")]
     assert own and any(capture[i:i + len(own)] == own for i in range(len(capture) - len(own) + 1)), \
         f"bus.log ({len(own)} frames) is not a contiguous part of candump's {len(capture)}"  # fmt: skip

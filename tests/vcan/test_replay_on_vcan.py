@@ -33,6 +33,6 @@ def test_canplayer_replays_the_candump_log(lockstep_run, tmp_path):
 
 @pytest.mark.parametrize("suffix", ["asc", "blf"])
 def test_python_can_player_replays_asc_and_blf(lockstep_run, tmp_path, suffix):
-    log = getattr(lockstep_run, suffix)
+    (log,) = [p for p in lockstep_run.recordings if p.suffix == f".{suffix}"]
     cmd = [sys.executable, "-m", "can.player", "-i", "socketcan", "-c", CHANNEL, "--ignore-timestamps", str(log)]
     _replay_and_compare(log, cmd, tmp_path / f"replayed-{suffix}.log")

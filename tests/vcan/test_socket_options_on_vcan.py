@@ -11,6 +11,7 @@ than its node, as a loaded 500 kbit/s bus is. ``pfifo limit 0`` refuses every fr
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import time
 
@@ -19,11 +20,12 @@ import pytest
 
 from hil.bus.codec import RigCodec
 from hil.bus.signals import brake_status_frame
+from hil.bus.sockopts import complement_filters
 from hil.bus.transport import CAN_EFF_FLAG, id_filters, kernel_filters, open_bus
 from hil.nodes import base
 from hil.nodes.base import Node
 from plant.brake_ecu import BrakeStatus, EcuFault
-from tests.vcan.peers import CHANNEL, SPEC, cansend, e2e_fields, load_dbc, with_good_crc
+from tests.vcan.peers import CHANNEL, SPEC, cansend, e2e_fields, fault_frames, load_dbc, with_good_crc
 
 pytestmark = pytest.mark.vcan
 
@@ -70,6 +72,17 @@ def test_open_bus_filters_in_the_kernel_and_error_frames_pass(tmp_path):
 ERROR_FRAME = "20000080#0000000000000000"
 
 
+def test_the_node_filter_passes_exactly_what_it_should():
+    """The complement cover, against its definition, for every standard id and frame kind."""
+    eff, rtr = socket.CAN_EFF_FLAG, socket.CAN_RTR_FLAG
+    for drop in ([0x120, 0x130, 0x210, 0x230], [0x000], [0x7FF], list(range(0, 0x800, 7))):
+        filters = complement_filters(drop)
+        passes = lambda can_id: any(can_id & m == i & m for i, m in filters)  # noqa: E731 (the kernel's test)
+        wrong = [fid for fid in range(0x800) if passes(fid) == (fid in drop) or not passes(fid | rtr)]
+        wrong += [fid for fid in (0x0, 0x120, 0x12345, 0x1FFFFFFF) if not passes(fid | eff) or not passes(fid | eff | rtr)]
+        assert not wrong, f"dropping {len(drop)} ids, {len(filters)} filters: wrong for {wrong[:5]}"
+
+
 def test_a_node_socket_drops_other_nodes_messages_in_the_kernel():
     """The brake ECU's node, as `hil brake-ecu` builds it, on vcan0; another socket sends one
     frame of every DBC id, an unknown id, and an error frame. Only what the ECU reads, sends
@@ -98,6 +111,21 @@ def test_a_node_socket_drops_other_nodes_messages_in_the_kernel():
     assert st["foreign_senders"] == {"BRAKE_STATUS": 1}, st["foreign_senders"]
     assert (st["unknown_ids"], st["error_frames"], st["not_for_this_node"]) == (1, 1, 0), \
         f"unknown {st['unknown_ids']}, error frames {st['error_frames']}, sorted out by the node {st['not_for_this_node']}"  # fmt: skip
+
+
+def test_a_repeated_counter_from_cansend_is_rejected_as_repeated():
+    """The controller's node, on vcan0; cansend sends a sound BRAKE_STATUS twice (as a stuck
+    sender would): the first is taken, the second rejected as a repeated counter."""
+    frame = fault_frames(load_dbc(), repeated=True)["repeated"]
+    with open_bus(SPEC) as bus:
+        node = Node("CTRL", bus, RigCodec())
+        for _ in range(2):
+            cansend(frame)
+        for _ in range(4):  # two frames, then two seconds of nothing
+            node.poll(1.0, now_s=0.0)
+        st = node.stats()
+    assert st["received"] == {"BRAKE_STATUS": 1} and st["rejected"] == {"BRAKE_STATUS": {"repeated": 1}}, \
+        f"received {st['received']}, rejected {st['rejected']}"  # fmt: skip
 
 
 def test_enobufs_is_retried_counted_and_never_raised(qdisc):

@@ -1,0 +1,45 @@
+"""``hil sweep``: a campaign (grid x Monte-Carlo x controllers) on dask.distributed, resumable."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from hil.campaign import load_campaign
+from hil.runs.folder import add_out_arguments, check_writable
+
+
+def add_subparser(sub, common) -> None:
+    p = sub.add_parser(
+        "sweep",
+        parents=[common],
+        help="run a campaign of SIL cases (grid x Monte-Carlo x controllers) on dask",
+        description="Expand CAMPAIGN (a TOML file, or a builtin such as 'example') into cases, run "
+        "those not yet in DIR/cases/ on dask.distributed, and write DIR/results.parquet, "
+        "DIR/results.csv, DIR/summary.md and heat maps. Re-running on the same DIR resumes.",
+    )
+    p.add_argument("campaign", help="campaign TOML file or builtin name")
+    add_out_arguments(p, out_help="campaign folder (resumed if it holds the same campaign)")
+    p.add_argument("--dask", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="local:N starts N worker processes here (default: the CPU count); "
+                   "tcp://HOST:PORT uses a running scheduler")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.runs.campaign import open_campaign_folder, parse_dask, run_campaign, write_outputs
+
+    parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
+    campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs
+    out = check_writable(Path(args.out))
+    resumed = open_campaign_folder(out, campaign, force=args.force, command="hil sweep " + shlex.join(sys.argv[2:]))
+    report = run_campaign(campaign, out, dask=args.dask)
+    paths = write_outputs(campaign, report, out)
+    how = "resumed" if resumed else "new"
+    print(f"{campaign.name}: {report.total} cases ({how}): ran {report.ran}, reused {report.reused}, "
+          f"errors {report.errors} -> {out}")  # fmt: skip
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0
