@@ -50,9 +50,11 @@ if [ "${1:-}" = "--guest" ]; then
     # the root file system is read-only: matplotlib's font cache, pytest's temporary folders
     # and every other write go to the results folder
     # TMPDIR on a tmpfs of the guest's own: pytest's capture truncates unlinked temporary
-    # files, which 9p cannot do
-    mount -t tmpfs -o size=512m tmpfs /tmp
-    export MPLCONFIGDIR="$out/mpl" TMPDIR=/tmp HOME="$out/home" PYTHONDONTWRITEBYTECODE=1
+    # files, which 9p cannot do. Mounted inside the results folder, not on /tmp: the checkout
+    # itself may live under the host's /tmp (a CI clone), and a tmpfs there would hide it.
+    mkdir -p "$out/tmp"
+    mount -t tmpfs -o size=512m tmpfs "$out/tmp"
+    export MPLCONFIGDIR="$out/mpl" TMPDIR="$out/tmp" HOME="$out/home" PYTHONDONTWRITEBYTECODE=1
     export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
     mkdir -p "$HOME"
     echo "@@pytest-start@@"
@@ -164,7 +166,7 @@ EOF
 fi
 
 # ---- results folder (the guest's only writable place) and a matplotlib cache it can use
-rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt"
+rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp"
 mkdir -p "$out/mpl"
 mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
 [ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"
