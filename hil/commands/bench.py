@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     write_sil(run_sil(scenario, "none", diagnostics=True), Path(tempfile.mkdtemp(prefix="hil-bench-")))  # rerun's import, once
     for name in names:
-        rtf, rtf_rec, plant_us, p50, p99 = [], [], [], [], []
+        rtf, rtf_loop, rtf_rec, file_ms, plant_us, p50, p99 = [], [], [], [], [], [], []
         for _ in range(args.repeat):
             res = run_sil(scenario, name)
             rtf.append(res.metrics["realtime_factor"])
@@ -81,8 +81,12 @@ def run(args: argparse.Namespace) -> int:
             with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
                 t0 = time.perf_counter()
                 rec = run_sil(scenario, name, diagnostics=True)
+                t1 = time.perf_counter()
                 write_sil(rec, Path(tmp))
-                rtf_rec.append(rec.metrics["sim_time_s"] / (time.perf_counter() - t0))
+                t2 = time.perf_counter()
+                rtf_loop.append(rec.metrics["sim_time_s"] / (t1 - t0))
+                rtf_rec.append(rec.metrics["sim_time_s"] / (t2 - t0))
+                file_ms.append((t2 - t1) * 1e3)
             p50.append(res.metrics["solve_time_p50_us"])
             p99.append(res.metrics["solve_time_p99_us"])
             plant_us.append(plant_step_cost_us(scenario, res.series))
@@ -91,7 +95,11 @@ def run(args: argparse.Namespace) -> int:
             "realtime_factor_min": min(rtf),
             "realtime_factor_max": max(rtf),
             "realtime_factor_recorded_median": statistics.median(rtf_rec),
+            # what recording adds inside the loop (the controller's diagnostics each step), and in
+            # all (that, and writing the file at the end: a fixed cost of tens of ms a file)
+            "recording_loop_cost_pct": (statistics.median(rtf) / statistics.median(rtf_loop) - 1.0) * 100.0,
             "recording_cost_pct": (statistics.median(rtf) / statistics.median(rtf_rec) - 1.0) * 100.0,
+            "recording_file_ms_median": statistics.median(file_ms),
             "plant_us_per_physics_step_median": statistics.median(plant_us),
             "controller_solve_p50_us_median": statistics.median(p50),
             "controller_solve_p99_us_median": statistics.median(p99),
@@ -101,13 +109,15 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"SIL benchmark, scenario {scenario.name}, median of {args.repeat} runs")
-    print(f"{'controller':12s} {'RTF median':>10s} {'(min-max)':>12s} {'RTF recorded':>12s} {'rec. cost':>9s} "
-          f"{'plant us/step':>14s} {'ctrl p50 us':>12s} {'ctrl p99 us':>12s}")  # fmt: skip
+    print(f"{'controller':12s} {'RTF median':>10s} {'(min-max)':>12s} {'RTF recorded':>12s} {'in loop':>8s} {'in all':>7s} "
+          f"{'file ms':>8s} {'plant us/step':>14s} {'ctrl p50 us':>12s} {'ctrl p99 us':>12s}")  # fmt: skip
     for name, r in report["controllers"].items():
         spread = f"{r['realtime_factor_min']:.0f}-{r['realtime_factor_max']:.0f}"
         print(f"{name:12s} {r['realtime_factor_median']:10.1f} {spread:>12s} {r['realtime_factor_recorded_median']:12.1f} "
-              f"{r['recording_cost_pct']:8.1f}% {r['plant_us_per_physics_step_median']:14.2f} "
-              f"{r['controller_solve_p50_us_median']:12.1f} {r['controller_solve_p99_us_median']:12.1f}")  # fmt: skip
+              f"{r['recording_loop_cost_pct']:7.1f}% {r['recording_cost_pct']:6.1f}% {r['recording_file_ms_median']:8.1f} "
+              f"{r['plant_us_per_physics_step_median']:14.2f} {r['controller_solve_p50_us_median']:12.1f} "
+              f"{r['controller_solve_p99_us_median']:12.1f}")  # fmt: skip
+    print("recording cost: 'in loop' = the controller's diagnostics each step; 'in all' = that and writing recording.rrd")
     return 0
 
 
