@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from controllers.base import ControllerContext, make_controller
-from controllers.types import Command, Diagnostics, Measurement
+from controllers.types import Command, Measurement
 from hil.bus.codec import RigCodec
 from hil.runs.metrics import compute_metrics
 from hil.scenario import Scenario
@@ -156,8 +156,9 @@ def run_sil(
         measure, actuate = ideal_measurement, _float_inputs
     clock = time.perf_counter
     rows: list[tuple] = []
-    diags: list | None = [] if diagnostics else None  # for the recording; costs a few us a step
-    diagnose = getattr(ctrl, "diagnostics", Diagnostics)
+    # for the recording (a few us a step); a controller without an estimator has nothing to say
+    diagnose = getattr(ctrl, "diagnostics", None)
+    diags: list | None = [] if diagnostics and diagnose is not None else None
     out = plant.outputs(0.0)
     period = scenario.control_period_s
     k = 0

@@ -51,9 +51,7 @@ def write_compare(results: list, out_dir: Path, *, recording_id: str | None = No
     rec = Recording(path, rid)
     try:
         for r in results:
-            sub = Recording.__new__(Recording)  # same stream, another prefix
-            sub.__dict__.update(rec.__dict__, prefix=r.controller)
-            sil_run(sub, r)
+            sil_run(rec.with_prefix(r.controller), r)
         rec.blueprint(layout.build([r.controller for r in results]))
     finally:
         rec.close()

@@ -15,7 +15,6 @@ SIM_TIME = "sim_time"
 WALL_TIME = "wall_time"
 PERIOD = "period"
 _SCALARS = "Scalars:scalars"  # the Scalars archetype's component, as rerun names it
-RERUN_RANGE = ">=0.46,<0.47"  # what pyproject.toml pins; hil review / snapshot say so on a mismatch
 
 _rr = None
 
@@ -47,6 +46,12 @@ class Recording:
         self.prefix = prefix.strip("/")
         self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
         self.stream.save(str(self.path))
+
+    def with_prefix(self, prefix: str) -> "Recording":
+        """The same stream (and file), its entities under ``prefix/``."""
+        other = object.__new__(Recording)
+        other.path, other.stream, other.prefix = self.path, self.stream, prefix.strip("/")
+        return other
 
     def entity(self, path: str) -> str:
         return f"{self.prefix}/{path}" if self.prefix else path
