@@ -131,7 +131,10 @@ def test_a_repeated_counter_from_cansend_is_rejected_as_repeated():
 def test_enobufs_is_retried_counted_and_never_raised(qdisc):
     codec = RigCodec()
     n = 300
-    qdisc("tbf", "rate", "100kbit", "burst", "160", "limit", "64")
+    # 20 kbit/s: a frame's slot every ~6.5 ms, so even Python in the VM (30 times slower than the
+    # host, slower still on a loaded one) outruns the bucket, while one slot frees well inside
+    # the node's retry window (20 x 0.5 ms): retried, never given up
+    qdisc("tbf", "rate", "20kbit", "burst", "160", "limit", "64")
     with open_bus(SPEC) as bus, open_bus(SPEC) as listener:
         node = Node("BECU", bus, codec)
         for _ in range(n):
@@ -139,7 +142,7 @@ def test_enobufs_is_retried_counted_and_never_raised(qdisc):
         st = node.stats()
         heard = [m for m in drain(listener) if m.arbitration_id == codec.frame_id("BRAKE_STATUS")]
     sent, dropped = st["sent"].get("BRAKE_STATUS", 0), st["tx_dropped"].get("BRAKE_STATUS", 0)
-    assert st["tx_retries"] > 0, f"{n} sends through a 100 kbit/s bucket never met ENOBUFS: {st}"
+    assert st["tx_retries"] > 0, f"{n} sends through a 20 kbit/s bucket never met ENOBUFS: {st}"
     assert sent + dropped == n and sent == len(heard), f"sent {sent}, dropped {dropped}, heard {len(heard)} of {n}"
     assert dropped == 0, f"{dropped} frames given up after {base.ENOBUFS_RETRIES} retries although the bucket refills"
 
