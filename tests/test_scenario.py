@@ -232,8 +232,9 @@ def with_value(dotted: str, value) -> dict:
     return data
 
 
-def boundary_cases():
-    for key, (lo, hi, lo_open, hi_open) in RANGES.items():
+def boundary_cases(ranges=None):
+    """(key, value, accepted) at each bound, just outside it, and in the middle."""
+    for key, (lo, hi, lo_open, hi_open) in (RANGES if ranges is None else ranges).items():
         span = hi - lo
         yield pytest.param(key, lo, not lo_open, id=f"{key}=lo")
         yield pytest.param(key, hi, not hi_open, id=f"{key}=hi")
@@ -433,17 +434,9 @@ def test_every_overridable_aircraft_field_has_a_bound():
         parse_scenario(minimal(aircraft={"preset": name, **{k: getattr(preset, k) for k in AIRCRAFT_RANGES}}), SRC)
 
 
-def aircraft_cases():
-    for key, (lo, hi, lo_open, hi_open) in AIRCRAFT_RANGES.items():
-        span = hi - lo
-        yield pytest.param(key, lo, not lo_open, id=f"{key}=lo")
-        yield pytest.param(key, hi, not hi_open, id=f"{key}=hi")
-        yield pytest.param(key, lo - 1e-6 * span, False, id=f"{key}<lo")
-        yield pytest.param(key, hi + 1e-6 * span, False, id=f"{key}>hi")
-        yield pytest.param(key, lo + 0.5 * span, True, id=f"{key}=mid")
 
 
-@pytest.mark.parametrize("key, value, ok", list(aircraft_cases()))
+@pytest.mark.parametrize("key, value, ok", list(boundary_cases(AIRCRAFT_RANGES)))
 def test_aircraft_bounds(key, value, ok):
     # a short main-gear arm and a long nose arm keep the b < a rule and the gear-on-runway rule
     # (half_track_m up to 10 on a 60 m runway) out of the way of the bound under test

@@ -123,13 +123,6 @@ def replace_with(path: Path, write) -> Path:
     return path
 
 
-def run_id_of(path: Path) -> str | None:
-    """The id of the run that wrote the folder ``path``, or None."""
-    try:
-        return json.loads((Path(path) / MARKER).read_text()).get("run_id")
-    except (OSError, ValueError):
-        return None
-
 
 def add_out_arguments(p, *, out_help: str = "run folder to write") -> None:
     p.add_argument("--out", type=Path, required=True, help=out_help)
