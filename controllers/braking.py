@@ -22,9 +22,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from controllers.types import Command, Fault, Measurement, Mode
+from plant.jit import njit
 from plant.params import AircraftParams
-from plant.tyre import pure_force
+from plant.tyre import curve_numbers, pure
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ class BrakingFunction:
         self.ac = aircraft
         self.cfg = config
         gear = aircraft.main_gear
-        self._curve = gear.longitudinal
+        self._curve = curve_numbers(gear.longitudinal)  # as the compiled tyre kernel takes it
         self._peak0 = gear.longitudinal.peak_slip
         w = aircraft.mass_kg * aircraft.gravity_mps2
         # loads expected at the target deceleration (static split plus longitudinal transfer)
@@ -71,6 +74,8 @@ class BrakingFunction:
         self._int_r = 0.0
         self._trim = 0.0
         self._last = BrakeCommand(0.0, 0.0, 0.0, 0.0)
+        self._numbers = np.array([aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N,
+                                  self._fmax_l, self._fmax_r, aircraft.half_track_m])  # fmt: skip
 
     def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
         """(lowest, highest) Mt the split gives while the total braking force stays what the
@@ -81,14 +86,12 @@ class BrakingFunction:
         0 (symmetric braking, less deceleration) is always allowed; ``split`` gives direction
         priority over deceleration.
         """
-        need = self.needed_force_N(v_ref_mps)
-        fl, fr = self._fmax_l, self._fmax_r
-        if need <= fl + fr:  # d = F_l - F_r with F_l + F_r = need, both within [0, mu Fz]
-            d_lo, d_hi = max(-need, need - 2.0 * fr), min(need, 2.0 * fl - need)
-        else:  # friction cannot give the need: both at their peak
-            d_lo = d_hi = fl - fr
-        c = self.ac.half_track_m
-        return c * min(d_lo, 0.0), c * max(d_hi, 0.0)
+        return yaw_moment_bounds(self.numbers, v_ref_mps)
+
+    @property
+    def numbers(self) -> np.ndarray:
+        """What ``yaw_moment_bounds`` needs, as the compiled kernels take it."""
+        return self._numbers
 
     def split(self, need_N: float, yaw_moment_Nm: float) -> tuple[float, float]:
         """(left, right) braking force for a total ``need_N`` and a yaw moment c (F_l - F_r).
@@ -104,11 +107,10 @@ class BrakingFunction:
 
     def needed_force_N(self, v_ref_mps: float) -> float:
         """Braking force of both main gears that gives the target deceleration at this speed."""
-        need = self.ac.mass_kg * self.cfg.target_decel_mps2 - self._drag_k * v_ref_mps * v_ref_mps - self._rolling_N
-        return max(need, 0.0)
+        return needed_force(self._numbers, v_ref_mps)
 
     def _force(self, slip: float, mu: float) -> float:
-        return pure_force(self._curve, slip, self._fz, mu)
+        return pure(*self._curve, slip, self._fz, mu)
 
     def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
         cfg = self.cfg
@@ -165,16 +167,43 @@ class BrakingFunction:
         """The common slip scale at which the tyre model gives the needed total force."""
         if need <= 0.0:
             return 0.0
-        mu_l, mu_r = self.cfg.mu_left, self.cfg.mu_right
-        lo, hi = 0.0, 3.0  # above 1: eq. (20) literally would under-brake (it seldom does)
-        for _ in range(26):
-            mid = 0.5 * (lo + hi)
-            total = self._force(min(mid * base_l, self._speak_l), mu_l) + self._force(min(mid * base_r, self._speak_r), mu_r)
-            if total < need:
-                lo = mid
-            else:
-                hi = mid
-        return 0.5 * (lo + hi)
+        b, c, e, mu0 = self._curve
+        return _bisect_kappa(b, c, e, mu0, self._fz, base_l, base_r, self._speak_l, self._speak_r,
+                             self.cfg.mu_left, self.cfg.mu_right, need)  # fmt: skip
+
+
+@njit
+def needed_force(numbers, v_ref_mps):
+    """BrakingFunction.needed_force_N on ``BrakingFunction.numbers``."""
+    need = numbers[0] * numbers[1] - numbers[2] * v_ref_mps * v_ref_mps - numbers[3]
+    return max(need, 0.0)
+
+
+@njit
+def yaw_moment_bounds(numbers, v_ref_mps):
+    """BrakingFunction.yaw_moment_bounds_Nm on ``BrakingFunction.numbers``."""
+    need = needed_force(numbers, v_ref_mps)
+    fl, fr, c = numbers[4], numbers[5], numbers[6]
+    if need <= fl + fr:  # d = F_l - F_r with F_l + F_r = need, both within [0, mu Fz]
+        d_lo, d_hi = max(-need, need - 2.0 * fr), min(need, 2.0 * fl - need)
+    else:  # friction cannot give the need: both at their peak
+        d_lo = d_hi = fl - fr
+    return c * min(d_lo, 0.0), c * max(d_hi, 0.0)
+
+
+@njit
+def _bisect_kappa(b, c, e, mu0, fz, base_l, base_r, speak_l, speak_r, mu_l, mu_r, need):
+    """Bisection for kappa in [0, 3] (above 1: eq. (20) literally would under-brake, which it
+    seldom does); 26 halvings resolve it to 4e-8, far below what a wheel's slip loop tracks."""
+    lo, hi = 0.0, 3.0
+    for _ in range(26):
+        mid = 0.5 * (lo + hi)
+        total = pure(b, c, e, mu0, min(mid * base_l, speak_l), fz, mu_l) + pure(b, c, e, mu0, min(mid * base_r, speak_r), fz, mu_r)
+        if total < need:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def safe_command(braking: BrakingFunction) -> Command:

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.refmodel import DesignModel
+from controllers.refmodel import DesignModel, continuous_matrices
 from controllers.types import Measurement
+from plant.jit import njit
 
 
 @dataclass(frozen=True)
@@ -55,39 +56,49 @@ class LateralEstimator:
         self.p = np.diag(np.square([0.5, 0.01, 0.05, 0.01, 2e5, 2e4]))
         self._started = False
 
-    def _matrices(self, vx: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        ae, be = self.model.continuous(vx)
-        m, iz = self.model.mass_kg, self.model.yaw_inertia_kgm2
-        a = np.zeros((6, 6))
-        a[:4, :4] = ae[:4, :4]
-        a[1, 4] = 1.0 / iz
-        a[0, 5] = 1.0 / m
-        b = np.zeros((6, 2))
-        b[:4] = be[:4]
-        # measurement rows: r, y, theta, and ay = (row of dvy/dt) + Vx r
-        h = np.zeros((4, 6))
-        h[0, 1] = h[1, 2] = h[2, 3] = 1.0
-        h[3] = a[0]
-        h[3, 1] += max(vx, 0.0)
-        d = np.zeros((4, 2))
-        d[3] = b[0]
-        return np.eye(6) + self.ts * a, self.ts * b, h, d
-
     def step(self, meas: Measurement, u_prev: np.ndarray) -> LateralEstimate:
         """Update with this period's measurement; ``u_prev`` is [delta_r, Mt] applied since the last one."""
-        vx = meas.ground_speed_mps
-        ad, bd, h, d = self._matrices(vx)
         z = np.array([meas.yaw_rate_radps, meas.lateral_position_m, meas.heading_rad, meas.lateral_accel_mps2])
-        if not self._started:
-            self.x[1:4] = z[:3]
-            self._started = True
-        else:
-            self.x = ad @ self.x + bd @ u_prev
-            self.p = ad @ self.p @ ad.T + self._q
-        innov = z - (h @ self.x + d @ u_prev)
-        s = h @ self.p @ h.T + self._r
-        k = np.linalg.solve(s, h @ self.p).T
-        self.x = self.x + k @ innov
-        self.p = (np.eye(6) - k @ h) @ self.p
-        x = self.x
-        return LateralEstimate(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]))
+        _kalman_step(self.model.numbers, self.ts, meas.ground_speed_mps, self._q, self._r, self.x, self.p, z,
+                     np.asarray(u_prev, dtype=float), self._started)  # fmt: skip
+        self._started = True
+        return LateralEstimate(*self.x.tolist())
+
+
+@njit
+def _matrices(model, ts, vx):
+    """(A_d, B_d, H, D) of the filter at ground speed ``vx``: the reference model's first four
+    states with the two disturbances, forward Euler at the period; y = H x + D u."""
+    ae, be = continuous_matrices(model, vx)
+    m, iz = model[0], model[1]
+    a = np.zeros((6, 6))
+    a[:4, :4] = ae[:4, :4]
+    a[1, 4] = 1.0 / iz
+    a[0, 5] = 1.0 / m
+    b = np.zeros((6, 2))
+    b[:4] = be[:4]
+    # measurement rows: r, y, theta, and ay = (row of dvy/dt) + Vx r
+    h = np.zeros((4, 6))
+    h[0, 1] = h[1, 2] = h[2, 3] = 1.0
+    h[3] = a[0]
+    h[3, 1] += max(vx, 0.0)
+    d = np.zeros((4, 2))
+    d[3] = b[0]
+    return np.eye(6) + ts * a, ts * b, h, d
+
+
+@njit
+def _kalman_step(model, ts, vx, q, r, x, p, z, u_prev, started):
+    """One predict-update of the filter; ``x`` and ``p`` in place. The first call only takes
+    the measured states."""
+    ad, bd, h, d = _matrices(model, ts, vx)
+    if not started:
+        x[1:4] = z[:3]
+    else:
+        x[:] = ad @ x + bd @ u_prev
+        p[:, :] = ad @ p @ ad.T + q
+    innov = z - (h @ x + d @ u_prev)
+    s = h @ p @ h.T + r
+    k = np.linalg.solve(s, h @ p).T
+    x[:] = x + k @ innov
+    p[:, :] = (np.eye(6) - k @ h) @ p

@@ -16,6 +16,7 @@ from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
 from controllers.types import Fault
+from plant.jit import njit
 
 
 @dataclass(frozen=True)
@@ -28,14 +29,67 @@ def finite_horizon_gain(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.nda
     """K_0 of the backward Riccati recursion, eq. (32)-(33), from P_Hp = S.
 
     Written as K = (R + B'PB)^-1 B'PA, which equals eq. (32)'s R^-1 B'(P^-1 + B R^-1 B')^-1 A
-    (matrix inversion lemma) without inverting P, singular when S = 0.
+    (matrix inversion lemma) without inverting P, singular when S = 0. Compiled
+    (``_riccati``): the recursion is fifty 5x5 steps a period, which numpy spent about 0.7 ms
+    on in call overhead alone.
     """
-    p = s
+    f = np.ascontiguousarray
+    return _riccati(f(ad, dtype=float), f(bd, dtype=float), f(q, dtype=float), f(r, dtype=float), f(s, dtype=float), int(steps))
+
+
+@njit
+def _mm(a, b):
+    """a @ b by plain loops: for 2x5 and 5x5 matrices faster than a BLAS call's set-up."""
+    n, m, l = a.shape[0], a.shape[1], b.shape[1]
+    out = np.zeros((n, l))
+    for i in range(n):
+        for k in range(m):
+            aik = a[i, k]
+            for j in range(l):
+                out[i, j] += aik * b[k, j]
+    return out
+
+
+@njit
+def _solve(a, b):
+    """a^-1 b by Gaussian elimination with partial pivoting (LAPACK's gesv, for the 2x2 a)."""
+    a, x = a.copy(), b.copy()
+    n = a.shape[0]
+    for c in range(n):
+        piv = c
+        for i in range(c + 1, n):
+            if abs(a[i, c]) > abs(a[piv, c]):
+                piv = i
+        if piv != c:
+            for j in range(n):
+                a[c, j], a[piv, j] = a[piv, j], a[c, j]
+            for j in range(x.shape[1]):
+                x[c, j], x[piv, j] = x[piv, j], x[c, j]
+        for i in range(c + 1, n):
+            f = a[i, c] / a[c, c]
+            for j in range(c, n):
+                a[i, j] -= f * a[c, j]
+            for j in range(x.shape[1]):
+                x[i, j] -= f * x[c, j]
+    for c in range(n - 1, -1, -1):
+        for j in range(x.shape[1]):
+            acc = x[c, j]
+            for i in range(c + 1, n):
+                acc -= a[c, i] * x[i, j]
+            x[c, j] = acc / a[c, c]
+    return x
+
+
+@njit
+def _riccati(ad, bd, q, r, s, steps):
+    p = s.copy()
+    bt = np.ascontiguousarray(bd.T)
+    at = np.ascontiguousarray(ad.T)
     k = np.zeros((bd.shape[1], ad.shape[0]))
     for _ in range(steps):
-        bp = bd.T @ p
-        k = np.linalg.solve(r + bp @ bd, bp @ ad)
-        p = q + ad.T @ p @ (ad - bd @ k)
+        bp = _mm(bt, p)
+        k = _solve(r + _mm(bp, bd), _mm(bp, ad))
+        p = q + _mm(_mm(at, p), ad - _mm(bd, k))
         p = 0.5 * (p + p.T)
     return k
 

@@ -34,6 +34,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from controllers import mpc_qp
 from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
 from controllers.lateral import LateralController, Weights
@@ -101,9 +102,8 @@ class ConstrainedMpc(LateralController):
         self._coeffs_flat = coeffs
         check = (_speed_basis(np.array(47.0)) @ coeffs).reshape(N_STATES, -1)
         assert np.allclose(check, self._continuous(47.0), rtol=1e-9, atol=1e-9), "reference model is not in [1, 1/v, v, v^2]"
-        na = N_STATES + N_INPUTS + N_DIST
-        self._aug = np.zeros((self.n_steps, na, na))
-        self._eye_aug = np.eye(na)
+        self._phi = np.zeros((self.n_steps, N_STATES, N_STATES))
+        self._gam = np.zeros((self.n_steps, N_STATES, N_INPUTS + N_DIST))
 
         # cost: Weights on z = [r, y, theta, y_int] each step, on u each step of each block;
         # variables are scaled by the sizes one accepts, so OSQP sees numbers near 1
@@ -127,13 +127,7 @@ class ConstrainedMpc(LateralController):
         # makes resp_{k+1} = Phi_k resp_k + drive_k, where drive_k holds Gamma_k's input columns
         # in step k's block and its disturbance columns
         n_col = N_STATES + nv + N_DIST
-        self._cols_u = slice(N_STATES, N_STATES + nv)
-        self._cols_d = slice(N_STATES + nv, n_col)
         self._resp = np.zeros((self.n_steps, N_STATES, n_col))
-        self._drive = np.zeros((self.n_steps, N_STATES, n_col))
-        k, i, j = np.meshgrid(np.arange(self.n_steps), np.arange(N_STATES), np.arange(N_INPUTS), indexing="ij")
-        self._drive_u = np.ravel_multi_index((k, i, N_STATES + N_INPUTS * self.block_of_step[k] + j), self._drive.shape).ravel()
-        self._x0 = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, nv + N_DIST))])
 
         # constraints: each variable boxed; rudder block-to-block moves within rate x step
         n_moves = nb - 1
@@ -149,7 +143,9 @@ class ConstrainedMpc(LateralController):
 
         rows, cols = np.triu_indices(nv)
         order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
-        self._triu = (rows[order], cols[order])
+        self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
+        self._px = np.zeros(order.size)
+        self._q = np.zeros(nv)
         dense_pattern = sp.csc_matrix((np.ones(order.size), (rows[order], cols[order])), shape=(nv, nv))
         self._solver = osqp.OSQP()
         settings = dict(
@@ -174,69 +170,56 @@ class ConstrainedMpc(LateralController):
     def discretise(self, vx_mps: float) -> tuple[np.ndarray, np.ndarray]:
         """(Phi_k, Gamma_k) of every prediction step along the deceleration profile, stacked:
         x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]. Zero-order hold by Taylor series of the
-        augmented matrix exponential, with scaling and squaring."""
+        augmented matrix exponential, with scaling and squaring (``mpc_qp.discretise``)."""
         tn = self.tuning
-        v = np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
-        m = self._aug
-        m[:, :N_STATES, :] = (_speed_basis(v) @ self._coeffs_flat).reshape(-1, N_STATES, m.shape[2])
-        m *= tn.step_s / 2**tn.squarings
-        e = m * (1.0 / tn.taylor_order)
-        e += self._eye_aug
-        for k in range(tn.taylor_order - 1, 0, -1):  # Horner: I + M (I + M/2 (I + M/3 (...)))
-            e = m @ e
-            e *= 1.0 / k
-            e += self._eye_aug
-        for _ in range(tn.squarings):
-            e = e @ e
-        return e[:, :N_STATES, :N_STATES], e[:, :N_STATES, N_STATES:]
+        mpc_qp.discretise(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
+                          tn.squarings, self._phi, self._gam)  # fmt: skip
+        return self._phi, self._gam
+
+    def _step_speeds(self, vx_mps: float) -> np.ndarray:
+        return np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
 
     def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(P, q, l, u) of this period's programme in scaled variables U / scale:
-        min 0.5 U'PU + q'U with l <= A U <= u."""
-        phi, gam = self.discretise(vx_mps)
-        resp, drive = self._resp, self._drive
-        drive.ravel()[self._drive_u] = gam[:, :, :N_INPUTS].ravel()
-        drive[:, :, self._cols_d] = gam[:, :, N_INPUTS:]
-        np.matmul(phi[0], self._x0, out=resp[0])
-        resp[0] += drive[0]
-        for k in range(1, self.n_steps):
-            np.matmul(phi[k], resp[k - 1], out=resp[k])
-            resp[k] += drive[k]
-        zs = (self._sqrt_qz * resp[:, 1:, :]).reshape(-1, resp.shape[2])  # z = x[1:], weighted
-        gram = zs[:, self._cols_u].T @ zs
-        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
-        hess = gram[:, self._cols_u] + self._h_fixed
-        g = gram[:, :N_STATES] @ x + gram[:, self._cols_d] @ d
-        g[:N_INPUTS] -= self._move_first * self.u_prev
-        s = self._scale
-        p = (s[:, None] * hess * s) * self._cost_norm
-        q = (s * g) * self._cost_norm
+        """(P's upper triangle column by column, q, l, u) of this period's programme in scaled
+        variables U / scale: min 0.5 U'PU + q'U with l <= A U <= u.
 
+        The cost: the response of every predicted state to [x0 | U | d] (``self._resp``),
+        z = x[1:] weighted by Q_z each step, inputs by R on each step of their block, block-to-
+        block moves by the move penalty. The limits: the rudder's box on every block and its
+        rate on the first (what goes out this period); each block's Mt within what the
+        braking function can give at that block's speed. Built by ``mpc_qp.build``."""
+        tn = self.tuning
+        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
+        u_prev = np.asarray(self.u_prev, dtype=float)
+        mpc_qp.build(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
+                     tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
+                     self._cost_norm, self._triu[0], self._triu[1], np.asarray(x, dtype=float), d, u_prev, self._phi,
+                     self._gam, self._resp, self._px, self._q)  # fmt: skip
         lo, hi = self._l.copy(), self._u.copy()
-        nv = self.n_var
-        lo[0:nv:2], hi[0:nv:2] = -self._rudder_box, self._rudder_box
-        step = self.rudder_rate_radps * self.ts  # the first block is what goes out this period
-        lo[0] = max(-self.rudder_limit_rad, self.u_prev[0] - step) / s[0]
-        hi[0] = min(self.rudder_limit_rad, self.u_prev[0] + step) / s[0]
-        for j, t in enumerate(self._t_mt_bounds):
-            mt_lo, mt_hi = self.braking.yaw_moment_bounds_Nm(max(vx_mps - self.decel * t, 0.0))
-            lo[2 * j + 1], hi[2 * j + 1] = mt_lo / s[1], mt_hi / s[1]
-        return p, q, lo, hi
+        mpc_qp.bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._rudder_box, self.rudder_limit_rad,
+                      self.rudder_rate_radps * self.ts, u_prev, self._scale, lo, hi)  # fmt: skip
+        return self._px, self._q, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
-        p, q, lo, hi = self.qp(x, vx_mps, est)
-        self._solver.update(Px=p[self._triu], q=q, l=lo, u=hi)
-        res = self._solver.solve(raise_error=False)
-        self.last_status = res.info.status
+        px, q, lo, hi = self.qp(x, vx_mps, est)
+        # OSQP's own solver object, not the wrapper's update()/solve(): they copy and check
+        # every vector and build a results namespace each call, three times the solve itself
+        solver = self._solver._solver
+        solver.update_data_vec(q=q, l=lo, u=hi)
+        solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
+        solver.solve()
+        info = solver.info
+        self.last_status = info.status
         first = self._scale[:N_INPUTS]
         lim_lo, lim_hi = lo[:N_INPUTS] * first, hi[:N_INPUTS] * first  # this period's limits
-        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+        if info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self.fallbacks += 1
             self._solution = None
             u = np.clip(-self.lqr_gain(vx_mps) @ x, lim_lo, lim_hi)
             return float(u[0]), float(u[1]), Fault.SOLVER_FALLBACK
-        self.plan = (np.array(res.x) * self._scale).reshape(self.n_blocks, N_INPUTS)
-        self._solution = (x, np.asarray(res.x) * self._scale, est)
+        sol = np.array(solver.solution.x) * self._scale
+        self.plan = sol.reshape(self.n_blocks, N_INPUTS)
+        self._solution = (x, sol, est)
         u = np.clip(self.plan[0], lim_lo, lim_hi)  # ADMM meets bounds to its tolerance; this exactly
         return float(u[0]), float(u[1]), Fault.NONE
 

@@ -9,9 +9,11 @@ State x = [vy, r, y, theta, y_int] (m/s, rad/s, m, rad, m s); input u = [delta_r
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from plant.jit import njit
 from plant.params import AircraftParams
 
 N_STATES = 5
@@ -64,28 +66,39 @@ class DesignModel:
             rudder_arm_m=ac.rudder_arm_m,
         )
 
+    @cached_property
+    def numbers(self) -> np.ndarray:
+        """The model as the compiled kernels take it (``continuous_matrices``)."""
+        return np.array([self.mass_kg, self.yaw_inertia_kgm2, self.a_m, self.b_m, self.kf_N_per_rad, self.kr_N_per_rad,
+                         self.rudder_force_N_per_rad_m2s2, self.rudder_arm_m])  # fmt: skip
+
     def continuous(self, vx_mps: float) -> tuple[np.ndarray, np.ndarray]:
         """(A_e, B_e) of eq. (25)-(26) at ground speed ``vx_mps``."""
-        v = max(vx_mps, MIN_SPEED_MPS)
-        m, iz, a, b = self.mass_kg, self.yaw_inertia_kgm2, self.a_m, self.b_m
-        kf, kr = self.kf_N_per_rad, self.kr_N_per_rad
-        ae = np.zeros((N_STATES, N_STATES))
-        ae[0, 0] = -(kf + kr) / (m * v)
-        ae[0, 1] = -(a * kf - b * kr) / (m * v) - v
-        ae[1, 0] = -(a * kf - b * kr) / (iz * v)
-        ae[1, 1] = -(a * a * kf + b * b * kr) / (iz * v)
-        ae[2, 0] = 1.0
-        ae[2, 3] = v  # small-angle runway kinematics: dy/dt = vy + Vx theta
-        ae[3, 1] = 1.0
-        ae[4, 2] = 1.0
-        q = self.rudder_force_N_per_rad_m2s2 * v * v
-        be = np.zeros((N_STATES, N_INPUTS))
-        be[0, 0] = -q / m
-        be[1, 0] = q * self.rudder_arm_m / iz
-        be[1, 1] = 1.0 / iz
-        return ae, be
+        return continuous_matrices(self.numbers, float(vx_mps))
 
     def discrete(self, vx_mps: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(A_d, B_d) of eq. (28): forward Euler at the control period, as the paper."""
         ae, be = self.continuous(vx_mps)
         return np.eye(N_STATES) + ts_s * ae, ts_s * be
+
+
+@njit
+def continuous_matrices(model, vx_mps):
+    """(A_e, B_e) of eq. (25)-(26) at ground speed ``vx_mps``; ``model`` is DesignModel.numbers."""
+    m, iz, a, b, kf, kr, rudder_force, rudder_arm = model[0], model[1], model[2], model[3], model[4], model[5], model[6], model[7]
+    v = max(vx_mps, MIN_SPEED_MPS)
+    ae = np.zeros((N_STATES, N_STATES))
+    ae[0, 0] = -(kf + kr) / (m * v)
+    ae[0, 1] = -(a * kf - b * kr) / (m * v) - v
+    ae[1, 0] = -(a * kf - b * kr) / (iz * v)
+    ae[1, 1] = -(a * a * kf + b * b * kr) / (iz * v)
+    ae[2, 0] = 1.0
+    ae[2, 3] = v  # small-angle runway kinematics: dy/dt = vy + Vx theta
+    ae[3, 1] = 1.0
+    ae[4, 2] = 1.0
+    q = rudder_force * v * v
+    be = np.zeros((N_STATES, N_INPUTS))
+    be[0, 0] = -q / m
+    be[1, 0] = q * rudder_arm / iz
+    be[1, 1] = 1.0 / iz
+    return ae, be

@@ -136,12 +136,52 @@ def brake_status_frame(st: BrakeStatus) -> dict[str, float]:
 
 class WireQuantiser:
     """The SIL runner's stand-in for the bus: every value the plant and the controller exchange
-    is saturated and quantised exactly as encoding and decoding its frame would."""
+    is saturated and quantised exactly as encoding and decoding its frame would.
+
+    ``measure`` and ``actuate`` run once a period each in every SIL run, so they take a short
+    cut: one precomputed row per signal (range, scale, offset, raw limits), the same arithmetic
+    as ``through`` without the frames' dicts. Any value the short cut would not pass as it is
+    (NaN, a raw value off its field) goes the long way, so the codec says what is wrong."""
 
     def __init__(self, codec):
         self.codec = codec
         self.ranges = SignalRanges(codec.db)
         self.saturated = 0
+        self._sensor_rows = self._rows([(m, s) for m, s, _ in _SENSOR_SIGNALS], [f for _, _, f in _SENSOR_SIGNALS])
+        cmd = [("RUDDER_CMD", "RudderAngleCmd"), ("BRAKE_TORQUE_CMD", "LeftBrakeTorqueCmd"), ("BRAKE_TORQUE_CMD", "RightBrakeTorqueCmd")]
+        self._command_rows = self._rows(cmd, ["rudder_cmd_rad", "brake_left_Nm", "brake_right_Nm"])
+
+    def _rows(self, signals, attrs):
+        rows = []
+        for (msg, sig), attr in zip(signals, attrs):
+            lo, hi = self.ranges._ranges[(msg, sig)]
+            row = next((r for r in self.codec._spec(msg).table if r[0] == sig), None)
+            if row is None or row[8] is not None or not (row[3] <= lo and hi <= row[4]):
+                return None  # a value table, or a clamp range the codec would refuse: the long way
+            _, scale, offset, _, _, raw_lo, raw_hi, identity, _ = row
+            rows.append((attr, lo, hi, scale, offset, raw_lo, raw_hi, identity))
+        return rows
+
+    @staticmethod
+    def _quantised(obj, rows, degrees_first: bool = False):
+        """[physical value after the wire] per row, and how many were saturated; None where a
+        value needs the codec's own checks."""
+        out, clipped = [], 0
+        for attr, lo, hi, scale, offset, raw_lo, raw_hi, identity in rows:
+            v = getattr(obj, attr)
+            if degrees_first and not out:
+                v = math.degrees(v)  # RudderAngleCmd is in degrees on the wire
+            if v < lo:
+                v, clipped = lo, clipped + 1
+            elif v > hi:
+                v, clipped = hi, clipped + 1
+            elif v != v:
+                return None, 0
+            raw = round((v - offset) / scale)  # cantools' rounding (half to even)
+            if raw < raw_lo or raw > raw_hi:
+                return None, 0
+            out.append(float(raw) if identity else raw * scale + offset)
+        return out, clipped
 
     def through(self, frames: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
         out = {}
@@ -152,7 +192,17 @@ class WireQuantiser:
         return out
 
     def measure(self, sensors: Sensors) -> Measurement:
+        if self._sensor_rows is not None:
+            values, clipped = self._quantised(sensors, self._sensor_rows)
+            if values is not None:
+                self.saturated += clipped
+                return Measurement(*values)
         return measurement_from(self.through(sensor_frames(sensors)))
 
     def actuate(self, cmd: Command) -> PlantInputs:
+        if self._command_rows is not None:
+            values, clipped = self._quantised(cmd, self._command_rows, degrees_first=True)
+            if values is not None:
+                self.saturated += clipped
+                return PlantInputs(rudder_cmd_rad=math.radians(values[0]), brake_cmd_left_Nm=values[1], brake_cmd_right_Nm=values[2])
         return plant_inputs(command_from(self.through(command_frames(cmd))))

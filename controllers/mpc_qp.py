@@ -1,0 +1,158 @@
+"""``mpc``'s quadratic programme, built each period by one compiled kernel.
+
+``ConstrainedMpc.qp`` (controllers/mpc.py) documents the programme; this is its arithmetic on
+flat arrays, so that building it costs tens of microseconds instead of the few hundred that a
+hundred small numpy calls did. The layouts follow the numpy form line by line.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.braking import yaw_moment_bounds
+from plant.jit import njit
+
+N_STATES, N_INPUTS, N_DIST = 5, 2, 2
+
+
+@njit
+def discretise(coeffs, v, dt_scaled, taylor_order, squarings, phi, gam):
+    """Zero-order hold of x' = A x + G [u; d] at each speed of ``v``: exp of the augmented
+    matrix [[A, G], [0, 0]] dt by a Taylor series in Horner form, with scaling and squaring.
+    The augmented matrix's lower rows are zero, so only its top blocks are carried:
+    exp = [[Phi, Gamma], [0, I]]. ``coeffs``: [A | G] over the basis [1, 1/v, v, v^2]."""
+    nb = coeffs.shape[1] // N_STATES  # columns of [A | G]
+    ng = nb - N_STATES
+    a = np.empty((N_STATES, N_STATES))
+    g = np.empty((N_STATES, ng))
+    e11 = np.empty((N_STATES, N_STATES))
+    e12 = np.empty((N_STATES, ng))
+    t11 = np.empty((N_STATES, N_STATES))
+    t12 = np.empty((N_STATES, ng))
+    for k in range(v.shape[0]):
+        vk = v[k]
+        basis = (1.0, 1.0 / vk, vk, vk * vk)
+        for i in range(N_STATES):
+            for j in range(nb):
+                c = 0.0
+                for m in range(4):
+                    c += basis[m] * coeffs[m, i * nb + j]
+                c *= dt_scaled
+                if j < N_STATES:
+                    a[i, j] = c
+                else:
+                    g[i, j - N_STATES] = c
+        # Horner: I + M (I + M/2 (I + M/3 (...)))
+        inv = 1.0 / taylor_order
+        for i in range(N_STATES):
+            for j in range(N_STATES):
+                e11[i, j] = a[i, j] * inv + (1.0 if i == j else 0.0)
+            for j in range(ng):
+                e12[i, j] = g[i, j] * inv
+        for order in range(taylor_order - 1, 0, -1):
+            inv = 1.0 / order
+            for i in range(N_STATES):
+                for j in range(N_STATES):
+                    acc = 0.0
+                    for m in range(N_STATES):
+                        acc += a[i, m] * e11[m, j]
+                    t11[i, j] = acc * inv + (1.0 if i == j else 0.0)
+                for j in range(ng):
+                    acc = g[i, j]
+                    for m in range(N_STATES):
+                        acc += a[i, m] * e12[m, j]
+                    t12[i, j] = acc * inv
+            e11[:, :], e12[:, :] = t11, t12
+        for _ in range(squarings):  # [[E11, E12], [0, I]]^2 = [[E11 E11, E11 E12 + E12], [0, I]]
+            for i in range(N_STATES):
+                for j in range(N_STATES):
+                    acc = 0.0
+                    for m in range(N_STATES):
+                        acc += e11[i, m] * e11[m, j]
+                    t11[i, j] = acc
+                for j in range(ng):
+                    acc = e12[i, j]
+                    for m in range(N_STATES):
+                        acc += e11[i, m] * e12[m, j]
+                    t12[i, j] = acc
+            e11[:, :], e12[:, :] = t11, t12
+        phi[k] = e11
+        gam[k] = e12
+
+
+@njit
+def build(coeffs, v_steps, dt_scaled, taylor_order, squarings, block_of_step, sqrt_qz, h_fixed, move_first, scale,
+          cost_norm, triu_rows, triu_cols, x, d, u_prev, phi, gam, resp, px, q):  # fmt: skip
+    """This period's cost: ``px`` (P's upper triangle, column by column) and ``q``, in the
+    scaled variables; ``resp`` (n_steps, 5, 5 + nv + 2) the response of each predicted state
+    to [x0 | U | d], kept for the diagnostics."""
+    n_steps = v_steps.shape[0]
+    nv = scale.shape[0]
+    n_col = resp.shape[2]
+    c_d = N_STATES + nv
+    discretise(coeffs, v_steps, dt_scaled, taylor_order, squarings, phi, gam)
+    # resp_{k+1} = Phi_k resp_k + drive_k; drive_k: Gamma_k's input columns in step k's block
+    # and its disturbance columns; resp_{-1} = [I | 0 | 0]
+    # step k depends on the blocks up to its own only: columns of later blocks stay zero, and
+    # the loops below skip them
+    for k in range(n_steps):
+        blk = N_STATES + N_INPUTS * block_of_step[k]
+        live = blk + N_INPUTS  # columns [x0 | blocks so far]
+        for i in range(N_STATES):
+            for j in range(n_col):
+                if blk + N_INPUTS <= j < c_d:
+                    resp[k, i, j] = 0.0
+                    continue
+                if k == 0:
+                    acc = phi[0, i, j] if j < N_STATES else 0.0
+                else:
+                    acc = 0.0
+                    for m in range(N_STATES):
+                        acc += phi[k, i, m] * resp[k - 1, m, j]
+                if blk <= j < live:
+                    acc += gam[k, i, j - blk]
+                elif j >= c_d:
+                    acc += gam[k, i, N_INPUTS + j - c_d]
+                resp[k, i, j] = acc
+    # gram = Z_u' Z over the weighted outputs z = x[1:] of every step (its U x U block is
+    # symmetric: the upper triangle is all P needs)
+    gram = np.zeros((nv, n_col))
+    for k in range(n_steps):
+        live = N_INPUTS * (block_of_step[k] + 1)
+        for i in range(1, N_STATES):
+            w2 = sqrt_qz[i - 1, 0] * sqrt_qz[i - 1, 0]
+            for a_ in range(live):
+                za = w2 * resp[k, i, N_STATES + a_]
+                for j in range(N_STATES):
+                    gram[a_, j] += za * resp[k, i, j]
+                for j in range(a_, live):
+                    gram[a_, N_STATES + j] += za * resp[k, i, N_STATES + j]
+                for j in range(c_d, n_col):
+                    gram[a_, j] += za * resp[k, i, j]
+    for n in range(triu_rows.shape[0]):
+        i, j = triu_rows[n], triu_cols[n]
+        px[n] = (scale[i] * (gram[i, N_STATES + j] + h_fixed[i, j]) * scale[j]) * cost_norm
+    for i in range(nv):
+        acc = 0.0
+        for j in range(N_STATES):
+            acc += gram[i, j] * x[j]
+        for j in range(N_DIST):
+            acc += gram[i, c_d + j] * d[j]
+        if i < N_INPUTS:
+            acc -= move_first[i] * u_prev[i]
+        q[i] = (scale[i] * acc) * cost_norm
+
+
+@njit
+def bounds(braking, vx_mps, decel, t_mt_bounds, rudder_box, rudder_limit, rate_step, u_prev, scale, lo, hi):
+    """This period's limits on the scaled variables, in place: the rudder's box on every
+    block, its rate on the first; each block's Mt within what the braking function can give
+    at that block's speed (``braking``: BrakingFunction.numbers)."""
+    nv = scale.shape[0]
+    for j in range(0, nv, 2):
+        lo[j], hi[j] = -rudder_box, rudder_box
+    lo[0] = max(-rudder_limit, u_prev[0] - rate_step) / scale[0]
+    hi[0] = min(rudder_limit, u_prev[0] + rate_step) / scale[0]
+    for j in range(t_mt_bounds.shape[0]):
+        mt_lo, mt_hi = yaw_moment_bounds(braking, max(vx_mps - decel * t_mt_bounds[j], 0.0))
+        lo[2 * j + 1], hi[2 * j + 1] = mt_lo / scale[1], mt_hi / scale[1]
