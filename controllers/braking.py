@@ -74,8 +74,14 @@ class BrakingFunction:
         self._int_r = 0.0
         self._trim = 0.0
         self._last = BrakeCommand(0.0, 0.0, 0.0, 0.0)
-        self._numbers = np.array([aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N,
-                                  self._fmax_l, self._fmax_r, aircraft.half_track_m])  # fmt: skip
+        # everything the kernels read, in the order of the B_* indices
+        self._numbers = np.array([
+            aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N, self._fmax_l, self._fmax_r,
+            aircraft.half_track_m, aircraft.nose_gear.rolling_radius_m, gear.rolling_radius_m, self._speak_l,
+            self._speak_r, self._fz, config.mu_left, config.mu_right, config.control_period_s, config.decel_trim_per_s,
+            config.min_slip_speed_mps, self._ki, self._kp, gear.max_brake_torque_Nm, *self._curve,
+        ])  # fmt: skip
+        self._loops = np.zeros(3)  # [left slip integrator, right slip integrator, deceleration trim]
 
     def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
         """(lowest, highest) Mt the split gives while the total braking force stays what the
@@ -99,59 +105,24 @@ class BrakingFunction:
         The yaw moment comes first: the difference d = Mt/c is clipped to what friction allows,
         then the total is the need or the largest total that difference leaves, whichever is
         smaller (but at least |d|, so neither force goes negative)."""
-        fl, fr = self._fmax_l, self._fmax_r
-        d = min(max(yaw_moment_Nm / self.ac.half_track_m, -fr), fl)
-        most = 2.0 * min(fr, fl - d) + d if d >= 0.0 else 2.0 * min(fl, fr + d) - d
-        total = max(min(need_N, most), abs(d))
-        return 0.5 * (total + d), 0.5 * (total - d)
+        return _split(self._numbers, need_N, yaw_moment_Nm)
 
     def needed_force_N(self, v_ref_mps: float) -> float:
         """Braking force of both main gears that gives the target deceleration at this speed."""
         return needed_force(self._numbers, v_ref_mps)
 
     def _force(self, slip: float, mu: float) -> float:
-        return pure(*self._curve, slip, self._fz, mu)
+        return _force(self._numbers, slip, mu)
 
     def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
-        cfg = self.cfg
-        r_m = self.ac.main_gear.rolling_radius_m
-        c = self.ac.half_track_m
-        v_ref = meas.nose_wheel_speed_radps * self.ac.nose_gear.rolling_radius_m  # nose wheels are unbraked
-        need = self.needed_force_N(v_ref)
-        f_l, f_r = self.split(need, yaw_moment_cmd_Nm)
-        base_l = f_l / self._fmax_l * self._speak_l  # eq. (20) with kappa = 1
-        base_r = f_r / self._fmax_r * self._speak_r
-
-        kappa = self._kappa(base_l, base_r, need) * (1.0 + self._trim)
-        s_l = min(kappa * base_l, self._speak_l)
-        s_r = min(kappa * base_r, self._speak_r)
-        ff_l = r_m * self._force(s_l, cfg.mu_left)
-        ff_r = r_m * self._force(s_r, cfg.mu_right)
-
-        if v_ref >= cfg.min_slip_speed_mps:
-            dt = cfg.control_period_s
-            decel = -meas.longitudinal_accel_mps2
-            self._trim += cfg.decel_trim_per_s * (cfg.target_decel_mps2 - decel) / cfg.target_decel_mps2 * dt
-            self._trim = min(max(self._trim, -0.5), 1.0)
-            yaw = c * meas.yaw_rate_radps
-            meas_l = 1.0 - meas.left_wheel_speed_radps * r_m / max(v_ref - yaw, 0.5)
-            meas_r = 1.0 - meas.right_wheel_speed_radps * r_m / max(v_ref + yaw, 0.5)
-            e_l, e_r = s_l - meas_l, s_r - meas_r
-            t_max = self.ac.main_gear.max_brake_torque_Nm
-            self._int_l = min(max(self._int_l + self._ki * e_l * dt, -t_max), t_max)
-            self._int_r = min(max(self._int_r + self._ki * e_r * dt, -t_max), t_max)
-            t_l = ff_l + self._kp * e_l + self._int_l
-            t_r = ff_r + self._kp * e_r + self._int_r
-        else:
-            t_l = ff_l + self._int_l
-            t_r = ff_r + self._int_r
-        t_max = self.ac.main_gear.max_brake_torque_Nm
-        self._last = BrakeCommand(
-            left_Nm=min(max(t_l, 0.0), t_max),
-            right_Nm=min(max(t_r, 0.0), t_max),
-            target_slip_left=s_l,
-            target_slip_right=s_r,
-        )
+        """This period's torques: the force split of ``split``, eq. (20)'s target slips scaled by
+        kappa (``_kappa``) and the deceleration trim, a feed-forward torque from the tyre model
+        at the target slip, and PI slip loops on the measured wheel speeds (held below
+        ``min_slip_speed_mps``, where wheel-speed slip is too coarse). Compiled: ``_step``."""
+        t_l, t_r, s_l, s_r = _step(self._numbers, self._loops, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+                                   meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2,
+                                   yaw_moment_cmd_Nm)  # fmt: skip
+        self._last = BrakeCommand(left_Nm=t_l, right_Nm=t_r, target_slip_left=s_l, target_slip_right=s_r)
         return self._last
 
     def safe(self) -> BrakeCommand:
@@ -165,11 +136,70 @@ class BrakingFunction:
 
     def _kappa(self, base_l: float, base_r: float, need: float) -> float:
         """The common slip scale at which the tyre model gives the needed total force."""
-        if need <= 0.0:
-            return 0.0
-        b, c, e, mu0 = self._curve
-        return _bisect_kappa(b, c, e, mu0, self._fz, base_l, base_r, self._speak_l, self._speak_r,
-                             self.cfg.mu_left, self.cfg.mu_right, need)  # fmt: skip
+        return _kappa(self._numbers, base_l, base_r, need)
+
+
+# BrakingFunction.numbers, by name
+(B_MASS, B_DECEL, B_DRAG, B_ROLLING, B_FMAX_L, B_FMAX_R, B_C, B_R_NOSE, B_R_MAIN, B_SPEAK_L, B_SPEAK_R, B_FZ,
+ B_MU_L, B_MU_R, B_DT, B_TRIM_RATE, B_MIN_SLIP_SPEED, B_KI, B_KP, B_T_MAX, B_CURVE) = range(21)  # fmt: skip
+
+
+@njit
+def _split(k, need_N, yaw_moment_Nm):
+    fl, fr = k[B_FMAX_L], k[B_FMAX_R]
+    d = min(max(yaw_moment_Nm / k[B_C], -fr), fl)
+    most = 2.0 * min(fr, fl - d) + d if d >= 0.0 else 2.0 * min(fl, fr + d) - d
+    total = max(min(need_N, most), abs(d))
+    return 0.5 * (total + d), 0.5 * (total - d)
+
+
+@njit
+def _force(k, slip, mu):
+    return pure(k[B_CURVE], k[B_CURVE + 1], k[B_CURVE + 2], k[B_CURVE + 3], slip, k[B_FZ], mu)
+
+
+@njit
+def _kappa(k, base_l, base_r, need):
+    if need <= 0.0:
+        return 0.0
+    return _bisect_kappa(k[B_CURVE], k[B_CURVE + 1], k[B_CURVE + 2], k[B_CURVE + 3], k[B_FZ], base_l, base_r,
+                         k[B_SPEAK_L], k[B_SPEAK_R], k[B_MU_L], k[B_MU_R], need)  # fmt: skip
+
+
+@njit
+def _step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
+    """BrakingFunction.step on its numbers; ``loops`` (slip integrators, trim) in place.
+    Returns (left torque, right torque, left target slip, right target slip)."""
+    r_m, c, dt, t_max = k[B_R_MAIN], k[B_C], k[B_DT], k[B_T_MAX]
+    v_ref = nose_radps * k[B_R_NOSE]  # nose wheels are unbraked
+    need = needed_force(k, v_ref)
+    f_l, f_r = _split(k, need, yaw_moment_cmd_Nm)
+    base_l = f_l / k[B_FMAX_L] * k[B_SPEAK_L]  # eq. (20) with kappa = 1
+    base_r = f_r / k[B_FMAX_R] * k[B_SPEAK_R]
+
+    kappa = _kappa(k, base_l, base_r, need) * (1.0 + loops[2])
+    s_l = min(kappa * base_l, k[B_SPEAK_L])
+    s_r = min(kappa * base_r, k[B_SPEAK_R])
+    ff_l = r_m * _force(k, s_l, k[B_MU_L])
+    ff_r = r_m * _force(k, s_r, k[B_MU_R])
+
+    if v_ref >= k[B_MIN_SLIP_SPEED]:
+        decel = -long_accel_mps2
+        target = k[B_DECEL]
+        loops[2] += k[B_TRIM_RATE] * (target - decel) / target * dt
+        loops[2] = min(max(loops[2], -0.5), 1.0)
+        yaw = c * yaw_rate_radps
+        meas_l = 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5)
+        meas_r = 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
+        e_l, e_r = s_l - meas_l, s_r - meas_r
+        loops[0] = min(max(loops[0] + k[B_KI] * e_l * dt, -t_max), t_max)
+        loops[1] = min(max(loops[1] + k[B_KI] * e_r * dt, -t_max), t_max)
+        t_l = ff_l + k[B_KP] * e_l + loops[0]
+        t_r = ff_r + k[B_KP] * e_r + loops[1]
+    else:
+        t_l = ff_l + loops[0]
+        t_r = ff_r + loops[1]
+    return min(max(t_l, 0.0), t_max), min(max(t_r, 0.0), t_max), s_l, s_r
 
 
 @njit

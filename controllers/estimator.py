@@ -35,7 +35,8 @@ class EstimatorTuning:
     meas_lateral_accel_mps2: float = 0.05
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class LateralEstimate:
     vy_mps: float
     yaw_rate_radps: float

@@ -26,7 +26,8 @@ class Fault(IntFlag):
     BRAKE_STATUS_LOST = 8
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class Measurement:
     """One control period's inputs, as the DBC carries them (WHEEL_SPEEDS, INERTIAL,
     RUNWAY_POSITION)."""
@@ -43,7 +44,8 @@ class Measurement:
     valid: bool = True  # False: the node's supervision does not hold these inputs VALID
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class Command:
     """What RUDDER_CMD, BRAKE_TORQUE_CMD and CTRL_STATUS carry."""
 
@@ -58,7 +60,8 @@ class Command:
     estimated_vy_mps: float = 0.0  # the lateral-velocity estimate behind this command
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class Diagnostics:
     """What a controller knew when it gave its last command, for review (the recording); never
     on the bus. The plan fields are empty for controllers that do not predict."""

@@ -39,7 +39,9 @@ class AircraftState:
     distance_m: float  # path length rolled
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen: a frozen dataclass's __init__ sets each field through object.__setattr__ (1 us for
+# ten fields), and these records are built every control period; nothing mutates them
+@dataclass(slots=True)
 class PlantInputs:
     """Commands that reach the aircraft. ``brake_applied_*`` given: an external brake ECU's
     reported torques are applied as they are; ``None``: the plant's own hydraulics track
@@ -52,7 +54,8 @@ class PlantInputs:
     brake_applied_right_Nm: float | None = None
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class Sensors:
     """What the aircraft's sensors read; ideal sensors, in the units of the DBC's physical values."""
 
@@ -67,7 +70,8 @@ class Sensors:
     ground_speed_mps: float
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class PlantOutputs:
     """True state after a step, sensor readings and the forces behind them."""
 
