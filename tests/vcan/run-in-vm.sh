@@ -54,7 +54,8 @@ if [ "${1:-}" = "--guest" ]; then
     # itself may live under the host's /tmp (a CI clone), and a tmpfs there would hide it.
     mkdir -p "$out/tmp"
     mount -t tmpfs -o size=512m tmpfs "$out/tmp"
-    export MPLCONFIGDIR="$out/mpl" TMPDIR="$out/tmp" HOME="$out/home" PYTHONDONTWRITEBYTECODE=1
+    export MPLCONFIGDIR="$out/mpl" TMPDIR="$out/tmp" HOME="$out/home" PYTHONDONTWRITEBYTECODE=1 \
+        NUMBA_CACHE_DIR="$out/numba" NUMBA_CPU_NAME=generic
     export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
     mkdir -p "$HOME"
     echo "@@pytest-start@@"
@@ -166,10 +167,21 @@ EOF
 fi
 
 # ---- results folder (the guest's only writable place) and a matplotlib cache it can use
-rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp"
-mkdir -p "$out/mpl"
+rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp" "$out/numba"
+mkdir -p "$out/mpl" "$out/numba"
 mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
 [ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"
+# numba's compiled kernels: the guest cannot write next to the sources, and compiling them
+# under TCG takes minutes. So the host compiles them here for a generic x86-64 CPU (a cache
+# entry names its CPU, and QEMU's is not the host's) into a cache kept with the kernel image,
+# and the guest gets a writable copy (entries name the sources by path and stamp, the same in
+# the guest). Without it the guest compiles for itself, only slower.
+numba_cache="$cache/numba-generic"
+if NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.runs.warm 2>"$cache/numba.log"; then
+    cp -r "$numba_cache/." "$out/numba/"
+else
+    say "could not compile the kernels ahead (see $cache/numba.log): the guest compiles them"
+fi
 # udev with only the rule virtme-ng needs: the full rule set costs tens of seconds under TCG
 rules="$cache/udev-rules"
 mkdir -p "$rules"
