@@ -224,17 +224,17 @@ class ConstrainedMpc(LateralController):
         return float(u[0]), float(u[1]), Fault.NONE
 
     def diagnostics(self) -> Diagnostics:
-        base = super().diagnostics()
-        if self._solution is None:
-            return dataclasses.replace(base, solver_status=self.last_status)
-        x, u, est = self._solution
-        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
-        pred = self._resp @ np.concatenate([x, u, d])  # x_{k+1} for every step, from the last qp()
+        est = self._last_estimate
+        if self._solution is None or est is None:
+            return dataclasses.replace(super().diagnostics(), solver_status=self.last_status)
+        x, u, sol_est = self._solution
+        # x_{k+1} for every step, from the last qp(): one compiled product, so that a recorded
+        # run pays a few microseconds a period for its plan
+        pred = mpc_qp.predict(self._resp, x, u, sol_est.yaw_moment_disturbance_Nm, sol_est.side_force_disturbance_N)
         per_step = self.plan[self.block_of_step]
-        return dataclasses.replace(
-            base, solver_status=self.last_status, plan_t_s=self._t_end, plan_y_m=pred[:, 2], plan_heading_rad=pred[:, 3],
-            plan_rudder_rad=per_step[:, 0], plan_yaw_moment_Nm=per_step[:, 1],
-        )  # fmt: skip
+        return Diagnostics(est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad, est.yaw_moment_disturbance_Nm,
+                           est.side_force_disturbance_N, self.last_status, self._t_end, pred[:, 2], pred[:, 3],
+                           per_step[:, 0], per_step[:, 1])  # fmt: skip
 
     def lqr_gain(self, vx_mps: float) -> np.ndarray:
         """``lqr``'s gain at this speed (RecedingHorizonLqr.gain), for the fallback. Computed

@@ -156,3 +156,21 @@ def bounds(braking, vx_mps, decel, t_mt_bounds, rudder_box, rudder_limit, rate_s
     for j in range(t_mt_bounds.shape[0]):
         mt_lo, mt_hi = yaw_moment_bounds(braking, max(vx_mps - decel * t_mt_bounds[j], 0.0))
         lo[2 * j + 1], hi[2 * j + 1] = mt_lo / scale[1], mt_hi / scale[1]
+
+
+@njit
+def predict(resp, x, u, d_moment, d_force):
+    """Every predicted state x_{k+1} = resp_k [x0; U; d], (n_steps, 5)."""
+    n_steps, n_col = resp.shape[0], resp.shape[2]
+    col = np.empty(n_col)
+    col[:N_STATES] = x
+    col[N_STATES:N_STATES + u.shape[0]] = u
+    col[n_col - 2], col[n_col - 1] = d_moment, d_force
+    out = np.zeros((n_steps, N_STATES))
+    for k in range(n_steps):
+        for i in range(N_STATES):
+            acc = 0.0
+            for j in range(n_col):
+                acc += resp[k, i, j] * col[j]
+            out[k, i] = acc
+    return out
