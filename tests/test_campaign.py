@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import json
 import math
+import os
 import re
 import signal
 import socket
@@ -20,7 +21,9 @@ import pytest
 from hil.campaign import load_campaign, parse_campaign
 from hil.errors import ConfigError
 from hil.runs.campaign import TIMING_METRICS, open_campaign_folder, run_case
+from hil.runs.engine import SilCase, run_sil_cases
 from hil.runs.sil import run_sil
+from hil.scenario import load_scenario
 
 HIL = [sys.executable, "-m", "hil.cli"]
 DASK = str(Path(sys.executable).parent / "dask")
@@ -186,6 +189,19 @@ def test_builtin_example_loads():
     assert len(c.cases) == 3 * 3 * 3 * 2 and c.controllers == ("lqr", "mpc")
 
 
+def test_builtin_robustness_is_the_must_show_envelope():
+    """Issue 10's must-show: at least 500 cases over mu_right x crosswind (weathercock on) x
+    initial heading, for lqr and mpc; found by name as ``hil sweep robustness`` finds it."""
+    c = load_campaign("robustness")
+    assert c.source == "builtin:robustness" and c.controllers == ("lqr", "mpc")
+    assert c.grid_keys == ["surface.mu_right", "wind.crosswind_mps", "initial.heading_deg"]
+    assert dict(c.fixed) == {"model.weathercock": True}
+    assert len(c.cases) >= 500, len(c.cases)
+    assert all(k.scenario.plant.weathercock for k in c.cases)
+    assert len({k.scenario.plant.crosswind_mps for k in c.cases}) == 7
+    assert len({k.point for k in c.cases}) * 2 == len(c.cases)  # a grid: every point with both controllers
+
+
 # --- real runs on dask (slow) -------------------------------------------------------------------
 
 TINY = """\
@@ -290,6 +306,65 @@ def test_resume_runs_only_the_missing_cases(local_run, tmp_path):
     assert len(list((out / "cases").glob("*.json"))) == 8
 
 
+def alive_in_group(pgid: int) -> list[int]:
+    """Processes of the group that still run (a zombie is dead: it only waits to be reaped)."""
+    alive = []
+    for d in Path("/proc").iterdir():
+        try:
+            stat = (d / "stat").read_text()
+        except (OSError, ValueError):
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, pgrp, ...
+        if d.name.isdigit() and int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(d.name))
+    return alive
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_part_way_resumes_with_only_the_missing_cases(local_run, tmp_path):
+    """SIGKILL to the whole campaign (hil sweep, its scheduler, its workers) part-way through:
+    the restart runs exactly the cases that have no file, leaves the others' files as they
+    were, and its table equals the uninterrupted run's."""
+    d, _ = local_run
+    out = tmp_path / "killed"
+    log = open(tmp_path / "killed.log", "w")
+    proc = subprocess.Popen(HIL + ["sweep", str(d / "tiny.toml"), "--out", str(out), "--dask", "local:1"],
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        while len(list((out / "cases").glob("*.json"))) < 3:  # of 8; one worker runs them one by one
+            assert proc.poll() is None, "the sweep ended before it was killed: " + (tmp_path / "killed.log").read_text()
+            assert time.monotonic() < deadline, (tmp_path / "killed.log").read_text()
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
+        assert proc.wait(30) == -signal.SIGKILL
+        deadline = time.monotonic() + 10
+        while alive_in_group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not alive_in_group(proc.pid), "processes of the killed sweep still run"
+    finally:
+        if proc.poll() is None or alive_in_group(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(30)
+        log.close()
+    kept = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (out / "cases").glob("*.json")}
+    assert 0 < len(kept) < 8, f"killed with {len(kept)} of 8 cases done: not part-way"
+    assert not (out / "results.csv").exists()
+
+    p = sweep(d / "tiny.toml", out, "local:1")
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert counts(p.stdout) == (8 - len(kept), len(kept), 0), p.stdout
+    assert "(resumed)" in p.stdout, p.stdout
+    ran = re.findall(r"^\[\d+/8\] ([0-9a-f]{16}) ", p.stderr, re.M)  # one line a case without a terminal
+    everything = {f"{k.case_id}.json" for k in load_campaign(str(d / "tiny.toml")).cases}
+    assert sorted(f"{i}.json" for i in ran) == sorted(everything - set(kept)), p.stderr
+    for name, (mtime, content) in kept.items():
+        f = out / "cases" / name
+        assert (f.stat().st_mtime_ns, f.read_bytes()) == (mtime, content), f"{name} was rewritten"
+    whole = {k: comparable(v) for k, v in table(d / "out" / "results.csv").items()}
+    assert {k: comparable(v) for k, v in table(out / "results.csv").items()} == whole
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -297,6 +372,8 @@ def free_port() -> int:
 
 
 def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM to a child this test started (its own session), then SIGKILL to what is left of
+    its process group: a ``dask worker`` has a nanny and a worker process below it."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -304,16 +381,22 @@ def stop(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5)
+    if alive_in_group(proc.pid):
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 @pytest.mark.slow
 def test_a_scheduler_started_apart_gives_the_same_table(local_run, tmp_path):
+    """``dask scheduler`` and ``dask worker`` as processes of their own, on loopback only: the
+    campaign's table equals a ``--dask local:1`` run's (and the fixture's ``local:2``)."""
     d, _ = local_run
+    one = sweep(d / "tiny.toml", tmp_path / "local1", "local:1")
+    assert one.returncode == 0 and counts(one.stdout) == (8, 0, 0), one.stderr[-3000:]
     port = free_port()
     log = open(tmp_path / "dask.log", "w")
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
-                              "--dashboard-address", "127.0.0.1:0"],
-                              stdout=log, stderr=subprocess.STDOUT)]  # fmt: skip
+    loopback = ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]  # its health routes too
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), *loopback],
+                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)]  # fmt: skip
     try:
         deadline = time.monotonic() + 60
         while True:  # the scheduler is up once it accepts a connection
@@ -324,9 +407,9 @@ def test_a_scheduler_started_apart_gives_the_same_table(local_run, tmp_path):
                 assert procs[0].poll() is None and time.monotonic() < deadline, (tmp_path / "dask.log").read_text()
                 time.sleep(0.2)
         procs.append(subprocess.Popen([DASK, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--nworkers", "1",
-                                       "--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"],
-                                      stdout=log, stderr=subprocess.STDOUT,
-                                      cwd=tmp_path))  # fmt: skip
+                                       "--host", "127.0.0.1", *loopback],
+                                      stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path,
+                                      start_new_session=True))  # fmt: skip
         p = sweep(d / "tiny.toml", tmp_path / "remote", f"tcp://127.0.0.1:{port}")
         assert p.returncode == 0, p.stderr[-3000:] + (tmp_path / "dask.log").read_text()[-3000:]
         assert counts(p.stdout) == (8, 0, 0), p.stdout
@@ -334,12 +417,47 @@ def test_a_scheduler_started_apart_gives_the_same_table(local_run, tmp_path):
         for proc in reversed(procs):
             stop(proc)
         log.close()
-    local = {k: comparable(v) for k, v in table(d / "out" / "results.csv").items()}
     remote = {k: comparable(v) for k, v in table(tmp_path / "remote" / "results.csv").items()}
-    assert remote.keys() == local.keys()
-    for k in local:
-        diff = {c: (local[k][c], remote[k].get(c)) for c in local[k] if local[k][c] != remote[k].get(c)}
-        assert not diff, f"{k}: local vs scheduler: {diff}"
+    for name, other in (("local:1", tmp_path / "local1"), ("local:2", d / "out")):
+        local = {k: comparable(v) for k, v in table(other / "results.csv").items()}
+        assert remote.keys() == local.keys(), name
+        for k in local:
+            diff = {c: (local[k][c], remote[k].get(c)) for c in local[k] if local[k][c] != remote[k].get(c)}
+            assert not diff, f"{k}: {name} vs scheduler: {diff}"
+
+
+@pytest.mark.slow
+def test_sil_cases_on_dask_come_back_whole_as_run_sil_gives_them():
+    """hil compare's and hil sweep-m's cases on the engine: the whole RunResult (every series,
+    metrics, diagnostics) equal to an in-process run_sil, bit for bit, but for the clock's."""
+    import numpy as np
+    from controllers.mpc_paper import MpcPaperTuning
+
+    def same(a, b) -> bool:  # one value, or a diagnostics' field: floats, strings, arrays
+        a, b = np.asarray(a), np.asarray(b)
+        return np.array_equal(a, b, equal_nan=a.dtype.kind == "f" and b.dtype.kind == "f")
+
+    sc = dataclasses.replace(load_scenario("paper-0.9-0.3"), max_time_s=3.0)
+    cases = [SilCase("lqr", sc, "lqr", diagnostics=True), SilCase("mpc", sc, "mpc", diagnostics=True),
+             SilCase("M=1", sc, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=1.0)})]  # fmt: skip
+    got = run_sil_cases(cases, dask="local:2", quiet=True)
+    assert list(got) == ["lqr", "mpc", "M=1"]
+    for case in cases:
+        want = run_sil(sc, case.controller, controller_options=case.options, diagnostics=case.diagnostics)
+        res = got[case.label]
+        assert res.end_reason == want.end_reason and res.series.keys() == want.series.keys()
+        for k in want.series:
+            if k != "solve_time_us":  # the controller's wall-clock solve time
+                assert same(res.series[k], want.series[k]), (case.label, k)
+        assert {k: v for k, v in res.metrics.items() if k not in TIMING_METRICS} == {
+            k: v for k, v in want.metrics.items() if k not in TIMING_METRICS}, case.label  # fmt: skip
+        if want.diagnostics is None:
+            assert res.diagnostics is None, case.label
+        else:
+            assert len(res.diagnostics) == len(want.diagnostics) > 0, case.label
+            for r, w in zip(res.diagnostics, want.diagnostics):
+                bad = [f.name for f in dataclasses.fields(w) if not same(getattr(r, f.name), getattr(w, f.name))]
+                assert not bad, (case.label, bad)
 
 
 @pytest.mark.slow

@@ -36,7 +36,7 @@ def test_m_sweep_is_flat_unlike_the_study():
     the frozen-speed model error they are meant to discount is small (the speed falls 1 m/s).
     This test pins the finding: if the model changes so that M matters, it fails on purpose."""
     values = [0.0, 0.1, 1.0, 100.0]
-    rows = sweep(load_scenario("paper-0.9-0.3"), values, workers=2)
+    rows = sweep(load_scenario("paper-0.9-0.3"), values, dask="local:2")
     tlc = {m: rows[m]["min_tlc_s"] for m in values}
     assert max(tlc.values()) / min(tlc.values()) - 1.0 < 0.03, f"min TLC by M: {tlc}"
     assert max(tlc, key=tlc.get) != 0.0, f"M = 0 gives the largest minimum TLC, as in the study: {tlc}"

@@ -184,6 +184,7 @@ def test_an_unwritable_out_is_one_line_and_loses_nothing(tmp_path):
         p = subprocess.run([sys.executable, "-m", "hil.cli", "sil", "--scenario", "paper-0.9-0.3", "--out", str(out)],
                            capture_output=True, text=True, timeout=60)  # fmt: skip
         assert p.returncode == 2 and "--out" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
-    for cmd in (["compare", "--workers", "0"], ["sweep-m", "--workers", "0"]):
+    for cmd in (["compare", "--dask", "local:0"], ["sweep-m", "--dask", "local:0"]):
         p = subprocess.run([sys.executable, "-m", "hil.cli", *cmd, "--out", str(tmp_path / "w")], capture_output=True, text=True, timeout=60)
-        assert p.returncode == 2 and "--workers" in p.stderr, p.stderr
+        assert p.returncode == 2 and "--dask" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert not (tmp_path / "w").exists()

@@ -9,10 +9,10 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.errors import ConfigError
-from hil.runs.parallel import Case, run_cases
+from hil.runs.engine import SilCase, add_dask_argument, parse_dask, run_sil_cases
+from hil.runs.folder import add_out_arguments, prepare, prepare_out, write_text
 from hil.runs.plot import plot_runs
 from hil.runs.report import metrics_table
-from hil.runs.folder import add_out_arguments, check_workers, prepare, prepare_out, write_text
 from hil.runs.runfolder import check_out_dir, write_json, write_run
 from hil.scenario import load_scenario
 
@@ -24,14 +24,15 @@ def add_subparser(sub, common) -> None:
         "compare",
         parents=[common],
         help="run several controllers on one scenario and compare them",
-        description="Run each controller's closed loop (in parallel, one process per core), then "
-        "write DIR/compare.png (the study's Fig. 11 panels, one line per controller), "
-        "DIR/compare.md (a metrics table), DIR/metrics.json, and DIR/<controller>/ run folders.",
+        description="Run each controller's closed loop (in parallel on dask: --dask, by default a local "
+        "cluster of one worker process per core), then write DIR/compare.png (the study's Fig. 11 "
+        "panels, one line per controller), DIR/compare.md (a metrics table), DIR/metrics.json, "
+        "and DIR/<controller>/ run folders.",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
     p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated (default: {DEFAULT})")
     add_out_arguments(p, out_help="folder to write")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    add_dask_argument(p)
     p.set_defaults(func=run)
 
 
@@ -48,11 +49,11 @@ def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
-    check_workers(args.workers)
+    parse_dask(args.dask)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     run_id = prepare_out(args, "hil compare " + shlex.join(sys.argv[2:]))
-    results = run_cases([Case(n, scenario, n, diagnostics=True) for n in names], workers=args.workers)
+    results = run_sil_cases([SilCase(n, scenario, n, diagnostics=True) for n in names], dask=args.dask)
     out = Path(args.out)
     for name, res in results.items():
         sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from hil.campaign import load_campaign
+from hil.runs.engine import add_dask_argument
 from hil.runs.folder import add_out_arguments, check_writable
 
 
@@ -22,14 +23,13 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("campaign", help="campaign TOML file or builtin name")
     add_out_arguments(p, out_help="campaign folder (resumed if it holds the same campaign)")
-    p.add_argument("--dask", default=None, metavar="local:N|tcp://HOST:PORT",
-                   help="local:N starts N worker processes here (default: the CPU count); "
-                   "tcp://HOST:PORT uses a running scheduler")  # fmt: skip
+    add_dask_argument(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.campaign import open_campaign_folder, parse_dask, run_campaign, write_outputs
+    from hil.runs.campaign import open_campaign_folder, run_campaign, write_outputs
+    from hil.runs.engine import parse_dask
 
     parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
     campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs

@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import shlex
 import sys
-import math
 from pathlib import Path
 
 from controllers.mpc_paper import MpcPaperTuning
 from hil.errors import ConfigError
-from hil.runs.parallel import Case, run_cases
+from hil.runs.engine import SilCase, add_dask_argument, parse_dask, run_sil_cases
+from hil.runs.folder import add_out_arguments, prepare_out, write_text
 from hil.runs.plot import pyplot
 from hil.runs.report import metrics_table
-from hil.runs.folder import add_out_arguments, check_workers, prepare_out, write_text
 from hil.runs.runfolder import check_out_dir
 from hil.scenario import load_scenario
 
@@ -32,7 +32,7 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
     p.add_argument("--values", default=DEFAULT_VALUES, help=f"comma-separated M >= 0 (default: {DEFAULT_VALUES})")
     add_out_arguments(p, out_help="folder to write")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    add_dask_argument(p)
     p.set_defaults(func=run)
 
 
@@ -46,19 +46,20 @@ def parse_values(text: str) -> list[float]:
     return values
 
 
-def sweep(scenario, values: list[float], workers: int | None = None) -> dict[float, dict]:
-    cases = [Case(f"M={m:g}", scenario, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=m)}) for m in values]
-    results = run_cases(cases, workers=workers)
+def sweep(scenario, values: list[float], dask: str | None = None) -> dict[float, dict]:
+    """The metrics of one mpc-paper run per M, on the dask engine (``--dask``; default local)."""
+    cases = [SilCase(f"M={m:g}", scenario, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=m)}) for m in values]
+    results = run_sil_cases(cases, dask=dask)
     return {m: results[f"M={m:g}"].metrics for m in values}
 
 
 def run(args: argparse.Namespace) -> int:
     values = parse_values(args.values)
-    check_workers(args.workers)
+    parse_dask(args.dask)
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     prepare_out(args, "hil sweep-m " + shlex.join(sys.argv[2:]))
-    rows = sweep(scenario, values, args.workers)
+    rows = sweep(scenario, values, args.dask)
     out = Path(args.out)
     keys = ("min_tlc_s", "max_abs_lateral_m", "rms_lateral_m", "max_abs_heading_deg", "max_abs_yaw_moment_Nm", "left_runway")
     with open(out / "sweep_m.csv", "w", newline="") as fh:

@@ -1,14 +1,10 @@
-"""Run a campaign's SIL cases on dask.distributed, resumably; then its table, plots and summary.
-
-One scheduler interface for a laptop and a cluster: ``local:N`` starts a LocalCluster here
-(N processes, one thread each: the closed loop is pure Python and holds the GIL, so threads
-would not run in parallel), ``tcp://HOST:PORT`` uses a running scheduler. Every listener this
-module starts binds to 127.0.0.1 and the dashboard is off: nothing is reachable from outside.
+"""Run a campaign's SIL cases on the dask engine (``hil.runs.engine``), resumably; then its
+table, plots and summary.
 
 Resume: each finished case is written atomically to ``DIR/cases/<case_id>.json`` as it
 completes, by this (client) process, so killing the campaign loses at most the running cases;
-cases whose file is already there are not submitted again. A case whose ``run_sil`` raises
-is recorded with ``status = "error"`` and its error, and the campaign goes on.
+cases whose file is already there are not submitted again. A case whose ``run_sil`` raises is
+recorded with ``status = "error"`` and its error, and the campaign goes on.
 """
 
 from __future__ import annotations
@@ -16,16 +12,14 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import sys
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
 from hil.campaign import Campaign, Case
 from hil.errors import ConfigError
+from hil.runs.engine import run_on_dask
 from hil.runs.folder import replace_with, write_json, write_text
-from hil.runs.progress import Progress
 
 CASES = "cases"
 STATE = "campaign.json"  # the campaign's fingerprint and cases; its presence makes a campaign folder
@@ -70,17 +64,12 @@ def _plain(metrics: dict) -> dict:
     return out
 
 
-def parse_dask(spec: str | None) -> tuple[str, int | str]:
-    """("local", N) or ("tcp", address); one-line ConfigError otherwise."""
-    if spec is None or spec == "local":
-        return "local", os.cpu_count() or 1
-    if spec.startswith("local:"):
-        n = spec[len("local:"):]
-        if n.isdigit() and int(n) >= 1:
-            return "local", int(n)
-    elif spec.startswith("tcp://") and spec.rsplit(":", 1)[-1].isdigit():
-        return "tcp", spec
-    raise ConfigError("--dask", "dask", "local, local:N (N >= 1 worker processes) or tcp://HOST:PORT", spec)
+def _describe(case: Case, record: dict) -> tuple[str, bool]:
+    if record["status"] != "ok":
+        return f"{case.case_id} {case.controller}: {record['error']}", True
+    m = record["metrics"]
+    y = "-" if m.get("max_abs_lateral_m") is None else f"{m['max_abs_lateral_m']:.2f}"
+    return f"{case.case_id} {case.controller}: {m.get('end_reason')}, max |y| {y} m", False
 
 
 def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command: str) -> bool:
@@ -124,55 +113,17 @@ def run_campaign(campaign: Campaign, out: Path, *, dask: str | None, quiet: bool
                 pass  # cannot be half-written (atomic), but a hand-edited file is simply run again
     todo = [c for c in campaign.cases if c.case_id not in done]
     reused = len(done)
-    # the bar counts this invocation's cases only, so its time left is not flattered by reused ones
-    bar = Progress(max(1, len(todo)), "cases", unit="", enabled=False if quiet else None)
     errors = sum(r["status"] != "ok" for r in done.values())
-    if todo:
-        errors += _submit_all(todo, dask, cases_dir, done, bar, reused, errors, quiet)
-    bar.close()
+
+    def keep(case: Case, record: dict) -> None:  # on disk the moment it is back: a kill loses only running cases
+        write_json(record, cases_dir / f"{case.case_id}.json")
+        done[case.case_id] = record
+
+    records = run_on_dask(run_case, todo, dask=dask, describe=_describe, key=lambda c: f"case-{c.case_id}",
+                          on_result=keep, quiet=quiet, reused=reused, failed=errors)  # fmt: skip
+    errors += sum(r["status"] != "ok" for r in records)
     rows = tuple(_row(campaign, c, done[c.case_id]) for c in campaign.cases)
     return SweepReport(len(campaign.cases), len(todo), reused, errors, rows)
-
-
-def _submit_all(todo, dask, cases_dir, done, bar, reused, errors_before, quiet) -> int:
-    from distributed import Client, LocalCluster, as_completed
-
-    kind, where = parse_dask(dask)
-    cluster = None
-    if kind == "local":
-        # dashboard_address=None turns the Bokeh pages off, but the scheduler still serves its health
-        # routes over HTTP, by default on port 8787: on a random loopback port it cannot collide
-        # with another engineer's cluster on this shared machine.
-        cluster = LocalCluster(n_workers=min(where, len(todo)), threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # fmt: skip
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(where, timeout=10)
-        except OSError as exc:
-            raise ConfigError("--dask", "dask", "the address of a running dask scheduler", f"{where} ({exc})") from None
-    errors = 0
-    try:
-        # pure=False: an id is a name for the result on disk, not a promise that dask may dedupe
-        futures = [client.submit(run_case, c, key=f"case-{c.case_id}", pure=False) for c in todo]
-        for i, fut in enumerate(as_completed(futures), 1):
-            record = fut.result()
-            write_json(record, cases_dir / f"{record['case_id']}.json")
-            done[record["case_id"]] = record
-            errors += record["status"] != "ok"
-            bar.update(i, note=f"{errors_before + errors} failed, {reused} reused")
-            if not bar.enabled and not quiet:
-                m = record["metrics"]
-                what = record["error"] if record["status"] != "ok" else (
-                    f"{m.get('end_reason')}, max |y| {m.get('max_abs_lateral_m', float('nan')):.2f} m")
-                print(f"[{reused + i}/{reused + len(todo)}] {record['case_id']} {record['controller']}: {what}",
-                      file=sys.stderr, flush=True)  # fmt: skip
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return errors
 
 
 def _row(campaign: Campaign, case: Case, record: dict) -> dict:

@@ -135,8 +135,3 @@ def prepare_out(args, command: str) -> str:
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=command, force=getattr(args, "force", False))
     return run_id
-
-
-def check_workers(workers: int | None, option: str = "--workers") -> None:
-    if workers is not None and workers < 1:
-        raise ConfigError(option, "workers", "a whole number of processes >= 1", workers)
