@@ -230,11 +230,11 @@ class ConstrainedMpc(LateralController):
         x, u, sol_est = self._solution
         # x_{k+1} for every step, from the last qp(): one compiled product, so that a recorded
         # run pays a few microseconds a period for its plan
-        pred = mpc_qp.predict(self._resp, x, u, sol_est.yaw_moment_disturbance_Nm, sol_est.side_force_disturbance_N)
-        per_step = self.plan[self.block_of_step]
+        plan = mpc_qp.predict(self._resp, x, u, sol_est.yaw_moment_disturbance_Nm, sol_est.side_force_disturbance_N,
+                              self.block_of_step)  # fmt: skip
         return Diagnostics(est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad, est.yaw_moment_disturbance_Nm,
-                           est.side_force_disturbance_N, self.last_status, self._t_end, pred[:, 2], pred[:, 3],
-                           per_step[:, 0], per_step[:, 1])  # fmt: skip
+                           est.side_force_disturbance_N, self.last_status, self._t_end, plan[:, 0], plan[:, 1],
+                           plan[:, 2], plan[:, 3])  # fmt: skip
 
     def lqr_gain(self, vx_mps: float) -> np.ndarray:
         """``lqr``'s gain at this speed (RecedingHorizonLqr.gain), for the fallback. Computed

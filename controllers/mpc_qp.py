@@ -159,18 +159,21 @@ def bounds(braking, vx_mps, decel, t_mt_bounds, rudder_box, rudder_limit, rate_s
 
 
 @njit
-def predict(resp, x, u, d_moment, d_force):
-    """Every predicted state x_{k+1} = resp_k [x0; U; d], (n_steps, 5)."""
+def predict(resp, x, u, d_moment, d_force, block_of_step):
+    """The plan step by step, (n_steps, 4): each predicted state's lateral position and heading,
+    x_{k+1} = resp_k [x0; U; d], and the inputs [rudder, Mt] of that step's block."""
     n_steps, n_col = resp.shape[0], resp.shape[2]
     col = np.empty(n_col)
     col[:N_STATES] = x
     col[N_STATES:N_STATES + u.shape[0]] = u
     col[n_col - 2], col[n_col - 1] = d_moment, d_force
-    out = np.zeros((n_steps, N_STATES))
+    out = np.empty((n_steps, 4))
     for k in range(n_steps):
-        for i in range(N_STATES):
+        for o, i in enumerate((2, 3)):  # y, theta
             acc = 0.0
             for j in range(n_col):
                 acc += resp[k, i, j] * col[j]
-            out[k, i] = acc
+            out[k, o] = acc
+        b = N_INPUTS * block_of_step[k]
+        out[k, 2], out[k, 3] = u[b], u[b + 1]
     return out

@@ -6,6 +6,7 @@ The controller's solve time is measured here, around ``step``: controllers never
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass, fields
@@ -164,23 +165,32 @@ def run_sil(
     k = 0
     next_progress = 1.0
     wall0 = clock()
-    while True:
-        meas = measure(out.sensors)
-        t0 = clock()
-        cmd = ctrl.step(k * period, meas)  # as the controller node counts it
-        solve = clock() - t0
-        if diags is not None:
-            diags.append(diagnose())
-        inputs = actuate(cmd)
-        rows.append(row(out, cmd, inputs, solve))
-        reason = end_reason(out, scenario)
-        if reason:
-            break
-        out = plant.step(k * period, inputs)  # time from the step count: no summed rounding
-        k += 1
-        if progress and out.t_s >= next_progress:
-            progress(out.t_s)
-            next_progress += 1.0
+    # Python's cyclic collector, off for the loop: it would re-scan the growing tables of rows
+    # and diagnostics again and again (3 % of an mpc run). The loop's garbage goes by reference
+    # counting; a cycle, if any, waits until the run ends.
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        while True:
+            meas = measure(out.sensors)
+            t0 = clock()
+            cmd = ctrl.step(k * period, meas)  # as the controller node counts it
+            solve = clock() - t0
+            if diags is not None:
+                diags.append(diagnose())
+            inputs = actuate(cmd)
+            rows.append(row(out, cmd, inputs, solve))
+            reason = end_reason(out, scenario)
+            if reason:
+                break
+            out = plant.step(k * period, inputs)  # time from the step count: no summed rounding
+            k += 1
+            if progress and out.t_s >= next_progress:
+                progress(out.t_s)
+                next_progress += 1.0
+    finally:
+        if collecting:
+            gc.enable()
     wall = clock() - wall0
     table = np.array(rows, dtype=float)
     series = {name: table[:, i] for i, name in enumerate(COLUMNS)}
