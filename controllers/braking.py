@@ -13,13 +13,34 @@ allocation: with eq. (13) the peak slip is proportional to mu, so both gears get
 slip on a mu-split. That is what makes the uncontrolled aircraft yaw on a mu-split in the study:
 equal slip gives the high-mu side more force.
 
+That allocation is ``study_step``: the study's brakes, which ``none`` (Mt* = 0) and the
+study's human ``pilot`` (whose Mt* is pedal braking fighting the split's moment, as in the
+study) run. The rig's automatic controllers get ``step``, which delivers Mt*:
+
+- **Mt as the gears give it.** Eq. (20)'s slip allocation does not give the yaw moment it is
+  asked for (on a split the braking yaw moment is far from zero at Mt* = 0), so the bounds a
+  controller planned with were not the ones the plant obeyed. ``step`` allocates forces, not
+  slips: each gear's force from the policy's split, its target slip from the tyre curve inverted
+  at that gear's own surface and load (the surface from the measured lateral position and
+  heading: once the aircraft has drifted, both main gears may be on one half; the loads from the
+  measured accelerations, as the plant transfers them), and an integrator closes the loop on
+  the yaw moment the gears give, estimated from the measured wheel slips through the tyre model.
+- **The policy between direction and deceleration** (``min_decel_mps2``, a scenario key): the
+  yaw moment comes first, braking is given up for it down to that floor; 0, the default, keeps
+  the runway first (what a pilot does: braking is reduced on the side that pulls), the target
+  keeps the deceleration first. ``yaw_moment_bounds_Nm`` is what the gears can physically give
+  under that policy (each gear's force within [0, mu Fz]); ``given_up_N`` how much braking a
+  command costs.
+
 Differences from the paper, and why: eq. (20) adds Mt*/c to one gear only, which changes the
 deceleration with Mt*; here +Mt*/(2c) and -Mt*/(2c) go to the two gears so the deceleration
-holds. The adhesion of each side is assumed known, as in the paper (Section 3.2).
+holds where friction allows. The adhesion of each half of the runway is assumed known, as in
+the paper (Section 3.2).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,14 +61,19 @@ class BrakingConfig:
     slip_proportional: float = 0.3  # share of the slip-to-torque slope used as proportional gain
     decel_trim_per_s: float = 0.5  # integrator on the relative deceleration error
     min_slip_speed_mps: float = 3.0  # below this the wheel-speed slip is too coarse to control on
+    min_decel_mps2: float = 0.0  # the policy: braking is given up for a yaw moment down to this floor
+    yaw_loop_per_s: float = 2.0  # integral gain of the delivered yaw moment's loop (0.5 s time constant)
 
 
-@dataclass(frozen=True, slots=True)
+# not frozen, as PlantInputs (plant/aircraft.py): built every control period
+@dataclass(slots=True)
 class BrakeCommand:
     left_Nm: float
     right_Nm: float
     target_slip_left: float
     target_slip_right: float
+    delivered_yaw_moment_Nm: float = 0.0  # c (F_l - F_r), estimated from the measured slips
+    given_up_N: float = 0.0  # braking force given up for the yaw moment (the policy's trade)
 
 
 class BrakingFunction:
@@ -70,60 +96,81 @@ class BrakingFunction:
         slope = gear.rolling_radius_m * gear.longitudinal.stiffness_per_load * self._fz  # dT/ds, N m
         self._ki = config.slip_bandwidth_radps * slope
         self._kp = config.slip_proportional * slope
-        self._int_l = 0.0
-        self._int_r = 0.0
-        self._trim = 0.0
         self._last = BrakeCommand(0.0, 0.0, 0.0, 0.0)
-        # everything the kernels read, in the order of the B_* indices
+        # everything the kernels read, in the order of the B_* indices; the B_GEAR_* entries
+        # follow the aircraft (``observe``), the rest are fixed
         self._numbers = np.array([
             aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N, self._fmax_l, self._fmax_r,
             aircraft.half_track_m, aircraft.nose_gear.rolling_radius_m, gear.rolling_radius_m, self._speak_l,
             self._speak_r, self._fz, config.mu_left, config.mu_right, config.control_period_s, config.decel_trim_per_s,
             config.min_slip_speed_mps, self._ki, self._kp, gear.max_brake_torque_Nm, *self._curve,
+            aircraft.nose_to_cg_m, aircraft.main_to_cg_m, aircraft.cg_height_m, aircraft.gravity_mps2,
+            config.min_decel_mps2, config.yaw_loop_per_s, self._peak0,
+            # the unbraked nose wheel's own slip, rolling resistance over slip stiffness: the
+            # ground speed it reads is short by that (0.1 %, a tenth of a braked wheel's slip)
+            aircraft.nose_gear.rolling_resistance / aircraft.nose_gear.longitudinal.stiffness_per_load,
+            self._fmax_l, self._fmax_r, self._fz, self._fz, config.mu_left, config.mu_right,
         ])  # fmt: skip
-        self._loops = np.zeros(3)  # [left slip integrator, right slip integrator, deceleration trim]
-
-    def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
-        """(lowest, highest) Mt the split gives while the total braking force stays what the
-        target deceleration needs, each gear's force within [0, mu Fz]; widened to include 0.
-
-        Where the low side cannot carry half the force, keeping the deceleration would force a
-        yaw moment toward the dry side: the aircraft would be steered off to keep braking. So
-        0 (symmetric braking, less deceleration) is always allowed; ``split`` gives direction
-        priority over deceleration.
-        """
-        return yaw_moment_bounds(self.numbers, v_ref_mps)
+        # [left slip integrator, right slip integrator, deceleration trim, yaw-moment integrator]
+        self._loops = np.zeros(4)
 
     @property
     def numbers(self) -> np.ndarray:
-        """What ``yaw_moment_bounds`` needs, as the compiled kernels take it."""
+        """What the kernels read (``B_*``), as they take it."""
         return self._numbers
 
-    def split(self, need_N: float, yaw_moment_Nm: float) -> tuple[float, float]:
-        """(left, right) braking force for a total ``need_N`` and a yaw moment c (F_l - F_r).
+    def observe(self, meas: Measurement) -> None:
+        """Where each main gear is and what it carries, from this period's measurement: the
+        surface under it (lateral position and heading), its load (the accelerations' transfer),
+        hence the most braking force it can give. ``yaw_moment_bounds_Nm`` and ``step`` use it."""
+        _observe(self._numbers, meas.lateral_position_m, meas.heading_rad, meas.longitudinal_accel_mps2,
+                 meas.lateral_accel_mps2)  # fmt: skip
 
-        The yaw moment comes first: the difference d = Mt/c is clipped to what friction allows,
-        then the total is the need or the largest total that difference leaves, whichever is
-        smaller (but at least |d|, so neither force goes negative)."""
-        return _split(self._numbers, need_N, yaw_moment_Nm)
+    def yaw_moment_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
+        """(lowest, highest) braking yaw moment the main gears can give at this speed, each
+        gear's force within [0, mu Fz] on the surface under it, braking given up down to the
+        policy's floor at most; widened to include 0 (symmetric braking is always allowed)."""
+        return yaw_moment_bounds(self._numbers, v_ref_mps)
+
+    def split(self, need_N: float, yaw_moment_Nm: float) -> tuple[float, float]:
+        """(left, right) braking force for a total ``need_N`` and a yaw moment c (F_l - F_r),
+        under the policy: the difference d = Mt/c is clipped to what friction and the floor
+        allow, then the total is the need or the largest total that difference leaves,
+        whichever is smaller (but at least |d|, so neither force goes negative)."""
+        return _policy_split(self._numbers, need_N, yaw_moment_Nm / self.ac.half_track_m)
 
     def needed_force_N(self, v_ref_mps: float) -> float:
         """Braking force of both main gears that gives the target deceleration at this speed."""
         return needed_force(self._numbers, v_ref_mps)
 
-    def _force(self, slip: float, mu: float) -> float:
-        return _force(self._numbers, slip, mu)
-
     def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
-        """This period's torques: the force split of ``split``, eq. (20)'s target slips scaled by
-        kappa (``_kappa``) and the deceleration trim, a feed-forward torque from the tyre model
-        at the target slip, and PI slip loops on the measured wheel speeds (held below
-        ``min_slip_speed_mps``, where wheel-speed slip is too coarse). Compiled: ``_step``."""
-        t_l, t_r, s_l, s_r = _step(self._numbers, self._loops, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
-                                   meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2,
-                                   yaw_moment_cmd_Nm)  # fmt: skip
-        self._last = BrakeCommand(left_Nm=t_l, right_Nm=t_r, target_slip_left=s_l, target_slip_right=s_r)
+        """This period's torques delivering ``yaw_moment_cmd_Nm`` (call ``observe`` first): the
+        policy's force split, shifted by the yaw-moment loop; each gear's target slip from the
+        tyre curve at its surface and load; a feed-forward torque R F and PI slip loops on the
+        measured wheel speeds (held below ``min_slip_speed_mps``, where wheel-speed slip is too
+        coarse). Compiled: ``_deliver``."""
+        t_l, t_r, s_l, s_r, m_est, given_up = _deliver(
+            self._numbers, self._loops, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+            meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2, yaw_moment_cmd_Nm)  # fmt: skip
+        self._last = BrakeCommand(t_l, t_r, s_l, s_r, m_est, given_up)
         return self._last
+
+    def study_step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float = 0.0) -> BrakeCommand:
+        """The study's brakes: eq. (20), Mt* shifting the force split (within
+        ``study_bounds_Nm``), both gears at one slip scale kappa (``_kappa``) with the deceleration
+        trim, each side's force from the runway half it is assigned, a feed-forward torque from
+        the tyre model at the target slip, and the same PI slip loops. On a split this yaws the
+        aircraft at Mt* = 0: the disturbance the study's pilot fights. Compiled: ``_study_step``."""
+        t_l, t_r, s_l, s_r = _study_step(self._numbers, self._loops, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+                                         meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2,
+                                         yaw_moment_cmd_Nm)  # fmt: skip
+        self._last = BrakeCommand(t_l, t_r, s_l, s_r)
+        return self._last
+
+    def study_bounds_Nm(self, v_ref_mps: float) -> tuple[float, float]:
+        """The Mt* eq. (20)'s split can shift while the total stays what the target deceleration
+        needs, each side's force within [0, mu Fz] of its runway half; widened to include 0."""
+        return _study_bounds(self._numbers, v_ref_mps)
 
     def safe(self) -> BrakeCommand:
         """Measurements not to be trusted: both gears at the mean of the last good torques.
@@ -142,6 +189,136 @@ class BrakingFunction:
 # BrakingFunction.numbers, by name
 (B_MASS, B_DECEL, B_DRAG, B_ROLLING, B_FMAX_L, B_FMAX_R, B_C, B_R_NOSE, B_R_MAIN, B_SPEAK_L, B_SPEAK_R, B_FZ,
  B_MU_L, B_MU_R, B_DT, B_TRIM_RATE, B_MIN_SLIP_SPEED, B_KI, B_KP, B_T_MAX, B_CURVE) = range(21)  # fmt: skip
+(B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0, B_NOSE_SLIP,
+ B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 18)  # fmt: skip
+
+
+@njit
+def needed_force(numbers, v_ref_mps):
+    """BrakingFunction.needed_force_N on ``BrakingFunction.numbers``."""
+    need = numbers[B_MASS] * numbers[B_DECEL] - numbers[B_DRAG] * v_ref_mps * v_ref_mps - numbers[B_ROLLING]
+    return max(need, 0.0)
+
+
+@njit
+def _observe(k, y_m, heading_rad, ax_mps2, ay_mps2):
+    m, a, b, c, h, g = k[B_MASS], k[B_A], k[B_B], k[B_C], k[B_H], k[B_G]
+    fz_main = (m * g * a + m * ax_mps2 * h) / (a + b)  # the plant's load transfer (plant/kernel.py)
+    roll = m * ay_mps2 * h / (2.0 * c)
+    fz_l, fz_r = max(0.5 * fz_main - roll, 0.0), max(0.5 * fz_main + roll, 0.0)
+    sin_h, cos_h = math.sin(heading_rad), math.cos(heading_rad)
+    mu_l = k[B_MU_L] if y_m - b * sin_h + c * cos_h >= 0.0 else k[B_MU_R]  # the half under each gear
+    mu_r = k[B_MU_L] if y_m - b * sin_h - c * cos_h >= 0.0 else k[B_MU_R]
+    k[B_GEAR_FZ_L], k[B_GEAR_FZ_R], k[B_GEAR_MU_L], k[B_GEAR_MU_R] = fz_l, fz_r, mu_l, mu_r
+    k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = mu_l * fz_l, mu_r * fz_r  # the tyre's peak: mu Fz (eq. 13)
+
+
+@njit
+def _d_limits(k, need):
+    """The force difference d = F_l - F_r the gears can give under the policy: each force in
+    [0, mu Fz]; the total the difference leaves, min(2 F_l,max - d, 2 F_r,max + d), at least
+    the floor (the floor, the need and symmetric braking's most, whichever is least: a moment
+    gives up braking, friction's own shortfall is not its doing); and with the floor at the
+    need (deceleration first) no more than the need either."""
+    fl, fr = k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R]
+    floor = min(k[B_MASS] * k[B_MIN_DECEL], need, 2.0 * min(fl, fr))
+    d_lo, d_hi = max(-fr, floor - 2.0 * fr), min(fl, 2.0 * fl - floor)
+    if k[B_MASS] * k[B_MIN_DECEL] >= need:
+        d_lo, d_hi = max(d_lo, -need), min(d_hi, need)
+    return d_lo, d_hi
+
+
+@njit
+def yaw_moment_bounds(numbers, v_ref_mps):
+    """BrakingFunction.yaw_moment_bounds_Nm on ``BrakingFunction.numbers``."""
+    d_lo, d_hi = _d_limits(numbers, needed_force(numbers, v_ref_mps))
+    c = numbers[B_C]
+    return c * min(d_lo, 0.0), c * max(d_hi, 0.0)
+
+
+@njit
+def _policy_split(k, need_N, d):
+    d_lo, d_hi = _d_limits(k, need_N)
+    d = min(max(d, min(d_lo, 0.0)), max(d_hi, 0.0))
+    fl, fr = k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R]
+    most = min(2.0 * fl - d, 2.0 * fr + d)  # the largest total this difference leaves
+    total = max(min(need_N, most), abs(d))
+    return 0.5 * (total + d), 0.5 * (total - d)
+
+
+@njit
+def _gear_force(k, slip, fz, mu):
+    return pure(k[B_CURVE], k[B_CURVE + 1], k[B_CURVE + 2], k[B_CURVE + 3], slip, fz, mu)
+
+
+@njit
+def _slip_for(k, force, fz, mu):
+    """The slip at which a gear on ``mu`` under load ``fz`` brakes with ``force``: the tyre curve
+    inverted below its peak (eq. 13: the peak slip scales with mu), by bisection."""
+    peak = k[B_PEAK0] * mu / k[B_CURVE + 3]
+    if force <= 0.0 or fz <= 0.0:
+        return 0.0
+    if force >= _gear_force(k, peak, fz, mu):
+        return peak
+    lo, hi = 0.0, peak
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if _gear_force(k, mid, fz, mu) < force:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@njit
+def _deliver(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
+    """BrakingFunction.step on its numbers; ``loops`` in place. Returns (left torque, right
+    torque, left target slip, right target slip, delivered yaw moment estimate, force given up)."""
+    r_m, c, dt, t_max = k[B_R_MAIN], k[B_C], k[B_DT], k[B_T_MAX]
+    fz_l, fz_r, mu_l, mu_r = k[B_GEAR_FZ_L], k[B_GEAR_FZ_R], k[B_GEAR_MU_L], k[B_GEAR_MU_R]
+    v_ref = nose_radps * k[B_R_NOSE] / (1.0 - k[B_NOSE_SLIP])  # nose wheels are unbraked
+    need = needed_force(k, v_ref) * (1.0 + loops[2])
+    f_l, f_r = _policy_split(k, need, (yaw_moment_cmd_Nm + loops[3]) / c)
+    given_up = max(need - f_l - f_r, 0.0)
+    s_l, s_r = _slip_for(k, f_l, fz_l, mu_l), _slip_for(k, f_r, fz_r, mu_r)
+    t_l, t_r = r_m * f_l, r_m * f_r
+    m_est = 0.0
+    if v_ref >= k[B_MIN_SLIP_SPEED]:
+        if given_up == 0.0:  # the trim holds the target; braking given up for direction is meant
+            target = k[B_DECEL]
+            loops[2] = min(max(loops[2] + k[B_TRIM_RATE] * (target + long_accel_mps2) / target * dt, -0.5), 1.0)
+        yaw = c * yaw_rate_radps
+        meas_l = 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5)
+        meas_r = 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
+        e_l, e_r = s_l - meas_l, s_r - meas_r
+        loops[0] = min(max(loops[0] + k[B_KI] * e_l * dt, -t_max), t_max)
+        loops[1] = min(max(loops[1] + k[B_KI] * e_r * dt, -t_max), t_max)
+        t_l += k[B_KP] * e_l + loops[0]
+        t_r += k[B_KP] * e_r + loops[1]
+        # the yaw moment the gears give, from the measured slips through the tyre model; its
+        # error integrates into the difference, held while the difference is at its limit
+        m_est = c * (_gear_force(k, max(meas_l, 0.0), fz_l, mu_l) - _gear_force(k, max(meas_r, 0.0), fz_r, mu_r))
+        step = k[B_YAW_KI] * (yaw_moment_cmd_Nm - m_est) * dt
+        d_lo, d_hi = _d_limits(k, need)
+        d_now = (yaw_moment_cmd_Nm + loops[3]) / c
+        if (step > 0.0 and d_now < d_hi) or (step < 0.0 and d_now > d_lo):
+            loops[3] += step
+        loops[3] = min(max(loops[3], -c * (k[B_GEAR_FMAX_L] + k[B_GEAR_FMAX_R])), c * (k[B_GEAR_FMAX_L] + k[B_GEAR_FMAX_R]))
+    else:
+        t_l += loops[0]
+        t_r += loops[1]
+    return min(max(t_l, 0.0), t_max), min(max(t_r, 0.0), t_max), s_l, s_r, m_est, given_up
+
+
+@njit
+def _study_bounds(k, v_ref_mps):
+    need = needed_force(k, v_ref_mps)
+    fl, fr = k[B_FMAX_L], k[B_FMAX_R]
+    if need <= fl + fr:  # d = F_l - F_r with F_l + F_r = need, both within [0, mu Fz]
+        d_lo, d_hi = max(-need, need - 2.0 * fr), min(need, 2.0 * fl - need)
+    else:  # friction cannot give the need: both at their peak
+        d_lo = d_hi = fl - fr
+    return k[B_C] * min(d_lo, 0.0), k[B_C] * max(d_hi, 0.0)
 
 
 @njit
@@ -167,8 +344,8 @@ def _kappa(k, base_l, base_r, need):
 
 
 @njit
-def _step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
-    """BrakingFunction.step on its numbers; ``loops`` (slip integrators, trim) in place.
+def _study_step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
+    """BrakingFunction.study_step on its numbers; ``loops`` (slip integrators, trim) in place.
     Returns (left torque, right torque, left target slip, right target slip)."""
     r_m, c, dt, t_max = k[B_R_MAIN], k[B_C], k[B_DT], k[B_T_MAX]
     v_ref = nose_radps * k[B_R_NOSE]  # nose wheels are unbraked
@@ -200,25 +377,6 @@ def _step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_ac
         t_l = ff_l + loops[0]
         t_r = ff_r + loops[1]
     return min(max(t_l, 0.0), t_max), min(max(t_r, 0.0), t_max), s_l, s_r
-
-
-@njit
-def needed_force(numbers, v_ref_mps):
-    """BrakingFunction.needed_force_N on ``BrakingFunction.numbers``."""
-    need = numbers[0] * numbers[1] - numbers[2] * v_ref_mps * v_ref_mps - numbers[3]
-    return max(need, 0.0)
-
-
-@njit
-def yaw_moment_bounds(numbers, v_ref_mps):
-    """BrakingFunction.yaw_moment_bounds_Nm on ``BrakingFunction.numbers``."""
-    need = needed_force(numbers, v_ref_mps)
-    fl, fr, c = numbers[4], numbers[5], numbers[6]
-    if need <= fl + fr:  # d = F_l - F_r with F_l + F_r = need, both within [0, mu Fz]
-        d_lo, d_hi = max(-need, need - 2.0 * fr), min(need, 2.0 * fl - need)
-    else:  # friction cannot give the need: both at their peak
-        d_lo = d_hi = fl - fr
-    return c * min(d_lo, 0.0), c * max(d_hi, 0.0)
 
 
 @njit

@@ -102,4 +102,8 @@ def _kalman_step(model, ts, vx, q, r, x, p, z, u_prev, started):
     s = h @ p @ h.T + r
     k = np.linalg.solve(s, h @ p).T
     x[:] = x + k @ innov
-    p[:, :] = (np.eye(6) - k @ h) @ p
+    # Joseph form, symmetric: (I - KH) P (I - KH)' + K R K' keeps P positive definite where
+    # the short form (I - KH) P drifts off it in rounding, and the filter then diverges
+    ikh = np.eye(6) - k @ h
+    p[:, :] = ikh @ p @ ikh.T + k @ r @ k.T
+    p[:, :] = 0.5 * (p + p.T)

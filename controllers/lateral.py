@@ -48,10 +48,17 @@ class Weights:
 
 class LateralController(ABC):
     name = "lateral"
+    # the study's eq. (20) brakes (the pilot, a model of the study's human) rather than the
+    # rig's, which deliver Mt* as the gears' yaw moment (controllers/braking.py)
+    study_brakes = False
 
-    def __init__(self, ctx: ControllerContext, weights: Weights = Weights()):
+    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), *, study_brakes: bool | None = None):
+        """``study_brakes``: True runs the study's eq. (20) brakes, False the rig's, None the
+        controller's own choice (``study_brakes`` of its class)."""
         self.ctx = ctx
         self.weights = weights
+        if study_brakes is not None:
+            self.study_brakes = bool(study_brakes)
         self.ts = ctx.control_period_s
         self.design = DesignModel.from_aircraft(ctx.aircraft, ctx.target_decel_mps2)
         self.estimator = LateralEstimator(self.design, self.ts)
@@ -77,6 +84,8 @@ class LateralController(ABC):
     def step(self, t_s: float, meas: Measurement) -> Command:
         if not meas.valid:
             return self._safe(t_s, meas)
+        if not self.study_brakes:
+            self.braking.observe(meas)  # the surface and load under each gear: the bounds below and the law's
         est = self.estimator.step(meas, self.u_prev)
         self.y_int += meas.lateral_position_m * self.ts
         x = np.array([est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad, self.y_int])
@@ -84,9 +93,15 @@ class LateralController(ABC):
         delta = min(max(delta, -self.rudder_limit_rad), self.rudder_limit_rad)
         # beyond these the braking function cannot give Mt anyway; clipping here keeps the
         # incremental laws from winding up against a limit they cannot see
-        lo, hi = self.braking.yaw_moment_bounds_Nm(meas.nose_wheel_speed_radps * self.ctx.aircraft.nose_gear.rolling_radius_m)
-        mt = min(max(mt, lo), hi)
-        b = self.braking.step(t_s, meas, mt)
+        v_ref = meas.nose_wheel_speed_radps * self.ctx.aircraft.nose_gear.rolling_radius_m
+        if self.study_brakes:
+            lo, hi = self.braking.study_bounds_Nm(v_ref)
+            mt = min(max(mt, lo), hi)
+            b = self.braking.study_step(t_s, meas, mt)
+        else:
+            lo, hi = self.braking.yaw_moment_bounds_Nm(v_ref)
+            mt = min(max(mt, lo), hi)
+            b = self.braking.step(t_s, meas, mt)
         self.u_prev = np.array([delta, mt])
         self._last_estimate = est
         return Command(
@@ -98,6 +113,8 @@ class LateralController(ABC):
             target_slip_left=b.target_slip_left,
             target_slip_right=b.target_slip_right,
             estimated_vy_mps=est.vy_mps,
+            delivered_yaw_moment_Nm=b.delivered_yaw_moment_Nm,
+            braking_given_up_N=b.given_up_N,
         )
 
     def _safe(self, t_s: float, meas: Measurement) -> Command:

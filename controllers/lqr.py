@@ -21,7 +21,7 @@ from plant.jit import njit
 
 @dataclass(frozen=True)
 class LqrTuning:
-    horizon_steps: int = 50  # Hp; 0.5 s at 100 Hz
+    horizon_steps: int = 100  # Hp; 1 s at 100 Hz (why not 0.5 s: see the module docstring)
     terminal_weight: str = "q"  # S = Q ("q") or S = 0 ("zero")
 
 
@@ -97,8 +97,9 @@ def _riccati(ad, bd, q, r, s, steps):
 class RecedingHorizonLqr(LateralController):
     name = "lqr"
 
-    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: LqrTuning = LqrTuning()):
-        super().__init__(ctx, weights)
+    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: LqrTuning = LqrTuning(), *,
+                 study_brakes: bool | None = None):
+        super().__init__(ctx, weights, study_brakes=study_brakes)
         self.tuning = tuning
         self._q = weights.qx()
         self._r = weights.r()

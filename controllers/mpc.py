@@ -54,6 +54,9 @@ class MpcTuning:
     # no gain in lateral deviation
     rudder_move_rad: float = math.radians(5.0)
     yaw_moment_move_Nm: float = 1.5e5
+    # deceleration given up for direction (the braking function's policy), as the Bryson size
+    # of its cost: the plan trades braking for a yaw moment only as far as direction needs it
+    decel_given_up_mps2: float = 0.3
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
     time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
@@ -75,9 +78,10 @@ class ConstrainedMpc(LateralController):
         weights: Weights = Weights(),
         tuning: MpcTuning = MpcTuning(),
         lqr_tuning: LqrTuning = LqrTuning(),
+        study_brakes: bool | None = None,
         **solver_settings,
     ):
-        super().__init__(ctx, weights)
+        super().__init__(ctx, weights, study_brakes=study_brakes)
         self.tuning = tuning
         self.lqr_tuning = lqr_tuning
         self.decel = ctx.target_decel_mps2
@@ -129,24 +133,44 @@ class ConstrainedMpc(LateralController):
         n_col = N_STATES + nv + N_DIST
         self._resp = np.zeros((self.n_steps, N_STATES, n_col))
 
-        # constraints: each variable boxed; rudder block-to-block moves within rate x step
+        # the braking given up per block: slack variables L_j >= 0 after the inputs, with
+        # L_j >= need_j - (the most the gears give at block j's Mt): the largest total a force
+        # difference d = Mt/c leaves is min(2 F_l,max - d, 2 F_r,max + d) (braking.py)
+        self._given_up_scale = self.design.mass_kg * tuning.decel_given_up_mps2  # N, as the cost sizes it
+        n_all = nv + nb
+        self.n_all = n_all
+        # constraints: each variable boxed; rudder block-to-block moves within rate x step; the
+        # two lines under each block's given-up braking
         n_moves = nb - 1
-        a = np.zeros((nv + n_moves, nv))
-        a[:nv, :nv] = np.eye(nv)
+        a = np.zeros((n_all + n_moves + 2 * nb, n_all))
+        a[:n_all, :n_all] = np.eye(n_all)
         for j in range(n_moves):
-            a[nv + j, N_INPUTS * (j + 1)] = 1.0
-            a[nv + j, N_INPUTS * j] = -1.0
+            a[n_all + j, N_INPUTS * (j + 1)] = 1.0
+            a[n_all + j, N_INPUTS * j] = -1.0
+        mt_per_l = weights.yaw_moment_Nm / (self.ctx.aircraft.half_track_m * self._given_up_scale)  # (Mt/c) / L, scaled
+        for j in range(nb):
+            row = n_all + n_moves + 2 * j
+            a[row, nv + j], a[row, N_INPUTS * j + 1] = 1.0, -mt_per_l  # L - d >= need - 2 F_l,max
+            a[row + 1, nv + j], a[row + 1, N_INPUTS * j + 1] = 1.0, mt_per_l  # L + d >= need - 2 F_r,max
+        self._lost_rows = n_all + n_moves
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
-        self._l = np.concatenate([np.zeros(nv), np.full(n_moves, -move_lim)])
-        self._u = np.concatenate([np.zeros(nv), np.full(n_moves, move_lim)])
+        inf = osqp.constant("OSQP_INFTY")
+        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb)])
+        self._u = np.concatenate([np.zeros(nv), np.full(nb, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf)])
         self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
 
+        # P: the inputs' dense block (upper triangle, column by column, built each period), then
+        # the given-up braking's fixed diagonal (blocks[j] steps, each (L / size)^2)
         rows, cols = np.triu_indices(nv)
         order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
         self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
-        self._px = np.zeros(order.size)
+        self._px_inputs = np.zeros(order.size)
+        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm])
         self._q = np.zeros(nv)
-        dense_pattern = sp.csc_matrix((np.ones(order.size), (rows[order], cols[order])), shape=(nv, nv))
+        self._q_all = np.zeros(n_all)
+        lost = np.arange(nv, n_all)
+        pattern = sp.csc_matrix((np.ones(order.size + nb), (np.concatenate([rows[order], lost]), np.concatenate([cols[order], lost]))),
+                                shape=(n_all, n_all))  # fmt: skip
         self._solver = osqp.OSQP()
         settings = dict(
             verbose=False, warm_starting=True, polishing=False, eps_abs=tuning.eps, eps_rel=tuning.eps,
@@ -155,7 +179,7 @@ class ConstrainedMpc(LateralController):
         if ctx.realtime:
             settings["time_limit"] = tuning.time_limit_s
         settings.update(solver_settings)
-        self._solver.setup(P=dense_pattern, q=np.zeros(nv), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
+        self._solver.setup(P=pattern, q=np.zeros(n_all), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
         self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
         self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
@@ -194,11 +218,15 @@ class ConstrainedMpc(LateralController):
         mpc_qp.build(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
                      tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
                      self._cost_norm, self._triu[0], self._triu[1], np.asarray(x, dtype=float), d, u_prev, self._phi,
-                     self._gam, self._resp, self._px, self._q)  # fmt: skip
+                     self._gam, self._resp, self._px_inputs, self._q)  # fmt: skip
+        self._px[: self._px_inputs.size] = self._px_inputs
+        self._q_all[: self.n_var] = self._q
         lo, hi = self._l.copy(), self._u.copy()
         mpc_qp.bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._rudder_box, self.rudder_limit_rad,
                       self.rudder_rate_radps * self.ts, u_prev, self._scale, lo, hi)  # fmt: skip
-        return self._px, self._q, lo, hi
+        mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
+                               self._lost_rows, lo)  # fmt: skip
+        return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
         px, q, lo, hi = self.qp(x, vx_mps, est)
@@ -217,7 +245,7 @@ class ConstrainedMpc(LateralController):
             self._solution = None
             u = np.clip(-self.lqr_gain(vx_mps) @ x, lim_lo, lim_hi)
             return float(u[0]), float(u[1]), Fault.SOLVER_FALLBACK
-        sol = np.array(solver.solution.x) * self._scale
+        sol = np.array(solver.solution.x)[: self.n_var] * self._scale
         self.plan = sol.reshape(self.n_blocks, N_INPUTS)
         self._solution = (x, sol, est)
         u = np.clip(self.plan[0], lim_lo, lim_hi)  # ADMM meets bounds to its tolerance; this exactly

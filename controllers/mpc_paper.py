@@ -90,8 +90,9 @@ class WeightedMpcProblem:
 class WeightedMpc(LateralController):
     name = "mpc-paper"
 
-    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: MpcPaperTuning = MpcPaperTuning()):
-        super().__init__(ctx, weights)
+    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: MpcPaperTuning = MpcPaperTuning(), *,
+                 study_brakes: bool | None = None):
+        super().__init__(ctx, weights, study_brakes=study_brakes)
         self.tuning = tuning
         t = tuning.weight_t_s if tuning.weight_t_s is not None else ctx.control_period_s
         w = step_weights(tuning.prediction_steps, tuning.weight_m, t)

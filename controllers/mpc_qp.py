@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.braking import yaw_moment_bounds
+from controllers.braking import B_GEAR_FMAX_L, B_GEAR_FMAX_R, needed_force, yaw_moment_bounds
 from plant.jit import njit
 
 N_STATES, N_INPUTS, N_DIST = 5, 2, 2
@@ -177,3 +177,14 @@ def predict(resp, x, u, d_moment, d_force, block_of_step):
         b = N_INPUTS * block_of_step[k]
         out[k, 2], out[k, 3] = u[b], u[b + 1]
     return out
+
+
+@njit
+def given_up_bounds(braking, vx_mps, decel, t_blocks, scale_N, first_row, lo):
+    """The lower bounds of the given-up braking's two lines per block, in place: L_j -/+ d_j at
+    least need_j - 2 F_max of the left / right gear, scaled by ``scale_N``."""
+    two_fl, two_fr = 2.0 * braking[B_GEAR_FMAX_L], 2.0 * braking[B_GEAR_FMAX_R]
+    for j in range(t_blocks.shape[0]):
+        need = needed_force(braking, max(vx_mps - decel * t_blocks[j], 0.0))
+        lo[first_row + 2 * j] = (need - two_fl) / scale_N
+        lo[first_row + 2 * j + 1] = (need - two_fr) / scale_N

@@ -16,6 +16,7 @@ def braking_for(ctx: ControllerContext) -> BrakingFunction:
             mu_left=ctx.mu_left,
             mu_right=ctx.mu_right,
             control_period_s=ctx.control_period_s,
+            min_decel_mps2=ctx.min_decel_mps2,
         ),
     )
 
@@ -29,7 +30,7 @@ class NoControl:
     def step(self, t_s: float, meas: Measurement) -> Command:
         if not meas.valid:
             return safe_command(self.braking)
-        b = self.braking.step(t_s, meas, 0.0)
+        b = self.braking.study_step(t_s, meas)
         return Command(
             rudder_cmd_rad=0.0,
             brake_left_Nm=b.left_Nm,

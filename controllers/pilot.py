@@ -180,9 +180,11 @@ class MocmDesign:
 
 class MocmPilot(LateralController):
     name = "pilot"
+    study_brakes = True  # the study's pilot flies with the study's brakes: the split's moment is his to fight
 
-    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: PilotTuning = PilotTuning()):
-        super().__init__(ctx, weights)
+    def __init__(self, ctx: ControllerContext, weights: Weights = Weights(), tuning: PilotTuning = PilotTuning(), *,
+                 study_brakes: bool | None = None):
+        super().__init__(ctx, weights, study_brakes=study_brakes)
         self.tuning = tuning
         self.mocm = MocmDesign(self.design, tuning, self.ts)
         self.own = np.zeros(N_OWN)

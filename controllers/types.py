@@ -58,6 +58,10 @@ class Command:
     target_slip_left: float = 0.0
     target_slip_right: float = 0.0
     estimated_vy_mps: float = 0.0  # the lateral-velocity estimate behind this command
+    # the braking function's own account (not on the bus): the yaw moment the gears give,
+    # estimated from the measured slips, and the braking force given up for it
+    delivered_yaw_moment_Nm: float = 0.0
+    braking_given_up_N: float = 0.0
 
 
 # not frozen, as PlantInputs (plant/aircraft.py): built every control period

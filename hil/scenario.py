@@ -42,6 +42,10 @@ class Scenario:
     control_period_s: float  # a whole multiple of plant.physics_dt_s
     max_time_s: float  # the run stops here if the aircraft has neither stopped nor left the runway
     faults: Faults = NO_FAULTS  # [faults]: what the nodes inject into their sending (hil.bus.faults)
+    # the trade between direction and deceleration: braking is given up for a yaw moment only
+    # down to this deceleration; 0 (the default) keeps the runway first, target_decel_mps2
+    # keeps the deceleration first (controllers/braking.py)
+    min_decel_mps2: float = 0.0
 
 
 _BUILTIN_PREFIX = "builtin:"
@@ -52,7 +56,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "runway": ("width_m", "length_m"),
     "surface": ("mu_left", "mu_right", "patch"),
     "initial": ("speed_mps", "lateral_offset_m", "heading_deg"),
-    "braking": ("target_decel_mps2",),
+    "braking": ("target_decel_mps2", "min_decel_mps2"),
     "wind": ("crosswind_mps",),
     "model": ("weathercock",),
     "sim": ("physics_dt_s", "control_period_s", "max_time_s"),
@@ -73,6 +77,7 @@ BOUNDS: dict[str, str] = {
     "initial.lateral_offset_m": "|y| + half_track_m < runway.width_m / 2",  # both main gears start on the runway
     "initial.heading_deg": "[-30, 30]",  # beyond 30 deg off the runway axis it is no landing roll
     "braking.target_decel_mps2": "(0, 6]",  # autobrake MAX asks about 3 m/s^2; mu 0.9 on the main gears allows about 8
+    "braking.min_decel_mps2": "[0, braking.target_decel_mps2]",  # a floor on the deceleration given up for direction
     "wind.crosswind_mps": "[-30, 30]",  # 30 m/s (58 kt) is half again the strongest demonstrated crosswind (about 38 kt)
     "sim.physics_dt_s": "[0.0001, 0.002]",  # below 0.1 ms a run costs 10,000+ steps a simulated second; 2 ms already moves max |y| by 0.6 % against 1 ms (lqr, 0.9/0.3)
     "sim.control_period_s": "[sim.physics_dt_s, 0.1]",  # a whole number of physics steps; 10 Hz is the slowest the controllers were designed for
@@ -190,6 +195,7 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     heading_deg = r.number(init, "initial.heading_deg", BOUNDS["initial.heading_deg"], 0.0)
 
     decel = r.number(tables["braking"], "braking.target_decel_mps2", BOUNDS["braking.target_decel_mps2"], 2.0)
+    min_decel = r.number(tables["braking"], "braking.min_decel_mps2", f"[0, {decel!r}]", 0.0)
 
     crosswind = r.number(tables["wind"], "wind.crosswind_mps", BOUNDS["wind.crosswind_mps"], 0.0)
     weathercock = tables["model"].get("weathercock", False)
@@ -227,6 +233,7 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         target_decel_mps2=decel,
         control_period_s=period,
         max_time_s=max_time,
+        min_decel_mps2=min_decel,
         faults=parse_faults(top["faults"], source) if "faults" in top else NO_FAULTS,
     )
 

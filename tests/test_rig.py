@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.bus, pytest.mark.slow]
 # names the run rather than its result (its id, how it ran).
 NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
                 "max_abs_yaw_moment_Nm", "controller", "run_id", "status", "status_reason", "mode", "bus", "brakes",
-                "nodes"}  # fmt: skip
+                "nodes", "decel_given_up_mps2"}  # fmt: skip  (decel_given_up: the controller's own account, not on the bus)
 
 
 def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:

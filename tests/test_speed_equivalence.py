@@ -6,6 +6,9 @@ Two holds on them:
   the kernels (``tests/data/make_sil_golden.py``). Every metric must match within
   ``REL`` relative or ``ABS`` absolute (in the metric's own unit: m, deg, N m), a time within one
   control period (an event may fall one period later), the end reason and runway exit exactly.
+  Since then the rig's brakes deliver Mt* and ``lqr`` looks 1 s ahead (controllers/braking.py,
+  controllers/lqr.py): the controllers on the study's brakes, ``none`` and ``pilot``, must still
+  give what they gave; ``lqr``, ``mpc-paper`` and ``mpc`` are held by their own tests.
 - against their own source: ``NUMBA_DISABLE_JIT=1`` runs each kernel as the Python it is written
   in; a short run of every controller that way must equal the compiled run to ``SOURCE_REL``.
 """
@@ -49,11 +52,14 @@ def _differences(got: dict, want: dict) -> list[str]:
     return bad
 
 
+UNCHANGED_SINCE = ("none", "pilot")  # the laws the golden file still describes
+
+
 @pytest.mark.slow
 def test_every_controller_gives_what_the_pure_python_code_gave():
     bad = []
     for label, scenario in scenarios():
-        for name in controller_names():
+        for name in UNCHANGED_SINCE:
             got = run_sil(scenario, name).metrics
             bad += [f"{label}/{name}: {d}" for d in _differences(got, GOLDEN[f"{label}/{name}"])]
     assert not bad, "\n".join(bad)
@@ -64,29 +70,71 @@ import json, sys
 import numpy as np
 from hil.campaign import parse_campaign
 from hil.runs.sil import run_sil
-from controllers.base import controller_names
 case = parse_campaign({"base": "paper-0.9-0.3", "controllers": ["none"],
                        "set": {"sim.max_time_s": 1.0, "wind.crosswind_mps": 5.0, "model.weathercock": True}}, "t")
 sc = case.cases[0].scenario
-out = {n: {k: v.tolist() for k, v in run_sil(sc, n).series.items() if k != "solve_time_us"} for n in controller_names()}
+out = {n: {k: v.tolist() for k, v in run_sil(sc, n).series.items() if k != "solve_time_us"} for n in sys.argv[1:]}
 json.dump(out, sys.stdout)
 """
 
+# The braking and QP kernels on random inputs, each output as a list: a closed loop of mpc or
+# mpc-paper is the wrong place to compare them, since a rounding difference of 1e-16 that moves
+# a yaw moment across its bound flips the loop's anti-windup branch and the runs part by a
+# percent. Here every call is compared on its own.
+_KERNEL_RUN = """
+import json
+import numpy as np
+from hil.runs.sil import controller_context
+from hil.scenario import load_scenario
+from controllers.base import make_controller
+from controllers import braking as B, mpc_qp
+from controllers.estimator import LateralEstimate
+rng = np.random.default_rng(11)
+mpc = make_controller("mpc", controller_context(load_scenario("paper-0.9-0.3")))
+k = mpc.braking.numbers
+out = []
+for _ in range(200):
+    y, hdg, ax, ay = rng.uniform(-12, 12), rng.uniform(-0.2, 0.2), rng.uniform(-4, 0), rng.uniform(-2, 2)
+    B._observe(k, y, hdg, ax, ay)
+    v, mt = rng.uniform(1, 80), rng.uniform(-1e6, 1e6)
+    loops = rng.uniform(-1e4, 1e4, 4); loops[2] = rng.uniform(-0.4, 0.9)
+    w = v / 0.35 * (1 - rng.uniform(0, 0.1, 3))
+    out.append([*B.yaw_moment_bounds(k, v), *B._policy_split(k, B.needed_force(k, v), mt / 3.8),
+                *B._deliver(k, loops, w[0], w[1], w[2], rng.uniform(-0.1, 0.1), ax, mt), *loops,
+                *B._study_step(k, loops, w[0], w[1], w[2], rng.uniform(-0.1, 0.1), ax, mt)])
+    x = rng.normal(0, [0.3, 0.02, 2.0, 0.03, 5.0])
+    est = LateralEstimate(x[0], x[1], x[2], x[3], rng.normal(0, 3e4), rng.normal(0, 3e3))
+    mpc.u_prev = rng.normal(0, [0.1, 1e5])
+    px, q, lo, hi = mpc.qp(x, v, est)
+    out.append([*px, *q, *lo, *hi])
+    out.append(mpc_qp.predict(mpc._resp, x, rng.normal(0, 1e4, mpc.n_var), 1e4, 1e3, mpc.block_of_step).ravel().tolist())
+print(json.dumps(out))
+"""
 
-def _short_runs(disable_jit: bool) -> dict:
+
+def _run(code: str, disable_jit: bool, *args: str):
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if disable_jit else "0"}
-    p = subprocess.run([sys.executable, "-c", _SOURCE_RUN], capture_output=True, text=True, env=env, timeout=600,
+    p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=600,
                        cwd=Path(__file__).parent.parent)  # fmt: skip
     assert p.returncode == 0, p.stderr[-2000:]
     return json.loads(p.stdout)
 
 
 @pytest.mark.slow
-def test_compiled_kernels_equal_their_python_source():
-    """One simulated second of every controller, with wind and weathercock (every branch of the
-    plant step), compiled and as plain Python."""
-    compiled, source = _short_runs(False), _short_runs(True)
-    for name in controller_names():
+def test_compiled_kernels_equal_their_python_source_in_closed_loop():
+    """One simulated second, with wind and weathercock (every branch of the plant step), of the
+    controllers whose loop has no bound to flip on: compiled and as plain Python."""
+    names = ("none", "pilot", "lqr")
+    compiled, source = _run(_SOURCE_RUN, False, *names), _run(_SOURCE_RUN, True, *names)
+    for name in names:
         for col, want in source[name].items():
             got = np.array(compiled[name][col])
             np.testing.assert_allclose(got, np.array(want), rtol=SOURCE_REL, atol=1e-12, err_msg=f"{name}: {col}")
+
+
+@pytest.mark.slow
+def test_braking_and_qp_kernels_equal_their_python_source():
+    compiled, source = _run(_KERNEL_RUN, False), _run(_KERNEL_RUN, True)
+    assert len(compiled) == len(source) == 600
+    for i, (got, want) in enumerate(zip(compiled, source)):
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=SOURCE_REL, atol=1e-9, err_msg=f"call {i}")

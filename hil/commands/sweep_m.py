@@ -47,8 +47,11 @@ def parse_values(text: str) -> list[float]:
 
 
 def sweep(scenario, values: list[float], dask: str | None = None) -> dict[float, dict]:
-    """The metrics of one mpc-paper run per M, on the dask engine (``--dask``; default local)."""
-    cases = [SilCase(f"M={m:g}", scenario, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=m)}) for m in values]
+    """The metrics of one mpc-paper run per M, on the dask engine (``--dask``; default local).
+    With the study's brakes (eq. 20): Fig. 10 is about rejecting the split's braking moment,
+    which the rig's brakes do not leave (controllers/braking.py)."""
+    cases = [SilCase(f"M={m:g}", scenario, "mpc-paper", {"tuning": MpcPaperTuning(weight_m=m), "study_brakes": True})
+             for m in values]  # fmt: skip
     results = run_sil_cases(cases, dask=dask)
     return {m: results[f"M={m:g}"].metrics for m in values}
 

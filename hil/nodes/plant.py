@@ -36,7 +36,7 @@ import numpy as np
 from controllers.types import Command, Fault, Mode
 from hil.bus.codec import RigCodec
 from hil.bus.faults import injector_for
-from hil.runs.metrics import compute_metrics
+from hil.runs.metrics import compute_metrics, trade_metrics
 from hil.nodes.base import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.runs.runfolder import write_json, write_timeseries
 from hil.scenario import Scenario
@@ -413,6 +413,8 @@ class PlantNode:
         metrics = compute_metrics(
             series, scenario=self.scenario.name, controller="(bus)", runway_width_m=self.scenario.plant.runway.width_m, wall_time_s=wall_s
         )
+        metrics.update(trade_metrics(metrics, series, target_decel_mps2=self.scenario.target_decel_mps2,
+                                     mass_kg=self.scenario.plant.aircraft.mass_kg))  # fmt: skip
         metrics["end_reason"] = reason
         write_json(metrics, self.out_dir / "metrics.json", self.node.run_id)
         write_timeseries(series, self.out_dir / "timeseries.csv")

@@ -92,3 +92,18 @@ def compute_metrics(
         "wall_time_s": wall_time_s,
         "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else None,
     }
+
+
+def trade_metrics(metrics: dict, series: dict[str, np.ndarray], *, target_decel_mps2: float, mass_kg: float) -> dict:
+    """What direction cost in braking (the policy's trade, controllers/braking.py):
+    ``stop_distance_cost_m``, the stop's length beyond one at the target deceleration from the
+    same speed (plant truth: any shortfall counts, also the runway's); ``decel_given_up_mps2``,
+    the braking function's own account of the force it gave up for the yaw moment, as a mean
+    deceleration (the controller's, so a SIL figure: the bus does not carry it, 0 there)."""
+    v0 = float(series["speed_mps"][0])
+    stop = metrics.get("stop_distance_m")
+    given = series.get("braking_given_up_N")
+    return {
+        "stop_distance_cost_m": None if stop is None else stop - v0 * v0 / (2.0 * target_decel_mps2),
+        "decel_given_up_mps2": float(np.mean(given)) / mass_kg if given is not None and given.size else 0.0,
+    }

@@ -17,7 +17,7 @@ import numpy as np
 from controllers.base import ControllerContext, make_controller
 from controllers.types import Command, Measurement
 from hil.bus.codec import RigCodec
-from hil.runs.metrics import compute_metrics
+from hil.runs.metrics import compute_metrics, trade_metrics
 from hil.scenario import Scenario
 from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from,
                              plant_inputs, sensor_frames)  # fmt: skip
@@ -33,7 +33,7 @@ COLUMNS = (
     "left_main_vy_mps", "right_main_vy_mps", "distance_m", "est_vy_mps", "mode", "solve_time_us",
     "wheel_nose_radps", "wheel_left_radps", "wheel_right_radps", "fx_nose_N", "fy_nose_N", "fx_left_N",
     "fy_left_N", "fx_right_N", "fy_right_N", "alpha_nose_deg", "alpha_main_deg", "nose_y_m", "mu_left_gear",
-    "mu_right_gear", "rudder_rate_degps", "faults",
+    "mu_right_gear", "rudder_rate_degps", "faults", "yaw_moment_delivered_est_Nm", "braking_given_up_N",
 )  # fmt: skip
 
 
@@ -85,7 +85,8 @@ def row(out: PlantOutputs, cmd: Command, inputs: PlantInputs, solve_s: float) ->
         out.right_main_vy_mps, s.distance_m, cmd.estimated_vy_mps, int(cmd.mode), solve_s * 1e6,
         s.nose_wheel_radps, s.left_wheel_radps, s.right_wheel_radps, out.fx_nose_N, out.fy_nose_N, out.fx_left_N,
         out.fy_left_N, out.fx_right_N, out.fy_right_N, deg(out.alpha_nose_rad), deg(out.alpha_main_rad), out.nose_y_m,
-        out.mu_left_gear, out.mu_right_gear, deg(s.rudder_rate_radps), int(cmd.faults),
+        out.mu_left_gear, out.mu_right_gear, deg(s.rudder_rate_radps), int(cmd.faults), cmd.delivered_yaw_moment_Nm,
+        cmd.braking_given_up_N,
     )  # fmt: skip
 
 
@@ -97,6 +98,7 @@ def controller_context(scenario: Scenario) -> ControllerContext:
         mu_right=p.runway.mu_right,
         target_decel_mps2=scenario.target_decel_mps2,
         control_period_s=scenario.control_period_s,
+        min_decel_mps2=scenario.min_decel_mps2,
     )
 
 
@@ -197,6 +199,7 @@ def run_sil(
     metrics = compute_metrics(
         series, scenario=scenario.name, controller=controller, runway_width_m=cfg.runway.width_m, wall_time_s=wall
     )
+    metrics.update(trade_metrics(metrics, series, target_decel_mps2=scenario.target_decel_mps2, mass_kg=cfg.aircraft.mass_kg))
     metrics["end_reason"] = reason
     return RunResult(scenario=scenario, controller=controller, series=series, metrics=metrics, end_reason=reason,
                      diagnostics=diags)  # fmt: skip
