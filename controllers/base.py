@@ -20,6 +20,7 @@ class ControllerContext:
     target_decel_mps2: float
     control_period_s: float
     min_decel_mps2: float = 0.0  # the policy: braking given up for direction down to this floor
+    runway_width_m: float | None = None  # published for every runway; mpc keeps its main gears inside
     # True only against a wall clock: then a solver may stop on its own time limit. Elsewhere
     # (SIL, lockstep) nothing may depend on time, so that runs repeat to the bit.
     realtime: bool = False

@@ -97,20 +97,24 @@ class BrakingFunction:
         self._ki = config.slip_bandwidth_radps * slope
         self._kp = config.slip_proportional * slope
         self._last = BrakeCommand(0.0, 0.0, 0.0, 0.0)
-        # everything the kernels read, in the order of the B_* indices; the B_GEAR_* entries
-        # follow the aircraft (``observe``), the rest are fixed
-        self._numbers = np.array([
-            aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N, self._fmax_l, self._fmax_r,
-            aircraft.half_track_m, aircraft.nose_gear.rolling_radius_m, gear.rolling_radius_m, self._speak_l,
-            self._speak_r, self._fz, config.mu_left, config.mu_right, config.control_period_s, config.decel_trim_per_s,
-            config.min_slip_speed_mps, self._ki, self._kp, gear.max_brake_torque_Nm, *self._curve,
-            aircraft.nose_to_cg_m, aircraft.main_to_cg_m, aircraft.cg_height_m, aircraft.gravity_mps2,
-            config.min_decel_mps2, config.yaw_loop_per_s, self._peak0,
-            # the unbraked nose wheel's own slip, rolling resistance over slip stiffness: the
-            # ground speed it reads is short by that (0.1 %, a tenth of a braked wheel's slip)
-            aircraft.nose_gear.rolling_resistance / aircraft.nose_gear.longitudinal.stiffness_per_load,
-            self._fmax_l, self._fmax_r, self._fz, self._fz, config.mu_left, config.mu_right,
-        ])  # fmt: skip
+        # everything the kernels read, by the B_* indices; the B_GEAR_* entries follow the
+        # aircraft (``observe``), the rest are fixed
+        k = np.zeros(B_COUNT)
+        k[B_MASS], k[B_DECEL], k[B_DRAG], k[B_ROLLING] = aircraft.mass_kg, config.target_decel_mps2, self._drag_k, self._rolling_N
+        k[B_FMAX_L], k[B_FMAX_R], k[B_FZ], k[B_C] = self._fmax_l, self._fmax_r, self._fz, aircraft.half_track_m
+        k[B_R_NOSE], k[B_R_MAIN] = aircraft.nose_gear.rolling_radius_m, gear.rolling_radius_m
+        k[B_SPEAK_L], k[B_SPEAK_R], k[B_MU_L], k[B_MU_R] = self._speak_l, self._speak_r, config.mu_left, config.mu_right
+        k[B_DT], k[B_TRIM_RATE], k[B_MIN_SLIP_SPEED] = config.control_period_s, config.decel_trim_per_s, config.min_slip_speed_mps
+        k[B_KI], k[B_KP], k[B_T_MAX] = self._ki, self._kp, gear.max_brake_torque_Nm
+        k[B_CURVE:B_CURVE + 4] = self._curve
+        k[B_A], k[B_B], k[B_H], k[B_G] = aircraft.nose_to_cg_m, aircraft.main_to_cg_m, aircraft.cg_height_m, aircraft.gravity_mps2
+        k[B_MIN_DECEL], k[B_YAW_KI], k[B_PEAK0] = config.min_decel_mps2, config.yaw_loop_per_s, self._peak0
+        # the unbraked nose wheel's own slip, rolling resistance over slip stiffness: the ground
+        # speed it reads is short by that (0.1 %, a tenth of a braked wheel's slip)
+        k[B_NOSE_SLIP] = aircraft.nose_gear.rolling_resistance / aircraft.nose_gear.longitudinal.stiffness_per_load
+        k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R], k[B_GEAR_FZ_L], k[B_GEAR_FZ_R] = self._fmax_l, self._fmax_r, self._fz, self._fz
+        k[B_GEAR_MU_L], k[B_GEAR_MU_R] = config.mu_left, config.mu_right
+        self._numbers = k
         # [left slip integrator, right slip integrator, deceleration trim, yaw-moment integrator]
         self._loops = np.zeros(4)
 
@@ -142,6 +146,12 @@ class BrakingFunction:
     def needed_force_N(self, v_ref_mps: float) -> float:
         """Braking force of both main gears that gives the target deceleration at this speed."""
         return needed_force(self._numbers, v_ref_mps)
+
+    def measured_yaw_moment_Nm(self, meas: Measurement) -> float:
+        """The yaw moment the main gears give now, from the measured wheel slips through the tyre
+        model on the surfaces and loads ``observe`` found: what the last command delivered."""
+        return measured_yaw_moment(self._numbers, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+                                   meas.right_wheel_speed_radps, meas.yaw_rate_radps)  # fmt: skip
 
     def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
         """This period's torques delivering ``yaw_moment_cmd_Nm`` (call ``observe`` first): the
@@ -191,6 +201,7 @@ class BrakingFunction:
  B_MU_L, B_MU_R, B_DT, B_TRIM_RATE, B_MIN_SLIP_SPEED, B_KI, B_KP, B_T_MAX, B_CURVE) = range(21)  # fmt: skip
 (B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0, B_NOSE_SLIP,
  B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 18)  # fmt: skip
+B_COUNT = B_GEAR_MU_R + 1
 
 
 @njit
@@ -271,6 +282,42 @@ def _slip_for(k, force, fz, mu):
 
 
 @njit
+def _slip_pi(k, loops, e_l, e_r):
+    """The slip loops' PI torques on the slip errors; the integrators (``loops[0:2]``) in place,
+    each within the brake's torque."""
+    dt, t_max = k[B_DT], k[B_T_MAX]
+    loops[0] = min(max(loops[0] + k[B_KI] * e_l * dt, -t_max), t_max)
+    loops[1] = min(max(loops[1] + k[B_KI] * e_r * dt, -t_max), t_max)
+    return k[B_KP] * e_l + loops[0], k[B_KP] * e_r + loops[1]
+
+
+@njit
+def _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps):
+    """Each main gear's slip from the wheel speeds, against the nose wheel's ground speed."""
+    r_m, c = k[B_R_MAIN], k[B_C]
+    v_ref = nose_radps * k[B_R_NOSE] / (1.0 - k[B_NOSE_SLIP])
+    yaw = c * yaw_rate_radps
+    return 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5), 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
+
+
+@njit
+def _moment_from_slips(k, slip_l, slip_r):
+    """c (F_l - F_r) the tyre model gives at these slips on the surfaces and loads observed."""
+    return k[B_C] * (_gear_force(k, max(slip_l, 0.0), k[B_GEAR_FZ_L], k[B_GEAR_MU_L])
+                     - _gear_force(k, max(slip_r, 0.0), k[B_GEAR_FZ_R], k[B_GEAR_MU_R]))  # fmt: skip
+
+
+@njit
+def measured_yaw_moment(k, nose_radps, left_radps, right_radps, yaw_rate_radps):
+    """The braking yaw moment the gears give now, from the measured wheel speeds (0 below the
+    speed where slip is too coarse to read)."""
+    if nose_radps * k[B_R_NOSE] < k[B_MIN_SLIP_SPEED]:
+        return 0.0
+    slip_l, slip_r = _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps)
+    return _moment_from_slips(k, slip_l, slip_r)
+
+
+@njit
 def _deliver(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
     """BrakingFunction.step on its numbers; ``loops`` in place. Returns (left torque, right
     torque, left target slip, right target slip, delivered yaw moment estimate, force given up)."""
@@ -287,17 +334,13 @@ def _deliver(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long
         if given_up == 0.0:  # the trim holds the target; braking given up for direction is meant
             target = k[B_DECEL]
             loops[2] = min(max(loops[2] + k[B_TRIM_RATE] * (target + long_accel_mps2) / target * dt, -0.5), 1.0)
-        yaw = c * yaw_rate_radps
-        meas_l = 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5)
-        meas_r = 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
-        e_l, e_r = s_l - meas_l, s_r - meas_r
-        loops[0] = min(max(loops[0] + k[B_KI] * e_l * dt, -t_max), t_max)
-        loops[1] = min(max(loops[1] + k[B_KI] * e_r * dt, -t_max), t_max)
-        t_l += k[B_KP] * e_l + loops[0]
-        t_r += k[B_KP] * e_r + loops[1]
+        meas_l, meas_r = _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps)
+        pi_l, pi_r = _slip_pi(k, loops, s_l - meas_l, s_r - meas_r)
+        t_l += pi_l
+        t_r += pi_r
         # the yaw moment the gears give, from the measured slips through the tyre model; its
         # error integrates into the difference, held while the difference is at its limit
-        m_est = c * (_gear_force(k, max(meas_l, 0.0), fz_l, mu_l) - _gear_force(k, max(meas_r, 0.0), fz_r, mu_r))
+        m_est = _moment_from_slips(k, meas_l, meas_r)
         step = k[B_YAW_KI] * (yaw_moment_cmd_Nm - m_est) * dt
         d_lo, d_hi = _d_limits(k, need)
         d_now = (yaw_moment_cmd_Nm + loops[3]) / c
@@ -365,14 +408,12 @@ def _study_step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, l
         target = k[B_DECEL]
         loops[2] += k[B_TRIM_RATE] * (target - decel) / target * dt
         loops[2] = min(max(loops[2], -0.5), 1.0)
-        yaw = c * yaw_rate_radps
+        yaw = c * yaw_rate_radps  # the study's slip, against the nose wheel's own speed
         meas_l = 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5)
         meas_r = 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
-        e_l, e_r = s_l - meas_l, s_r - meas_r
-        loops[0] = min(max(loops[0] + k[B_KI] * e_l * dt, -t_max), t_max)
-        loops[1] = min(max(loops[1] + k[B_KI] * e_r * dt, -t_max), t_max)
-        t_l = ff_l + k[B_KP] * e_l + loops[0]
-        t_r = ff_r + k[B_KP] * e_r + loops[1]
+        pi_l, pi_r = _slip_pi(k, loops, s_l - meas_l, s_r - meas_r)
+        t_l = ff_l + pi_l
+        t_r = ff_r + pi_r
     else:
         t_l = ff_l + loops[0]
         t_r = ff_r + loops[1]

@@ -84,9 +84,14 @@ class LateralController(ABC):
     def step(self, t_s: float, meas: Measurement) -> Command:
         if not meas.valid:
             return self._safe(t_s, meas)
+        applied = self.u_prev
         if not self.study_brakes:
             self.braking.observe(meas)  # the surface and load under each gear: the bounds below and the law's
-        est = self.estimator.step(meas, self.u_prev)
+            # the estimator is told the yaw moment the gears gave over the last period, not the
+            # one asked: the hydraulics lag a command by a few tenths of a second, and a swing of
+            # Mt* the brakes had not followed yet would read as a disturbance of that size
+            applied = np.array([self.u_prev[0], self.braking.measured_yaw_moment_Nm(meas)])
+        est = self.estimator.step(meas, applied)
         self.y_int += meas.lateral_position_m * self.ts
         x = np.array([est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad, self.y_int])
         delta, mt, faults = self.law(x, meas.ground_speed_mps, est)

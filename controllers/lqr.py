@@ -4,6 +4,17 @@ Each period the reference model is rebuilt at the present ground speed and froze
 horizon; the Riccati recursion runs backward from the terminal weight S over Hp steps and the
 first gain is applied. Freezing the speed is the method's known weakness (Section 4.6): the
 further a step lies in the horizon, the more the real, slower aircraft differs from it.
+
+The horizon is 1 s (Hp = 100; the study gives none). At 0.5 s, as this law first had it, it
+steered the wrong way once the aircraft was off the centre line: the rudder pushes the tail
+sideways, so a deflection moves the aircraft toward the side it points away from at once,
+while the heading it makes pays off in lateral position only after about a second. Seen over
+0.5 s only the first effect counts: 5 m left of the centre line on 0.9/0.3 the law held 5 deg
+of rudder to the left (yawing away) and asked the brakes to turn it back; when those did not
+deliver the moment (the old brakes assumed each gear on its own half) it drifted off, and on a
+uniform runway it took the whole run to come back from 4 m. From 1 s on the rudder's sign is
+right at every speed (tests/test_envelope.py starts it off-centre on one surface); 2 s and
+more, with the speed frozen, over-steer and leave the runway on the hard splits.
 """
 
 from __future__ import annotations
@@ -21,7 +32,7 @@ from plant.jit import njit
 
 @dataclass(frozen=True)
 class LqrTuning:
-    horizon_steps: int = 100  # Hp; 1 s at 100 Hz (why not 0.5 s: see the module docstring)
+    horizon_steps: int = 100  # Hp; 1 s at 100 Hz (why not 0.5 s or 2 s: the module docstring)
     terminal_weight: str = "q"  # S = Q ("q") or S = 0 ("zero")
 
 

@@ -57,6 +57,16 @@ class MpcTuning:
     # deceleration given up for direction (the braking function's policy), as the Bryson size
     # of its cost: the plan trades braking for a yaw moment only as far as direction needs it
     decel_given_up_mps2: float = 0.3
+    # the runway's edges: the predicted CG kept this far inside (half width less half the main
+    # gears' track less the margin), softly: a slack, its cost far above any other term's
+    edge_margin_m: float = 0.5
+    # the command's own rate limit, as a multiple of the servo's. The servo's loop (Fig. 4a)
+    # limits the surface's rate itself; a command held to that rate trails it by the servo's
+    # lag, and on the envelope (tests/test_envelope.py) that lag lost the runway at points
+    # where lqr, whose command steps, kept it. 10: a step of 4 deg a period at most
+    command_rate_factor: float = 10.0
+    disturbance_gain: float = 1.0  # the share of the estimated disturbances the plan takes as known
+    edge_cost: float = 1e4  # per metre over, linear (an exact penalty), plus this per square metre
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
     time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
@@ -137,12 +147,16 @@ class ConstrainedMpc(LateralController):
         # L_j >= need_j - (the most the gears give at block j's Mt): the largest total a force
         # difference d = Mt/c leaves is min(2 F_l,max - d, 2 F_r,max + d) (braking.py)
         self._given_up_scale = self.design.mass_kg * tuning.decel_given_up_mps2  # N, as the cost sizes it
-        n_all = nv + nb
+        n_all = nv + nb + 1  # inputs, given-up braking per block, the edge slack
         self.n_all = n_all
+        edge = n_all - 1
+        n_steps = self.n_steps
         # constraints: each variable boxed; rudder block-to-block moves within rate x step; the
-        # two lines under each block's given-up braking
+        # two lines under each block's given-up braking; each predicted CG position within the
+        # edge band, less the slack (rows rebuilt each period: they depend on the speed)
         n_moves = nb - 1
-        a = np.zeros((n_all + n_moves + 2 * nb, n_all))
+        n_rows = n_all + n_moves + 2 * nb + 2 * n_steps
+        a = np.zeros((n_rows, n_all))
         a[:n_all, :n_all] = np.eye(n_all)
         for j in range(n_moves):
             a[n_all + j, N_INPUTS * (j + 1)] = 1.0
@@ -153,10 +167,25 @@ class ConstrainedMpc(LateralController):
             a[row, nv + j], a[row, N_INPUTS * j + 1] = 1.0, -mt_per_l  # L - d >= need - 2 F_l,max
             a[row + 1, nv + j], a[row + 1, N_INPUTS * j + 1] = 1.0, mt_per_l  # L + d >= need - 2 F_r,max
         self._lost_rows = n_all + n_moves
+        self._edge_rows = self._lost_rows + 2 * nb
+        a[self._edge_rows:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
+        a[self._edge_rows:, edge] = -1.0
+        width = ctx.runway_width_m
+        self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width else None
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
         inf = osqp.constant("OSQP_INFTY")
-        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb)])
-        self._u = np.concatenate([np.zeros(nv), np.full(nb, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf)])
+        self._inf = inf
+        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb), np.full(2 * n_steps, -inf)])
+        self._u = np.concatenate([np.zeros(nv), np.full(nb + 1, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf),
+                                  np.full(2 * n_steps, inf)])  # fmt: skip
+        a_csc = sp.csc_matrix(a)
+        # where each edge row's input entries sit in the CSC data, row by row (the update order)
+        pos = {}
+        for col in range(nv):
+            for i in range(a_csc.indptr[col], a_csc.indptr[col + 1]):
+                pos[(a_csc.indices[i], col)] = i
+        self._edge_idx = np.array([pos[(self._edge_rows + r, col)] for r in range(2 * n_steps) for col in range(nv)], dtype=np.int64)
+        self._edge_vals = np.zeros(self._edge_idx.size)
         self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
 
         # P: the inputs' dense block (upper triangle, column by column, built each period), then
@@ -165,11 +194,12 @@ class ConstrainedMpc(LateralController):
         order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
         self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
         self._px_inputs = np.zeros(order.size)
-        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm])
+        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm, [tuning.edge_cost]])
         self._q = np.zeros(nv)
         self._q_all = np.zeros(n_all)
-        lost = np.arange(nv, n_all)
-        pattern = sp.csc_matrix((np.ones(order.size + nb), (np.concatenate([rows[order], lost]), np.concatenate([cols[order], lost]))),
+        self._q_all[edge] = tuning.edge_cost
+        diag = np.arange(nv, n_all)
+        pattern = sp.csc_matrix((np.ones(order.size + nb + 1), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
                                 shape=(n_all, n_all))  # fmt: skip
         self._solver = osqp.OSQP()
         settings = dict(
@@ -179,7 +209,7 @@ class ConstrainedMpc(LateralController):
         if ctx.realtime:
             settings["time_limit"] = tuning.time_limit_s
         settings.update(solver_settings)
-        self._solver.setup(P=pattern, q=np.zeros(n_all), A=sp.csc_matrix(a), l=self._l, u=self._u, **settings)
+        self._solver.setup(P=pattern, q=self._q_all.copy(), A=a_csc, l=self._l, u=self._u, **settings)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
         self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
         self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
@@ -213,7 +243,7 @@ class ConstrainedMpc(LateralController):
         rate on the first (what goes out this period); each block's Mt within what the
         braking function can give at that block's speed. Built by ``mpc_qp.build``."""
         tn = self.tuning
-        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
+        d = self.tuning.disturbance_gain * np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
         u_prev = np.asarray(self.u_prev, dtype=float)
         mpc_qp.build(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
                      tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
@@ -223,9 +253,11 @@ class ConstrainedMpc(LateralController):
         self._q_all[: self.n_var] = self._q
         lo, hi = self._l.copy(), self._u.copy()
         mpc_qp.bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._rudder_box, self.rudder_limit_rad,
-                      self.rudder_rate_radps * self.ts, u_prev, self._scale, lo, hi)  # fmt: skip
+                      self.tuning.command_rate_factor * self.rudder_rate_radps * self.ts, u_prev, self._scale, lo, hi)  # fmt: skip
         mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
                                self._lost_rows, lo)  # fmt: skip
+        y_max = self._edge_y if self._edge_y is not None else self._inf / 2
+        mpc_qp.edge_rows(self._resp, np.asarray(x, dtype=float), d, self._scale, y_max, self._edge_rows, self._edge_vals, hi)
         return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
@@ -234,7 +266,7 @@ class ConstrainedMpc(LateralController):
         # every vector and build a results namespace each call, three times the solve itself
         solver = self._solver._solver
         solver.update_data_vec(q=q, l=lo, u=hi)
-        solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
+        solver.update_data_mat(P_x=px, P_i=None, A_x=self._edge_vals, A_i=self._edge_idx)
         solver.solve()
         info = solver.info
         self.last_status = info.status

@@ -188,3 +188,23 @@ def given_up_bounds(braking, vx_mps, decel, t_blocks, scale_N, first_row, lo):
         need = needed_force(braking, max(vx_mps - decel * t_blocks[j], 0.0))
         lo[first_row + 2 * j] = (need - two_fl) / scale_N
         lo[first_row + 2 * j + 1] = (need - two_fr) / scale_N
+
+
+@njit
+def edge_rows(resp, x, d, scale, y_max, first_row, vals, hi):
+    """Each predicted CG position y_{k+1} = resp_k[y] [x0; U; d] within +-y_max less the edge
+    slack: rows first_row + 2k (+y) and + 2k + 1 (-y). ``vals`` gets their input entries, row by
+    row, in the scaled variables; ``hi`` their upper bounds (what x0 and d leave)."""
+    n_steps, nv = resp.shape[0], scale.shape[0]
+    n_col = resp.shape[2]
+    for k in range(n_steps):
+        free = 0.0
+        for j in range(N_STATES):
+            free += resp[k, 2, j] * x[j]
+        free += resp[k, 2, n_col - 2] * d[0] + resp[k, 2, n_col - 1] * d[1]
+        for j in range(nv):
+            g = resp[k, 2, N_STATES + j] * scale[j]
+            vals[(2 * k) * nv + j] = g
+            vals[(2 * k + 1) * nv + j] = -g
+        hi[first_row + 2 * k] = y_max - free
+        hi[first_row + 2 * k + 1] = y_max + free

@@ -96,7 +96,17 @@ class Campaign:
 
     @property
     def grid_keys(self) -> list[str]:
-        return [k for k, _ in self.grid]
+        """Every scenario key of the grid, one each (a zipped axis "a,b" gives a and b)."""
+        return [k for axis, _ in self.grid for k in axis.split(",")]
+
+    def grid_values(self, key: str) -> list:
+        """The values ``key`` takes on the grid, sorted (a zipped axis's, each once)."""
+        for axis, values in self.grid:
+            keys = axis.split(",")
+            if key in keys:
+                i = keys.index(key)
+                return sorted({v[i] if len(keys) > 1 else v for v in values})
+        raise KeyError(key)
 
     @property
     def mc_keys(self) -> list[str]:
@@ -180,12 +190,20 @@ def parse_campaign(data: dict, source: str) -> Campaign:
 
     grid = []
     for key, values in table("grid").items():
-        claim("grid", key)
+        # "a,b" = [[a1, b1], [a2, b2]]: several keys that move together, one axis (e.g. the
+        # mu pairs of an envelope, both orientations of a split)
+        keys = [k.strip() for k in key.split(",")]
+        for k in keys:
+            claim("grid", k)
         if not isinstance(values, list) or not values:
             fail(f'grid."{key}"', "a non-empty array of values", values)
+        if len(keys) > 1:
+            if not all(isinstance(v, list) and len(v) == len(keys) for v in values):
+                fail(f'grid."{key}"', f"an array of [{', '.join(keys)}] arrays, {len(keys)} values each", values)
+            values = [tuple(v) for v in values]
         if len(set(map(repr, values))) != len(values):
             fail(f'grid."{key}"', "each value once", values)
-        grid.append((key, tuple(values)))
+        grid.append((",".join(keys), tuple(values)))
 
     mc = table("montecarlo")
     dists = []
@@ -214,7 +232,7 @@ def parse_campaign(data: dict, source: str) -> Campaign:
     points = list(itertools.product(*[v for _, v in grid]))
     for p_index, point in enumerate(points):
         for s in range(samples) if samples else [None]:
-            params = tuple(zip([k for k, _ in grid], point)) + tuple((k, draws[k][s]) for k, _ in dists)
+            params = tuple(_axis_params(grid, point)) + tuple((k, draws[k][s]) for k, _ in dists)
             doc = copy.deepcopy(base_doc)
             for key, value in (*fixed, *params):
                 tbl, field = key.split(".")
@@ -242,6 +260,13 @@ def parse_campaign(data: dict, source: str) -> Campaign:
         fingerprint=hashlib.sha256(content.encode()).hexdigest(),
         cases=tuple(cases),
     )
+
+
+def _axis_params(grid, point):
+    """(key, value) of every scenario key at one grid point, zipped axes unpacked."""
+    for (axis, _), value in zip(grid, point):
+        keys = axis.split(",")
+        yield from zip(keys, value) if len(keys) > 1 else [(axis, value)]
 
 
 def _distribution(spec: Any, key: str, fail) -> Distribution:

@@ -23,6 +23,8 @@ def _cached(key: tuple) -> RunResult:
     kind, controller, *rest = key
     if kind == "builtin":
         return run_sil(load_scenario(rest[0]), controller)
+    if kind == "study":  # a lateral controller on the study's eq. (20) brakes
+        return run_sil(load_scenario(rest[0]), controller, controller_options={"study_brakes": True})
     mu_l, mu_r, frozen = rest
     tables: dict = {}
     for table, k, v in frozen:
@@ -32,6 +34,11 @@ def _cached(key: tuple) -> RunResult:
 
 def run_builtin(name: str, controller: str = "none") -> RunResult:
     return _cached(("builtin", controller, name))
+
+
+def run_study(name: str, controller: str) -> RunResult:
+    """The study's comparison as the study ran it: ``controller`` on the study's brakes."""
+    return _cached(("study", controller, name))
 
 
 def run_case(mu_left: float, mu_right: float, controller: str = "none", **tables) -> RunResult:

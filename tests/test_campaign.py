@@ -76,6 +76,9 @@ def error_of(doc: dict) -> str:
         ({"montecarlo": {"seed": -1}}, ["montecarlo.seed", "-1"]),
         ({"wind": 3}, ["wind", "an unknown key"]),
         ({"grid": {"initial.heading_deg": [0.0]}}, ['montecarlo."initial.heading_deg"', "also in [grid]"]),
+        ({"grid": {"surface.mu_left,initial.speed_mps": [[0.9, 60.0], [0.5]]}}, ["surface.mu_left, initial.speed_mps", "2 values each"]),
+        ({"grid": {"surface.mu_left,initial.speed_mps": [[0.9, 60.0], [0.9, 60.0]]}}, ["each value once"]),
+        ({"grid": {"surface.mu_left,surface.mu_rite": [[0.9, 0.1]]}}, ["surface.mu_rite", "an unknown key"]),
     ],
 )
 def test_bad_campaigns_are_one_line_naming_file_key_value(tables, needles):
@@ -187,6 +190,34 @@ def test_a_different_campaign_in_the_folder_is_refused(tmp_path):
 def test_builtin_example_loads():
     c = load_campaign("example")
     assert len(c.cases) == 3 * 3 * 3 * 2 and c.controllers == ("lqr", "mpc")
+
+
+def test_a_zipped_grid_axis_moves_its_keys_together():
+    """Both orientations of a split as one axis: [mu_left, mu_right] pairs, not their product."""
+    c = parse_campaign({"base": "paper-0.9-0.3", "controllers": ["none"],
+                        "grid": {"surface.mu_left,surface.mu_right": [[0.9, 0.1], [0.1, 0.9], [0.5, 0.5]],
+                                 "initial.heading_deg": [0.0, 1.0]}}, "t.toml")  # fmt: skip
+    got = [(k.scenario.plant.runway.mu_left, k.scenario.plant.runway.mu_right, round(math.degrees(k.scenario.plant.initial_heading_rad), 9))
+           for k in c.cases]  # fmt: skip
+    assert got == [(0.9, 0.1, 0.0), (0.9, 0.1, 1.0), (0.1, 0.9, 0.0), (0.1, 0.9, 1.0), (0.5, 0.5, 0.0), (0.5, 0.5, 1.0)]
+    assert c.grid_keys == ["surface.mu_left", "surface.mu_right", "initial.heading_deg"]
+    assert c.grid_values("surface.mu_left") == [0.1, 0.5, 0.9]
+
+
+def test_builtin_envelope_is_issue_11s():
+    """mu_left in {0.9, 0.7, 0.5} as the dry side, the other from 0.05 up to it, both
+    orientations; at least 1000 cases per controller, all five; weathercock on."""
+    c = load_campaign("envelope")
+    assert set(c.controllers) == {"none", "pilot", "lqr", "mpc-paper", "mpc"}
+    pairs = {(k.scenario.plant.runway.mu_left, k.scenario.plant.runway.mu_right) for k in c.cases}
+    for dry in (0.9, 0.7, 0.5):
+        for wet in (0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9):
+            if wet <= dry:
+                assert (dry, wet) in pairs and (wet, dry) in pairs, (dry, wet)
+    assert all(len([k for k in c.cases if k.controller == n]) >= 1000 for n in c.controllers)
+    assert all(k.scenario.plant.weathercock for k in c.cases)
+    assert set(c.mc_keys) >= {"initial.speed_mps", "braking.target_decel_mps2", "wind.crosswind_mps",
+                              "initial.lateral_offset_m", "initial.heading_deg", "aircraft.mass_kg"}  # fmt: skip
 
 
 def test_builtin_robustness_is_the_must_show_envelope():

@@ -13,7 +13,7 @@ from controllers.base import make_controller
 from controllers.estimator import LateralEstimate
 from controllers.lateral import Weights
 from controllers.lqr import RecedingHorizonLqr
-from controllers.mpc import ConstrainedMpc
+from controllers.mpc import ConstrainedMpc, MpcTuning
 from controllers.none import braking_for
 from controllers.refmodel import C_D, MIN_SPEED_MPS
 from controllers.types import Fault, Measurement
@@ -28,6 +28,8 @@ CTX = controller_context(load_scenario("paper-0.9-0.3"))
 W = Weights()
 RUDDER_LIMIT_DEG = 20.0
 RUDDER_RATE_DEGPS = 40.0
+# the command's own rate limit (MpcTuning.command_rate_factor): the servo limits the surface
+COMMAND_RATE_DEGPS = RUDDER_RATE_DEGPS * MpcTuning().command_rate_factor
 
 
 def _est(d_yaw_Nm: float = 0.0, d_side_N: float = 0.0) -> LateralEstimate:
@@ -151,7 +153,7 @@ def test_fallback_gives_the_lqr_command_and_raises_the_flag():
     cmds = [mpc.step(0.01 * k, meas) for k in range(3)]
     assert all(c.faults & Fault.SOLVER_FALLBACK for c in cmds) and mpc.fallbacks == 3, [c.faults for c in cmds]
     rudder = np.degrees([0.0] + [c.rudder_cmd_rad for c in cmds])
-    assert np.abs(np.diff(rudder)).max() <= RUDDER_RATE_DEGPS * CTX.control_period_s + 1e-9, f"rudder commands {rudder} deg"
+    assert np.abs(np.diff(rudder)).max() <= COMMAND_RATE_DEGPS * CTX.control_period_s + 1e-9, f"rudder commands {rudder} deg"
 
 
 def _check_limits(result) -> dict:
@@ -177,11 +179,13 @@ def _check_limits(result) -> dict:
     worst = {
         "max_abs_rudder_cmd_deg": float(np.abs(rudder).max()),
         "max_rudder_rate_degps": float(rate.max()),
+        "max_surface_rate_degps": float(np.abs(s["rudder_rate_degps"]).max()),
         "min_mt_margin_low_Nm": float((mt - lo).min()),
         "min_mt_margin_high_Nm": float((hi - mt).min()),
     }
     assert worst["max_abs_rudder_cmd_deg"] <= RUDDER_LIMIT_DEG + 1e-9, worst
-    assert worst["max_rudder_rate_degps"] <= RUDDER_RATE_DEGPS * (1 + 1e-9), worst
+    assert worst["max_rudder_rate_degps"] <= COMMAND_RATE_DEGPS * (1 + 1e-9), worst
+    assert worst["max_surface_rate_degps"] <= RUDDER_RATE_DEGPS * (1 + 1e-9), worst
     # 1 N m: the degrees of the series round the heading and yaw rate the wire saw
     assert worst["min_mt_margin_low_Nm"] >= -1.0 and worst["min_mt_margin_high_Nm"] >= -1.0, worst
     return worst
@@ -195,7 +199,7 @@ def test_mpc_holds_its_limits_where_they_bind():
     worst = _check_limits(r)
     msg = f"{worst}; max |y| {r.metrics['max_abs_lateral_m']:.2f} m, end {r.end_reason}"
     assert worst["max_abs_rudder_cmd_deg"] >= RUDDER_LIMIT_DEG - 1e-6, f"rudder angle never bound: {msg}"
-    assert worst["max_rudder_rate_degps"] >= RUDDER_RATE_DEGPS * (1 - 1e-6), f"rudder rate never bound: {msg}"
+    assert worst["max_surface_rate_degps"] >= RUDDER_RATE_DEGPS * (1 - 1e-6), f"rudder rate never bound: {msg}"
     assert min(worst["min_mt_margin_low_Nm"], worst["min_mt_margin_high_Nm"]) < 1.0, f"Mt bound never reached: {msg}"
     assert r.end_reason == "stopped" and r.metrics["max_abs_lateral_m"] < 13.0, msg
 

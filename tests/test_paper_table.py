@@ -1,4 +1,6 @@
-"""The study's comparison (Sections 3.3, 4.5, 5.1, 6.1) on the built-in runways."""
+"""The study's comparison (Sections 3.3, 4.5, 5.1, 6.1) on the built-in runways, as the study
+ran it: on its eq. (20) brakes, whose split yaws the aircraft at Mt* = 0 (the rig's brakes
+deliver Mt* and leave the controllers little to reject: tests/test_envelope.py)."""
 
 from __future__ import annotations
 
@@ -6,21 +8,21 @@ import pytest
 
 from hil.commands.sweep_m import sweep
 from hil.scenario import load_scenario
-from tests.conftest import run_builtin
+from tests.conftest import run_study
 
 pytestmark = pytest.mark.slow
 
 
 def test_lqr_stays_on_within_5_m_and_inside_rudder_limits(fmt):
-    m = run_builtin("paper-0.9-0.3", "lqr").metrics
+    m = run_study("paper-0.9-0.3", "lqr").metrics
     assert not m["left_runway"], fmt(m, "left_runway", "exit_distance_m")
     assert m["max_abs_lateral_m"] <= 5.0, fmt(m, "max_abs_lateral_m")
     assert m["max_abs_rudder_deg"] < 20.0, fmt(m, "max_abs_rudder_deg")
 
 
 def test_weighted_mpc_halves_the_lqr_deviation_with_smaller_heading_and_sideslip(fmt):
-    lqr = run_builtin("paper-0.9-0.3", "lqr").metrics
-    mpc = run_builtin("paper-0.9-0.3", "mpc-paper").metrics
+    lqr = run_study("paper-0.9-0.3", "lqr").metrics
+    mpc = run_study("paper-0.9-0.3", "mpc-paper").metrics
     keys = ("max_abs_lateral_m", "max_abs_heading_deg", "max_abs_sideslip_deg")
     msg = f"lqr: {fmt(lqr, *keys)}; mpc-paper: {fmt(mpc, *keys)}"
     assert not mpc["left_runway"], msg

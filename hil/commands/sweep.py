@@ -28,7 +28,7 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.campaign import open_campaign_folder, run_campaign, write_outputs
+    from hil.runs.campaign import dominance, open_campaign_folder, run_campaign, write_outputs
     from hil.runs.engine import parse_dask
 
     parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
@@ -42,4 +42,8 @@ def run(args: argparse.Namespace) -> int:
           f"errors {report.errors} -> {out}")  # fmt: skip
     for name, path in paths.items():
         print(f"{name}: {path}")
+    d = dominance(report.rows)
+    if d is not None:  # the envelope's check of mpc against the others (summary.md lists the points)
+        print(f"mpc against the others: {d.broken} points break a rule (rule 1: {len(d.lost)} lost where another "
+              f"kept the runway; rule 2: {d.all_kept - len(d.worse)}/{d.all_kept} within {d.margin_m:g} m of the best)")  # fmt: skip
     return 0

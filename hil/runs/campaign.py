@@ -178,8 +178,10 @@ def write_plots(campaign: Campaign, rows, out: Path) -> list[Path]:
     ctrls = campaign.controllers
     keys = campaign.grid_keys
     if keys:
-        gx = campaign.grid[0]
-        gy = campaign.grid[1] if len(keys) > 1 else (None, (None,))
+        # the map's axes: the grid's first two keys, each value it takes (a zipped axis, as the
+        # envelope's mu pairs, maps its two keys; a cell no case has is left blank)
+        gx = (keys[0], campaign.grid_values(keys[0]))
+        gy = (keys[1], campaign.grid_values(keys[1])) if len(keys) > 1 else (None, (None,))
         for metric, label, fname in (("max_abs_lateral_m", "max |y| [m] (worst sample)", "max_abs_lateral.png"),
                                      ("left_runway", "runway exit share", "exit_share.png")):  # fmt: skip
             fig, axes = plt.subplots(1, len(ctrls), figsize=(4.2 * len(ctrls) + 1, 3.8), squeeze=False,
@@ -302,11 +304,90 @@ def summary(campaign: Campaign, rows, *, max_listed: int = 40) -> str:
             lines.append(f"| {vals} | {fails} | {kept} |")
         if len(split) > max_listed:
             lines.append(f"\n... and {len(split) - max_listed} more (results.csv has every case).")
+    d = dominance(rows)
+    if d is not None:
+        lines += [""] + dominance_lines(d, campaign.grid_keys + campaign.mc_keys, max_listed=max_listed)
     errs = [r for r in rows if r["status"] != "ok"]
     if errs:
         lines += ["", f"## Errors ({len(errs)})", ""] + [f"- `{r['case_id']}` {r['controller']}: {r['error']}"
                                                          for r in errs[:max_listed]]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class Dominance:
+    """Does ``controller`` keep the runway wherever any other does (rule 1), and, where all
+    keep it, come within ``margin_m`` of the best other's max |y| on at least ``share`` of
+    those points (rule 2)?"""
+
+    controller: str
+    margin_m: float
+    share: float
+    points: int  # envelope points where it and at least one other ran
+    lost: tuple  # rule 1 broken: (point rows) where it left and another kept
+    all_kept: int  # points where every controller kept the runway
+    worse: tuple  # rule 2: (point rows) where all kept and it was more than margin_m worse
+
+    @property
+    def worse_share(self) -> float:
+        return len(self.worse) / self.all_kept if self.all_kept else 0.0
+
+    @property
+    def broken(self) -> int:
+        """Points that break a rule: every rule-1 loss, and the rule-2 excess over the share."""
+        allowed = math.floor((1.0 - self.share) * self.all_kept + 1e-9)
+        return len(self.lost) + max(0, len(self.worse) - allowed)
+
+
+def dominance(rows, controller: str = "mpc", *, margin_m: float = 0.1, share: float = 0.95) -> Dominance | None:
+    """The envelope check of ``controller`` against every other controller of the campaign;
+    None when the campaign has no other controller or not this one."""
+    by_point: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        if r["status"] == "ok":
+            by_point.setdefault((r["point"], r["sample"]), {})[r["controller"]] = r
+    lost, worse, all_kept, points = [], [], 0, 0
+    for group in by_point.values():
+        mine, others = group.get(controller), [r for c, r in group.items() if c != controller]
+        if mine is None or not others:
+            continue
+        points += 1
+        if mine["left_runway"]:
+            if any(not r["left_runway"] for r in others):
+                lost.append(group)
+        elif all(not r["left_runway"] for r in others):
+            all_kept += 1
+            best = min(r["max_abs_lateral_m"] for r in others)
+            if mine["max_abs_lateral_m"] > best + margin_m:
+                worse.append(group)
+    if not points:
+        return None
+    return Dominance(controller, margin_m, share, points, tuple(lost), all_kept, tuple(worse))
+
+
+def dominance_lines(d: Dominance, keys: list[str], *, max_listed: int = 40) -> list[str]:
+    lines = [f"## `{d.controller}` against the others ({d.points} points)", "",
+             f"- Rule 1, keeps the runway wherever another controller does: broken at {len(d.lost)} points.",
+             f"- Rule 2, where all keep it, max |y| within {d.margin_m:g} m of the best other's on at least "
+             f"{d.share:.0%}: {d.all_kept - len(d.worse)} of {d.all_kept} points ({1 - d.worse_share:.1%}).",
+             f"- Points breaking either rule: **{d.broken}** (target 0).", ""]  # fmt: skip
+    listed = [("rule 1", g) for g in d.lost] + [("rule 2", g) for g in d.worse]
+    if listed:
+        lines += ["| rule | " + " | ".join(f"`{k}`" for k in keys) + f" | {d.controller} max abs y | the others |",
+                  "|" + "---|" * (len(keys) + 3)]  # fmt: skip
+        for rule, g in listed[:max_listed]:
+            first = next(iter(g.values()))
+            vals = " | ".join(f"{first[k]:.4g}" if isinstance(first[k], float) else str(first[k]) for k in keys)
+            others = ", ".join(f"{c} {_y_text(r)}" for c, r in g.items() if c != d.controller)
+            lines.append(f"| {rule} | {vals} | {_y_text(g[d.controller])} | {others} |")
+        if len(listed) > max_listed:
+            lines.append(f"\n... and {len(listed) - max_listed} more.")
+    return lines
+
+
+def _y_text(row: dict) -> str:
+    y = f"{row['max_abs_lateral_m']:.2f} m"
+    return f"{y} (left)" if row["left_runway"] else y
 
 
 def _failed_how(row: dict) -> str:

@@ -99,6 +99,7 @@ def controller_context(scenario: Scenario) -> ControllerContext:
         target_decel_mps2=scenario.target_decel_mps2,
         control_period_s=scenario.control_period_s,
         min_decel_mps2=scenario.min_decel_mps2,
+        runway_width_m=p.runway.width_m,
     )
 
 
