@@ -57,16 +57,18 @@ class MpcTuning:
     # deceleration given up for direction (the braking function's policy), as the Bryson size
     # of its cost: the plan trades braking for a yaw moment only as far as direction needs it
     decel_given_up_mps2: float = 0.3
-    # the runway's edges: the predicted CG kept this far inside (half width less half the main
-    # gears' track less the margin), softly: a slack, its cost far above any other term's
-    edge_margin_m: float = 0.5
     # the command's own rate limit, as a multiple of the servo's. The servo's loop (Fig. 4a)
     # limits the surface's rate itself; a command held to that rate trails it by the servo's
-    # lag, and on the envelope (tests/test_envelope.py) that lag lost the runway at points
-    # where lqr, whose command steps, kept it. 10: a step of 4 deg a period at most
+    # lag, and on the envelope that lag lost the runway at points where lqr, whose command
+    # steps, kept it. 10: a step of 4 deg a period at most
     command_rate_factor: float = 10.0
-    disturbance_gain: float = 1.0  # the share of the estimated disturbances the plan takes as known
-    edge_cost: float = 1e4  # per metre over, linear (an exact penalty), plus this per square metre
+    # the runway's edges, an option: the predicted CG kept this far inside (half width less
+    # half the main gears' track less the margin), softly, a slack costing edge_cost per metre
+    # over (linear, an exact penalty) and per square metre. Off (0) by default: on the envelope
+    # it kept no point that mpc lost and lqr kept, and from a start already past the band (8 m
+    # off, 3 deg toward the edge, tests/test_mpc.py) its plan ran off the runway
+    edge_margin_m: float = 0.5
+    edge_cost: float = 0.0
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
     time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
@@ -171,7 +173,7 @@ class ConstrainedMpc(LateralController):
         a[self._edge_rows:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
         a[self._edge_rows:, edge] = -1.0
         width = ctx.runway_width_m
-        self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width else None
+        self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width and tuning.edge_cost > 0 else None
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
         inf = osqp.constant("OSQP_INFTY")
         self._inf = inf
@@ -194,7 +196,8 @@ class ConstrainedMpc(LateralController):
         order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
         self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
         self._px_inputs = np.zeros(order.size)
-        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm, [tuning.edge_cost]])
+        # the edge slack: at least a unit weight, so that with the edges off it rests at 0
+        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm, [max(tuning.edge_cost, 1.0)]])
         self._q = np.zeros(nv)
         self._q_all = np.zeros(n_all)
         self._q_all[edge] = tuning.edge_cost
@@ -243,7 +246,7 @@ class ConstrainedMpc(LateralController):
         rate on the first (what goes out this period); each block's Mt within what the
         braking function can give at that block's speed. Built by ``mpc_qp.build``."""
         tn = self.tuning
-        d = self.tuning.disturbance_gain * np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
+        d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
         u_prev = np.asarray(self.u_prev, dtype=float)
         mpc_qp.build(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
                      tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,

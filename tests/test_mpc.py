@@ -22,7 +22,7 @@ from hil.bus.signals import WireQuantiser
 from hil.scenario import load_scenario
 from hil.runs.sil import controller_context, run_sil
 from plant.aircraft import Sensors
-from tests.conftest import run_builtin, run_case
+from tests.conftest import run_builtin, run_case, run_study
 
 CTX = controller_context(load_scenario("paper-0.9-0.3"))
 W = Weights()
@@ -208,14 +208,19 @@ def test_mpc_holds_its_limits_where_they_bind():
 def test_mpc_keeps_paper_09_03_near_the_centre_line(fmt):
     keys = ("max_abs_lateral_m", "max_abs_heading_deg", "max_abs_sideslip_deg", "max_abs_rudder_deg", "min_tlc_s",
             "solve_time_p50_us", "solve_time_p99_us")  # fmt: skip
-    mpc = run_builtin("paper-0.9-0.3", "mpc")
-    m, lqr, paper = mpc.metrics, run_builtin("paper-0.9-0.3", "lqr").metrics, run_builtin("paper-0.9-0.3", "mpc-paper").metrics
+    # the comparison on the study's brakes, whose split the controllers must reject (on the
+    # rig's, which deliver Mt*, all three stay within centimetres: the last assertion)
+    mpc = run_study("paper-0.9-0.3", "mpc")
+    m, lqr, paper = mpc.metrics, run_study("paper-0.9-0.3", "lqr").metrics, run_study("paper-0.9-0.3", "mpc-paper").metrics
     msg = f"mpc: {fmt(m, *keys)}; mpc-paper: {fmt(paper, *keys)}; lqr: {fmt(lqr, *keys)}"
     _check_limits(mpc)
     assert not m["left_runway"] and m["end_reason"] == "stopped", msg
     assert m["max_abs_lateral_m"] < 0.5, msg
     assert m["max_abs_lateral_m"] <= paper["max_abs_lateral_m"], msg
     assert m["max_abs_lateral_m"] < 0.2 * lqr["max_abs_lateral_m"], msg
+    rig = run_builtin("paper-0.9-0.3", "mpc")
+    _check_limits(rig)
+    assert rig.metrics["max_abs_lateral_m"] < 0.05, fmt(rig.metrics, *keys)
 
 
 @pytest.mark.slow
