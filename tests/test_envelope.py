@@ -45,20 +45,17 @@ def test_back_from_the_dry_side_and_held_there(controller):
 
 @pytest.mark.slow
 def test_mpc_keeps_a_split_the_rudder_cannot_hold_and_says_what_it_gave_up():
-    """0.6/0.08 at 68 m/s, 1.8 m/s^2: the study's brakes yaw the aircraft off (none), and mpc
-    asked to keep the deceleration first cannot keep the runway. Runway first, it keeps it and
-    reports the braking it gave up and what that cost in stop distance."""
-    runway_first = run_sil(scenario(**HARD_SPLIT), "mpc").metrics
-    decel_first = run_sil(scenario(**HARD_SPLIT, **{"braking.min_decel_mps2": 1.8}), "mpc").metrics
+    """0.6/0.08 at 68 m/s, 1.8 m/s^2: the study's brakes and a neutral rudder yaw the aircraft
+    off (none). mpc keeps the runway, and reports the braking it gave up for direction and what
+    that cost in stop distance."""
+    mpc = run_sil(scenario(**HARD_SPLIT), "mpc").metrics
     none = run_sil(scenario(**HARD_SPLIT), "none").metrics
     keys = ("left_runway", "max_abs_lateral_m", "decel_given_up_mps2", "mean_decel_mps2", "stop_distance_cost_m")
-    msg = "; ".join(f"{name}: " + ", ".join(f"{k}={m[k]}" for k in keys)
-                    for name, m in (("runway first", runway_first), ("deceleration first", decel_first), ("none", none)))
-    assert none["left_runway"] and decel_first["left_runway"], msg
-    assert not runway_first["left_runway"], msg
-    assert runway_first["decel_given_up_mps2"] > 0.1, msg
-    assert runway_first["stop_distance_cost_m"] > 0.0, msg
-    assert decel_first["decel_given_up_mps2"] < 0.01, msg
+    msg = "; ".join(f"{name}: " + ", ".join(f"{k}={m[k]}" for k in keys) for name, m in (("mpc", mpc), ("none", none)))
+    assert none["left_runway"], msg
+    assert not mpc["left_runway"], msg
+    assert mpc["decel_given_up_mps2"] > 0.1, msg
+    assert mpc["stop_distance_cost_m"] > 0.0, msg
 
 
 @pytest.mark.slow

@@ -31,6 +31,9 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
     p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated (default: {DEFAULT})")
+    p.add_argument("--study-brakes", action="store_true",
+                   help="every controller on the study's eq. (20) brakes, as the study compared them (default: "
+                        "none and pilot on them, lqr, mpc-paper and mpc on the rig's, which deliver Mt*)")  # fmt: skip
     add_out_arguments(p, out_help="folder to write")
     add_dask_argument(p)
     p.set_defaults(func=run)
@@ -53,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     run_id = prepare_out(args, "hil compare " + shlex.join(sys.argv[2:]))
-    results = run_sil_cases([SilCase(n, scenario, n, diagnostics=True) for n in names], dask=args.dask)
+    study = {"study_brakes": True} if args.study_brakes else {}
+    results = run_sil_cases([SilCase(n, scenario, n, study if n not in ("none", "pilot") else {}, diagnostics=True)
+                             for n in names], dask=args.dask)  # fmt: skip
     out = Path(args.out)
     for name, res in results.items():
         sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")
