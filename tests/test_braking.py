@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.braking import BrakingConfig, BrakingFunction
@@ -30,6 +30,7 @@ def _gear_max(bf: BrakingFunction) -> tuple[float, float]:
     return bf.numbers[B_GEAR_FMAX_L], bf.numbers[B_GEAR_FMAX_R]
 
 
+@settings(deadline=None)  # the first example compiles the braking kernels (numba), seconds under load
 @given(mu_r=st.floats(0.05, 0.9), mt=st.floats(-8e5, 8e5), v=st.floats(3.0, 80.0), floor=st.floats(0.0, 2.0))
 def test_split_stays_within_friction_and_gives_mt_inside_bounds(mu_r, mt, v, floor):
     bf = _bf(0.9, mu_r, floor)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import time
@@ -140,9 +141,9 @@ def test_check_passes_on_a_healthy_realtime_rig(tmp_path):
 
 @pytest.mark.bus
 @pytest.mark.parametrize("fault, message, expected", [
-    ("--skip", "BRAKE_STATUS", "missing"),
-    ("--late", "BRAKE_STATUS", "(+50"),
-    ("--corrupt", "RUDDER_CMD", "CRC errors"),
+    ("--skip", "BRAKE_STATUS", r"missing"),
+    ("--late", "BRAKE_STATUS", r"\(\+(49\.[5-9]|50\.[0-4]) %\)"),  # 50 % late, as measured over 2 s
+    ("--corrupt", "RUDDER_CMD", r"CRC errors"),
 ])  # fmt: skip
 def test_check_fails_on_a_faulty_bus_and_names_the_message(tmp_path, fault, message, expected):
     res = _in_netns("sender", str(tmp_path), fault, message)
@@ -152,7 +153,7 @@ def test_check_fails_on_a_faulty_bus_and_names_the_message(tmp_path, fault, mess
     bad = [n for n, m in report["messages"].items() if not m["ok"]]
     assert bad == [message], res["stdout"]
     line = next(li for li in res["stdout"].splitlines() if li.startswith(message))
-    assert expected in line, line
+    assert re.search(expected, line), line
 
 
 @pytest.mark.bus

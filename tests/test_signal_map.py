@@ -237,11 +237,15 @@ def test_sil_through_the_map_is_close_to_the_rig_dbc(tmp_path):
     hil(*common, "--signal-map", str(MAP), "--out", str(tmp_path / "map"))
     a = json.loads((tmp_path / "rig" / "metrics.json").read_text())
     b = json.loads((tmp_path / "map" / "metrics.json").read_text())
-    # coarser steps on the supplier's wire (2 mm, 0.01 rad/s, 4 N m ...): not equal, but close
+    # coarser steps on the supplier's wire (2 mm, 0.01 rad/s, 4 N m ...): not equal, but close;
+    # on the rig's brakes lqr stays within 3 cm and 0.03 deg, where a few of those steps are
+    # percents, hence each figure's floor in its own unit
     assert a != b
-    for key, rel in (("max_abs_lateral_m", 0.02), ("rms_lateral_m", 0.02), ("max_abs_heading_deg", 0.02),
-                     ("stop_distance_m", 0.001), ("mean_decel_mps2", 0.002), ("min_tlc_s", 0.05)):  # fmt: skip
-        assert abs(b[key] - a[key]) <= rel * abs(a[key]), f"{key}: rig DBC {a[key]}, supplier DBC {b[key]} (allowed {rel:.1%})"
+    for key, rel, floor in (("max_abs_lateral_m", 0.02, 0.004), ("rms_lateral_m", 0.02, 0.004),
+                            ("max_abs_heading_deg", 0.02, 0.005), ("stop_distance_m", 0.001, 0.0),
+                            ("mean_decel_mps2", 0.002, 0.0), ("min_tlc_s", 0.05, 0.0)):  # fmt: skip
+        allowed = max(rel * abs(a[key]), floor)
+        assert abs(b[key] - a[key]) <= allowed, f"{key}: rig DBC {a[key]}, supplier DBC {b[key]} (allowed {allowed:g})"
     assert a["end_reason"] == b["end_reason"] == "stopped" and not b["left_runway"]
 
 

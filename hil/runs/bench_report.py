@@ -185,7 +185,7 @@ def rig(args) -> dict:
         except HilError as exc:
             say(f"rig: {exc}")
             return {"error": str(exc), "duration_s": args.rig_duration}
-    say(f"rig: jitter p99 {r['jitter_p99_ms']:.3f} ms, latency p50/p99 {r['latency_p50_ms']:.2f}/{r['latency_p99_ms']:.2f} ms")
+    say(f"rig: jitter p99 {_ms(r['jitter_p99_ms'], 3)} ms, latency p50/p99 {_ms(r['latency_p50_ms'])}/{_ms(r['latency_p99_ms'])} ms")
     return {"duration_s": args.rig_duration, "runs": 1, **r}
 
 
@@ -231,10 +231,10 @@ def table(rep: dict) -> str:
         lines.append(f"{'rig in real time':28s} FAILED: {r['error']}")
     else:
         lines.append(f"{'rig in real time':28s} one {r['duration_s']:g} s hil run --mode realtime, mpc, brake ECU, {r['bus']}")
-        lines.append(f"{'  period jitter':28s} WHEEL_SPEEDS p50 {r['jitter_p50_ms']:.3f} ms, p99 {r['jitter_p99_ms']:.3f} ms; "
-                     f"worst p99 {r['jitter_worst_p99_ms']:.3f} ms ({r['jitter_worst_message']})")  # fmt: skip
-        lines.append(f"{'  sensor-to-command latency':28s} p50 {r['latency_p50_ms']:.2f} ms, p99 {r['latency_p99_ms']:.2f} ms, "
-                     f"max {r['latency_max_ms']:.1f} ms; deadline misses {r['deadline_misses']}")  # fmt: skip
+        lines.append(f"{'  period jitter':28s} WHEEL_SPEEDS p50 {_ms(r['jitter_p50_ms'], 3)} ms, p99 {_ms(r['jitter_p99_ms'], 3)} ms; "
+                     f"worst p99 {_ms(r['jitter_worst_p99_ms'], 3)} ms ({r['jitter_worst_message']})")  # fmt: skip
+        lines.append(f"{'  sensor-to-command latency':28s} p50 {_ms(r['latency_p50_ms'])} ms, p99 {_ms(r['latency_p99_ms'])} ms, "
+                     f"max {_ms(r['latency_max_ms'], 1)} ms; deadline misses {r['deadline_misses']}")  # fmt: skip
     s = rep["sweep"]
     if s is None:
         lines.append(f"{'campaign throughput':28s} not run (--sweep-repeat 0)")
@@ -253,3 +253,8 @@ def table(rep: dict) -> str:
     return "\n".join(lines)
 
 
+
+
+def _ms(value, digits: int = 2) -> str:
+    """A figure the rig run may not have (too short, or a loaded machine matched no pair): '-'."""
+    return "-" if value is None else f"{value:.{digits}f}"
