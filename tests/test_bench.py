@@ -25,7 +25,7 @@ def bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     # the smallest run that still has every section: one repeat, one controller, a 4-case
     # campaign once per worker count, a 2 s real-time rig run
-    p = hil("bench", "--repeat", "1", "--controllers", "none", "--sweep-cases", "4", "--rig-duration", "2",
+    p = hil("bench", "--repeat", "1", "--controllers", "none", "--sweep-cases", "4", "--rig-duration", "4",
             "--json", str(out))  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
     return p, json.loads(out.read_text())
@@ -80,6 +80,7 @@ def test_rig_and_campaign_figures_come_from_real_runs(bench):
     _, r = bench
     rig = r["rig"]
     assert "error" not in rig, rig
+    assert rig["latency_p50_ms"] is not None, f"the rig run paired no sensor frame with a command: {rig}"
     assert rig["latency_p50_ms"] > 0 and rig["latency_p99_ms"] >= rig["latency_p50_ms"]
     assert rig["jitter_p99_ms"] >= rig["jitter_p50_ms"] >= 0 and "WHEEL_SPEEDS" in rig["period_jitter"]
     s = r["sweep"]

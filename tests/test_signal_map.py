@@ -244,8 +244,11 @@ def test_sil_through_the_map_is_close_to_the_rig_dbc(tmp_path):
     for key, rel, floor in (("max_abs_lateral_m", 0.02, 0.004), ("rms_lateral_m", 0.02, 0.004),
                             ("max_abs_heading_deg", 0.02, 0.005), ("stop_distance_m", 0.001, 0.0),
                             ("mean_decel_mps2", 0.002, 0.0), ("min_tlc_s", 0.05, 0.0)):  # fmt: skip
-        allowed = max(rel * abs(a[key]), floor)
-        assert abs(b[key] - a[key]) <= allowed, f"{key}: rig DBC {a[key]}, supplier DBC {b[key]} (allowed {allowed:g})"
+        va, vb = a[key], b[key]
+        if key == "min_tlc_s":  # beyond 100 s a gear is nowhere near an edge: the figure is noise
+            va, vb = min(va, 100.0), min(vb, 100.0)
+        allowed = max(rel * abs(va), floor)
+        assert abs(vb - va) <= allowed, f"{key}: rig DBC {a[key]}, supplier DBC {b[key]} (allowed {allowed:g})"
     assert a["end_reason"] == b["end_reason"] == "stopped" and not b["left_runway"]
 
 
