@@ -191,10 +191,6 @@ class BrakingFunction:
         mean = 0.5 * (self._last.left_Nm + self._last.right_Nm)
         return BrakeCommand(left_Nm=mean, right_Nm=mean, target_slip_left=0.0, target_slip_right=0.0)
 
-    def _kappa(self, base_l: float, base_r: float, need: float) -> float:
-        """The common slip scale at which the tyre model gives the needed total force."""
-        return _kappa(self._numbers, base_l, base_r, need)
-
 
 # BrakingFunction.numbers, by name
 (B_MASS, B_DECEL, B_DRAG, B_ROLLING, B_FMAX_L, B_FMAX_R, B_C, B_R_NOSE, B_R_MAIN, B_SPEAK_L, B_SPEAK_R, B_FZ,
