@@ -25,6 +25,11 @@ study) run. The rig's automatic controllers get ``step``, which delivers Mt*:
   heading: once the aircraft has drifted, both main gears may be on one half; the loads from the
   measured accelerations, as the plant transfers them), and an integrator closes the loop on
   the yaw moment the gears give, estimated from the measured wheel slips through the tyre model.
+  The slips are read against the measured ground speed (RUNWAY_POSITION), not the nose
+  wheel's: an unbraked nose wheel on a wet half in a sideslip spins down by several percent (its
+  tyre's friction goes to cornering), and slips read against it were short by as much as a
+  braked wheel's whole slip. The ground speed is the reference point's, the wheel rolls at the
+  body-axis component: cos(sideslip) short, 0.14 % at 3 deg.
 - **The policy between direction and deceleration** (``min_decel_mps2``, a scenario key): the
   yaw moment comes first, braking is given up for it down to that floor; 0, the default, keeps
   the runway first (what a pilot does: braking is reduced on the side that pulls), the target
@@ -109,9 +114,6 @@ class BrakingFunction:
         k[B_CURVE:B_CURVE + 4] = self._curve
         k[B_A], k[B_B], k[B_H], k[B_G] = aircraft.nose_to_cg_m, aircraft.main_to_cg_m, aircraft.cg_height_m, aircraft.gravity_mps2
         k[B_MIN_DECEL], k[B_YAW_KI], k[B_PEAK0] = config.min_decel_mps2, config.yaw_loop_per_s, self._peak0
-        # the unbraked nose wheel's own slip, rolling resistance over slip stiffness: the ground
-        # speed it reads is short by that (0.1 %, a tenth of a braked wheel's slip)
-        k[B_NOSE_SLIP] = aircraft.nose_gear.rolling_resistance / aircraft.nose_gear.longitudinal.stiffness_per_load
         k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R], k[B_GEAR_FZ_L], k[B_GEAR_FZ_R] = self._fmax_l, self._fmax_r, self._fz, self._fz
         k[B_GEAR_MU_L], k[B_GEAR_MU_R] = config.mu_left, config.mu_right
         self._numbers = k
@@ -150,17 +152,17 @@ class BrakingFunction:
     def measured_yaw_moment_Nm(self, meas: Measurement) -> float:
         """The yaw moment the main gears give now, from the measured wheel slips through the tyre
         model on the surfaces and loads ``observe`` found: what the last command delivered."""
-        return measured_yaw_moment(self._numbers, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+        return measured_yaw_moment(self._numbers, meas.ground_speed_mps, meas.left_wheel_speed_radps,
                                    meas.right_wheel_speed_radps, meas.yaw_rate_radps)  # fmt: skip
 
     def step(self, t_s: float, meas: Measurement, yaw_moment_cmd_Nm: float) -> BrakeCommand:
         """This period's torques delivering ``yaw_moment_cmd_Nm`` (call ``observe`` first): the
         policy's force split, shifted by the yaw-moment loop; each gear's target slip from the
         tyre curve at its surface and load; a feed-forward torque R F and PI slip loops on the
-        measured wheel speeds (held below ``min_slip_speed_mps``, where wheel-speed slip is too
+        measured wheel speeds against the measured ground speed (held below ``min_slip_speed_mps``, where wheel-speed slip is too
         coarse). Compiled: ``_deliver``."""
         t_l, t_r, s_l, s_r, m_est, given_up = _deliver(
-            self._numbers, self._loops, meas.nose_wheel_speed_radps, meas.left_wheel_speed_radps,
+            self._numbers, self._loops, meas.ground_speed_mps, meas.left_wheel_speed_radps,
             meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2, yaw_moment_cmd_Nm)  # fmt: skip
         self._last = BrakeCommand(t_l, t_r, s_l, s_r, m_est, given_up)
         return self._last
@@ -195,8 +197,8 @@ class BrakingFunction:
 # BrakingFunction.numbers, by name
 (B_MASS, B_DECEL, B_DRAG, B_ROLLING, B_FMAX_L, B_FMAX_R, B_C, B_R_NOSE, B_R_MAIN, B_SPEAK_L, B_SPEAK_R, B_FZ,
  B_MU_L, B_MU_R, B_DT, B_TRIM_RATE, B_MIN_SLIP_SPEED, B_KI, B_KP, B_T_MAX, B_CURVE) = range(21)  # fmt: skip
-(B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0, B_NOSE_SLIP,
- B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 18)  # fmt: skip
+(B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0,
+ B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 17)  # fmt: skip
 B_COUNT = B_GEAR_MU_R + 1
 
 
@@ -288,10 +290,10 @@ def _slip_pi(k, loops, e_l, e_r):
 
 
 @njit
-def _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps):
-    """Each main gear's slip from the wheel speeds, against the nose wheel's ground speed."""
+def _measured_slips(k, v_ref, left_radps, right_radps, yaw_rate_radps):
+    """Each main gear's slip from its wheel speed, against the measured ground speed at the gear
+    (``v_ref`` is the reference point's; the yaw rate moves each gear by c r)."""
     r_m, c = k[B_R_MAIN], k[B_C]
-    v_ref = nose_radps * k[B_R_NOSE] / (1.0 - k[B_NOSE_SLIP])
     yaw = c * yaw_rate_radps
     return 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5), 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
 
@@ -304,25 +306,26 @@ def _moment_from_slips(k, slip_l, slip_r):
 
 
 @njit
-def measured_yaw_moment(k, nose_radps, left_radps, right_radps, yaw_rate_radps):
-    """The braking yaw moment the gears give now, from the measured wheel speeds (0 below the
-    speed where slip is too coarse to read)."""
-    if nose_radps * k[B_R_NOSE] < k[B_MIN_SLIP_SPEED]:
+def measured_yaw_moment(k, ground_speed_mps, left_radps, right_radps, yaw_rate_radps):
+    """The braking yaw moment the gears give now, from the measured wheel and ground speeds (0
+    below the speed where slip is too coarse to read)."""
+    if ground_speed_mps < k[B_MIN_SLIP_SPEED]:
         return 0.0
-    slip_l, slip_r = _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps)
+    slip_l, slip_r = _measured_slips(k, ground_speed_mps, left_radps, right_radps, yaw_rate_radps)
     return _moment_from_slips(k, slip_l, slip_r)
 
 
 @njit
-def _deliver(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
+def _deliver(k, loops, ground_speed_mps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
     """BrakingFunction.step on its numbers; ``loops`` in place. Returns (left torque, right
     torque, left target slip, right target slip, delivered yaw moment estimate, force given up)."""
     r_m, c, dt, t_max = k[B_R_MAIN], k[B_C], k[B_DT], k[B_T_MAX]
     fz_l, fz_r, mu_l, mu_r = k[B_GEAR_FZ_L], k[B_GEAR_FZ_R], k[B_GEAR_MU_L], k[B_GEAR_MU_R]
-    v_ref = nose_radps * k[B_R_NOSE] / (1.0 - k[B_NOSE_SLIP])  # nose wheels are unbraked
+    v_ref = ground_speed_mps
     need = needed_force(k, v_ref) * (1.0 + loops[2])
     f_l, f_r = _policy_split(k, need, (yaw_moment_cmd_Nm + loops[3]) / c)
-    given_up = max(need - f_l - f_r, 0.0)
+    given_up = need - f_l - f_r
+    given_up = given_up if given_up > 1e-9 * need else 0.0  # not the split's rounding
     s_l, s_r = _slip_for(k, f_l, fz_l, mu_l), _slip_for(k, f_r, fz_r, mu_r)
     t_l, t_r = r_m * f_l, r_m * f_r
     m_est = 0.0
@@ -330,7 +333,7 @@ def _deliver(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long
         if given_up == 0.0:  # the trim holds the target; braking given up for direction is meant
             target = k[B_DECEL]
             loops[2] = min(max(loops[2] + k[B_TRIM_RATE] * (target + long_accel_mps2) / target * dt, -0.5), 1.0)
-        meas_l, meas_r = _measured_slips(k, nose_radps, left_radps, right_radps, yaw_rate_radps)
+        meas_l, meas_r = _measured_slips(k, v_ref, left_radps, right_radps, yaw_rate_radps)
         pi_l, pi_r = _slip_pi(k, loops, s_l - meas_l, s_r - meas_r)
         t_l += pi_l
         t_r += pi_r

@@ -98,13 +98,13 @@ class LateralController(ABC):
         delta = min(max(delta, -self.rudder_limit_rad), self.rudder_limit_rad)
         # beyond these the braking function cannot give Mt anyway; clipping here keeps the
         # incremental laws from winding up against a limit they cannot see
-        v_ref = meas.nose_wheel_speed_radps * self.ctx.aircraft.nose_gear.rolling_radius_m
-        if self.study_brakes:
+        if self.study_brakes:  # the study's brakes read speed from the nose wheel (eq. 20)
+            v_ref = meas.nose_wheel_speed_radps * self.ctx.aircraft.nose_gear.rolling_radius_m
             lo, hi = self.braking.study_bounds_Nm(v_ref)
             mt = min(max(mt, lo), hi)
             b = self.braking.study_step(t_s, meas, mt)
         else:
-            lo, hi = self.braking.yaw_moment_bounds_Nm(v_ref)
+            lo, hi = self.braking.yaw_moment_bounds_Nm(meas.ground_speed_mps)
             mt = min(max(mt, lo), hi)
             b = self.braking.step(t_s, meas, mt)
         self.u_prev = np.array([delta, mt])

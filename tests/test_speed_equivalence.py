@@ -100,7 +100,7 @@ for _ in range(200):
     loops = rng.uniform(-1e4, 1e4, 4); loops[2] = rng.uniform(-0.4, 0.9)
     w = v / 0.35 * (1 - rng.uniform(0, 0.1, 3))
     out.append([*B.yaw_moment_bounds(k, v), *B._policy_split(k, B.needed_force(k, v), mt / 3.8),
-                *B._deliver(k, loops, w[0], w[1], w[2], rng.uniform(-0.1, 0.1), ax, mt), *loops,
+                *B._deliver(k, loops, v, w[1], w[2], rng.uniform(-0.1, 0.1), ax, mt), *loops,
                 *B._study_step(k, loops, w[0], w[1], w[2], rng.uniform(-0.1, 0.1), ax, mt)])
     x = rng.normal(0, [0.3, 0.02, 2.0, 0.03, 5.0])
     est = LateralEstimate(x[0], x[1], x[2], x[3], rng.normal(0, 3e4), rng.normal(0, 3e3))
