@@ -68,6 +68,10 @@ class BrakingConfig:
     min_slip_speed_mps: float = 3.0  # below this the wheel-speed slip is too coarse to control on
     min_decel_mps2: float = 0.0  # the policy: braking is given up for a yaw moment down to this floor
     yaw_loop_per_s: float = 2.0  # integral gain of the delivered yaw moment's loop (0.5 s time constant)
+    # the rig's brakes hold each wheel's slip at most this share of the tyre's peak slip: the
+    # stable side of the curve (past the peak, force falls as slip grows and a wheel with the
+    # hydraulics' lag runs into a skid), at 98 % of the peak force, with side force to spare
+    peak_slip_share: float = 0.8
 
 
 # not frozen, as PlantInputs (plant/aircraft.py): built every control period
@@ -114,7 +118,12 @@ class BrakingFunction:
         k[B_CURVE:B_CURVE + 4] = self._curve
         k[B_A], k[B_B], k[B_H], k[B_G] = aircraft.nose_to_cg_m, aircraft.main_to_cg_m, aircraft.cg_height_m, aircraft.gravity_mps2
         k[B_MIN_DECEL], k[B_YAW_KI], k[B_PEAK0] = config.min_decel_mps2, config.yaw_loop_per_s, self._peak0
-        k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R], k[B_GEAR_FZ_L], k[B_GEAR_FZ_R] = self._fmax_l, self._fmax_r, self._fz, self._fz
+        k[B_SLIP_SHARE] = config.peak_slip_share
+        # the force at that share of the peak slip, over the peak's (the same on any mu: eq. 13)
+        mu0 = gear.longitudinal.mu0
+        k[B_USABLE] = pure(*self._curve, config.peak_slip_share * self._peak0, 1.0, mu0) / mu0
+        k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = k[B_USABLE] * self._fmax_l, k[B_USABLE] * self._fmax_r
+        k[B_GEAR_FZ_L], k[B_GEAR_FZ_R] = self._fz, self._fz
         k[B_GEAR_MU_L], k[B_GEAR_MU_R] = config.mu_left, config.mu_right
         self._numbers = k
         # [left slip integrator, right slip integrator, deceleration trim, yaw-moment integrator]
@@ -197,8 +206,8 @@ class BrakingFunction:
 # BrakingFunction.numbers, by name
 (B_MASS, B_DECEL, B_DRAG, B_ROLLING, B_FMAX_L, B_FMAX_R, B_C, B_R_NOSE, B_R_MAIN, B_SPEAK_L, B_SPEAK_R, B_FZ,
  B_MU_L, B_MU_R, B_DT, B_TRIM_RATE, B_MIN_SLIP_SPEED, B_KI, B_KP, B_T_MAX, B_CURVE) = range(21)  # fmt: skip
-(B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0,
- B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 17)  # fmt: skip
+(B_A, B_B, B_H, B_G, B_MIN_DECEL, B_YAW_KI, B_PEAK0, B_SLIP_SHARE, B_USABLE,
+ B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R) = range(B_CURVE + 4, B_CURVE + 19)  # fmt: skip
 B_COUNT = B_GEAR_MU_R + 1
 
 
@@ -219,7 +228,14 @@ def _observe(k, y_m, heading_rad, ax_mps2, ay_mps2):
     mu_l = k[B_MU_L] if y_m - b * sin_h + c * cos_h >= 0.0 else k[B_MU_R]  # the half under each gear
     mu_r = k[B_MU_L] if y_m - b * sin_h - c * cos_h >= 0.0 else k[B_MU_R]
     k[B_GEAR_FZ_L], k[B_GEAR_FZ_R], k[B_GEAR_MU_L], k[B_GEAR_MU_R] = fz_l, fz_r, mu_l, mu_r
-    k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = mu_l * fz_l, mu_r * fz_r  # the tyre's peak: mu Fz (eq. 13)
+    k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = gear_most_N(k, mu_l, fz_l), gear_most_N(k, mu_r, fz_r)
+
+
+@njit
+def gear_most_N(k, mu, fz):
+    """The most braking force a main gear is asked for: its tyre's peak, mu Fz (eq. 13), at the
+    slip the rig's brakes hold it to (``peak_slip_share``)."""
+    return k[B_USABLE] * mu * fz
 
 
 @njit
@@ -263,8 +279,9 @@ def _gear_force(k, slip, fz, mu):
 @njit
 def _slip_for(k, force, fz, mu):
     """The slip at which a gear on ``mu`` under load ``fz`` brakes with ``force``: the tyre curve
-    inverted below its peak (eq. 13: the peak slip scales with mu), by bisection."""
-    peak = k[B_PEAK0] * mu / k[B_CURVE + 3]
+    inverted below the slip the brakes hold to (``peak_slip_share`` of the peak; eq. 13: the
+    peak slip scales with mu), by bisection."""
+    peak = k[B_SLIP_SHARE] * k[B_PEAK0] * mu / k[B_CURVE + 3]
     if force <= 0.0 or fz <= 0.0:
         return 0.0
     if force >= _gear_force(k, peak, fz, mu):

@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from controllers import mpc_qp
 from controllers.base import ControllerContext
 from controllers.estimator import LateralEstimate
+from controllers.lane import LanePlanner, LaneTuning
 from controllers.lateral import LateralController, Weights
 from controllers.lqr import LqrTuning, finite_horizon_gain
 from controllers.refmodel import C_D, MIN_SPEED_MPS, N_INPUTS, N_STATES
@@ -69,6 +70,7 @@ class MpcTuning:
     # off, 3 deg toward the edge, tests/test_mpc.py) its plan ran off the runway
     edge_margin_m: float = 0.5
     edge_cost: float = 0.0
+    lane: LaneTuning = LaneTuning()  # the line held on a split (controllers/lane.py)
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
     time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
@@ -214,6 +216,11 @@ class ConstrainedMpc(LateralController):
         settings.update(solver_settings)
         self._solver.setup(P=pattern, q=self._q_all.copy(), A=a_csc, l=self._l, u=self._u, **settings)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
+        # the line held (controllers/lane.py); the study's brakes assume each gear on its own half
+        self.lanes = LanePlanner(ctx.mu_left, ctx.mu_right, ctx.aircraft.half_track_m, ctx.runway_width_m, self.ts,
+                                 tuning.lane if not self.study_brakes else LaneTuning(enabled=False))  # fmt: skip
+        self._ref_integral = 0.0  # of the line held, m s: the integral state is then of y - y_ref
+        self._rudder_most = self.design.rudder_force_N_per_rad_m2s2 * self.design.rudder_arm_m * self.rudder_limit_rad
         self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
         self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
 
@@ -236,7 +243,7 @@ class ConstrainedMpc(LateralController):
     def _step_speeds(self, vx_mps: float) -> np.ndarray:
         return np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
 
-    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate, y_ref_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(P's upper triangle column by column, q, l, u) of this period's programme in scaled
         variables U / scale: min 0.5 U'PU + q'U with l <= A U <= u.
 
@@ -244,7 +251,10 @@ class ConstrainedMpc(LateralController):
         z = x[1:] weighted by Q_z each step, inputs by R on each step of their block, block-to-
         block moves by the move penalty. The limits: the rudder's box on every block and its
         rate on the first (what goes out this period); each block's Mt within what the
-        braking function can give at that block's speed. Built by ``mpc_qp.build``."""
+        braking function can give at that block's speed. Built by ``mpc_qp.build``.
+
+        ``x`` is relative to the line held, ``y_ref_m`` (its y and integral shifted: the model
+        does not depend on y); the edges' rows are on the true position."""
         tn = self.tuning
         d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
         u_prev = np.asarray(self.u_prev, dtype=float)
@@ -260,11 +270,21 @@ class ConstrainedMpc(LateralController):
         mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
                                self._lost_rows, lo)  # fmt: skip
         y_max = self._edge_y if self._edge_y is not None else self._inf / 2
-        mpc_qp.edge_rows(self._resp, np.asarray(x, dtype=float), d, self._scale, y_max, self._edge_rows, self._edge_vals, hi)
+        x_true = np.array(x, dtype=float)
+        x_true[2] += y_ref_m
+        mpc_qp.edge_rows(self._resp, x_true, d, self._scale, y_max, self._edge_rows, self._edge_vals, hi)
         return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
-        px, q, lo, hi = self.qp(x, vx_mps, est)
+        y_ref = self.lanes.update(self.braking.numbers, vx_mps, est.yaw_moment_disturbance_Nm,
+                                  self._rudder_most * vx_mps * vx_mps)  # fmt: skip
+        self._ref_integral += y_ref * self.ts
+        x_true = x
+        if y_ref or self._ref_integral:
+            x = x.copy()
+            x[2] -= y_ref
+            x[4] -= self._ref_integral
+        px, q, lo, hi = self.qp(x, vx_mps, est, y_ref)
         # OSQP's own solver object, not the wrapper's update()/solve(): they copy and check
         # every vector and build a results namespace each call, three times the solve itself
         solver = self._solver._solver
@@ -282,7 +302,7 @@ class ConstrainedMpc(LateralController):
             return float(u[0]), float(u[1]), Fault.SOLVER_FALLBACK
         sol = np.array(solver.solution.x)[: self.n_var] * self._scale
         self.plan = sol.reshape(self.n_blocks, N_INPUTS)
-        self._solution = (x, sol, est)
+        self._solution = (x_true, sol, est)  # the plan's positions are then the true ones
         u = np.clip(self.plan[0], lim_lo, lim_hi)  # ADMM meets bounds to its tolerance; this exactly
         return float(u[0]), float(u[1]), Fault.NONE
 
