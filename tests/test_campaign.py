@@ -396,6 +396,35 @@ def test_a_sweep_killed_part_way_resumes_with_only_the_missing_cases(local_run, 
     assert {k: comparable(v) for k, v in table(out / "results.csv").items()} == whole
 
 
+@pytest.mark.slow
+def test_a_sweep_sent_sigterm_says_so_and_leaves_no_process(local_run, tmp_path):
+    """SIGTERM to ``hil sweep`` alone (not its group): it shuts its workers down, says how many
+    cases are on disk and that the same command resumes, and exits 143."""
+    d, _ = local_run
+    out = tmp_path / "termed"
+    proc = subprocess.Popen(HIL + ["sweep", str(d / "tiny.toml"), "--out", str(out), "--dask", "local:1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        while not list((out / "cases").glob("*.json")):
+            assert proc.poll() is None and time.monotonic() < deadline, "the sweep ended or stalled before SIGTERM"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+        on_disk = len(list((out / "cases").glob("*.json")))
+        assert f"stopped by SIGTERM with {on_disk} of 8 cases on disk" in err, err[-2000:]
+        assert "the same command resumes" in err, err[-2000:]
+        deadline = time.monotonic() + 10
+        while alive_in_group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not alive_in_group(proc.pid), "processes of the stopped sweep still run"
+    finally:
+        if proc.poll() is None or alive_in_group(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(30)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import signal
 import sys
 from pathlib import Path
 
@@ -28,14 +29,27 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.campaign import dominance, open_campaign_folder, run_campaign, write_outputs
+    from hil.runs.campaign import CASES, dominance, open_campaign_folder, run_campaign, write_outputs
     from hil.runs.engine import parse_dask
 
     parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
     campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs
     out = check_writable(Path(args.out))
     resumed = open_campaign_folder(out, campaign, force=args.force, command="hil sweep " + shlex.join(sys.argv[2:]))
-    report = run_campaign(campaign, out, dask=args.dask)
+    def stop(signum, frame):  # SIGTERM as Ctrl-C: the engine's workers are shut down on the way out
+        raise KeyboardInterrupt(signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        report = run_campaign(campaign, out, dask=args.dask)
+    except KeyboardInterrupt as exc:
+        signum = exc.args[0] if exc.args else signal.SIGINT
+        done = sum(1 for c in campaign.cases if (out / CASES / f"{c.case_id}.json").exists())
+        print(f"hil sweep: stopped by {signal.Signals(signum).name} with {done} of {len(campaign.cases)} cases on "
+              f"disk in {out / CASES}; the same command resumes from there", file=sys.stderr)  # fmt: skip
+        return 128 + signum
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     paths = write_outputs(campaign, report, out)
     how = "resumed" if resumed else "new"
     print(f"{campaign.name}: {report.total} cases ({how}): ran {report.ran}, reused {report.reused}, "
