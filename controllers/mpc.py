@@ -309,15 +309,15 @@ class ConstrainedMpc(LateralController):
     def diagnostics(self) -> Diagnostics:
         est = self._last_estimate
         if self._solution is None or est is None:
-            return dataclasses.replace(super().diagnostics(), solver_status=self.last_status)
+            return dataclasses.replace(super().diagnostics(), solver_status=self.last_status, line_y_m=self.lanes.y_ref_m)
         x, u, sol_est = self._solution
         # x_{k+1} for every step, from the last qp(): one compiled product, so that a recorded
         # run pays a few microseconds a period for its plan
         plan = mpc_qp.predict(self._resp, x, u, sol_est.yaw_moment_disturbance_Nm, sol_est.side_force_disturbance_N,
                               self.block_of_step)  # fmt: skip
         return Diagnostics(est.vy_mps, est.yaw_rate_radps, est.y_m, est.heading_rad, est.yaw_moment_disturbance_Nm,
-                           est.side_force_disturbance_N, self.last_status, self._t_end, plan[:, 0], plan[:, 1],
-                           plan[:, 2], plan[:, 3])  # fmt: skip
+                           est.side_force_disturbance_N, self.lanes.y_ref_m, self.last_status, self._t_end,
+                           plan[:, 0], plan[:, 1], plan[:, 2], plan[:, 3])  # fmt: skip
 
     def lqr_gain(self, vx_mps: float) -> np.ndarray:
         """``lqr``'s gain at this speed (RecedingHorizonLqr.gain), for the fallback. Computed

@@ -76,6 +76,7 @@ class Diagnostics:
     est_heading_rad: float = 0.0
     yaw_moment_disturbance_Nm: float = 0.0  # its disturbance states
     side_force_disturbance_N: float = 0.0
+    line_y_m: float = 0.0  # the lateral position the law holds: 0, the centre line (mpc: controllers/lane.py)
     solver_status: str = ""  # the optimiser's own word on its last solve, "" without one
     # sequences (numpy arrays from a predicting controller, read-only), one value per step ahead
     plan_t_s: Sequence[float] = ()  # times ahead of now of the predicted states [s]

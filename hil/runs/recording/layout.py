@@ -14,7 +14,8 @@ from hil.runs.recording.stream import rerun
 
 # (title, entity paths under a run's prefix): the study's Fig. 11, in its order
 PANELS = (
-    ("(a) lateral position y [m] (+y left)", ("plant/state/y_m", "plant/gear/left_main/y_m", "plant/gear/right_main/y_m")),
+    ("(a) lateral position y [m] (+y left)", ("plant/state/y_m", "plant/gear/left_main/y_m", "plant/gear/right_main/y_m",
+                                               "controller/plan/line_y_m")),
     ("(b) longitudinal velocity [m/s]", ("plant/state/speed_mps",)),
     ("(c) direction angle [deg]", ("plant/state/heading_deg",)),
     ("(d) sideslip angle of the C.G. [deg]", ("plant/state/sideslip_deg",)),

@@ -48,6 +48,7 @@ DIAGNOSTIC_PATHS = {
     "est_y_m": "controller/estimate/y_m", "est_heading_rad": "controller/estimate/heading_rad",
     "yaw_moment_disturbance_Nm": "controller/estimate/yaw_moment_disturbance_Nm",
     "side_force_disturbance_N": "controller/estimate/side_force_disturbance_N",
+    "line_y_m": "controller/plan/line_y_m",
 }  # fmt: skip
 
 ECU_PATHS = {
