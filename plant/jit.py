@@ -28,7 +28,8 @@ import numba
 _PACKAGES = ("plant", "controllers")
 
 
-def _fingerprint() -> str:
+def code_fingerprint() -> str:
+    """Of every source file of ``plant`` and ``controllers``: what a closed loop's result depends on."""
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha1()
     for pkg in _PACKAGES:
@@ -41,7 +42,7 @@ def _fingerprint() -> str:
 def _cache_dir() -> str:
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "aog-hil-rig", "numba")
-    return os.path.join(base, _fingerprint())
+    return os.path.join(base, code_fingerprint())
 
 
 numba.config.CACHE_DIR = _cache_dir()  # read by numba when each kernel below is decorated

@@ -187,6 +187,21 @@ def test_a_different_campaign_in_the_folder_is_refused(tmp_path):
     assert not (tmp_path / "cases").exists()
 
 
+def test_the_same_campaign_from_other_code_is_refused(tmp_path):
+    """Resuming after an edit to plant/ or controllers/ would put two versions' results in one
+    table: refused with one line naming both code fingerprints; the same code resumes."""
+    from plant.jit import code_fingerprint
+
+    c = parse_campaign(ENVELOPE, "c.toml")
+    (tmp_path / "cases").mkdir()
+    (tmp_path / "campaign.json").write_text(json.dumps({"fingerprint": c.fingerprint, "code": "0123456789abcdef"}))
+    with pytest.raises(ConfigError, match="other plant/controller code: 0123456789abcdef, now " + code_fingerprint()) as e:
+        open_campaign_folder(tmp_path, c, force=False, command="test")
+    assert "\n" not in str(e.value)
+    (tmp_path / "campaign.json").write_text(json.dumps({"fingerprint": c.fingerprint, "code": code_fingerprint()}))
+    assert open_campaign_folder(tmp_path, c, force=False, command="test") is True
+
+
 def test_builtin_example_loads():
     c = load_campaign("example")
     assert len(c.cases) == 3 * 3 * 3 * 2 and c.controllers == ("lqr", "mpc")

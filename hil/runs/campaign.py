@@ -20,6 +20,7 @@ from hil.campaign import Campaign, Case
 from hil.errors import ConfigError
 from hil.runs.engine import run_on_dask
 from hil.runs.folder import replace_with, write_json, write_text
+from plant.jit import code_fingerprint
 
 CASES = "cases"
 STATE = "campaign.json"  # the campaign's fingerprint and cases; its presence makes a campaign folder
@@ -81,15 +82,19 @@ def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command:
     state = out / STATE
     if state.exists():
         try:
-            old = json.loads(state.read_text()).get("fingerprint")
+            old = json.loads(state.read_text())
         except ValueError:
-            old = None
-        if old == campaign.fingerprint:
+            old = {}
+        same = old.get("fingerprint") == campaign.fingerprint
+        if same and old.get("code") == code_fingerprint():
             return True
         if not force:
-            raise ConfigError("--out", "out", f"a folder of the same campaign to resume ({campaign.source}), "
-                              "a new one, or --force to start this campaign over in it",
-                              f"{out} (holds a different campaign)")  # fmt: skip
+            # the same campaign run by other plant or controller code: resuming would mix two
+            # versions' results in one table
+            held = (f"{out} (holds this campaign's cases from other plant/controller code: {old.get('code')}, now "
+                    f"{code_fingerprint()})") if same else f"{out} (holds a different campaign)"  # fmt: skip
+            raise ConfigError("--out", "out", f"a folder of the same campaign and code to resume ({campaign.source}), "
+                              "a new one, or --force to start this campaign over in it", held)  # fmt: skip
         import shutil
 
         shutil.rmtree(out / CASES, ignore_errors=True)
@@ -101,7 +106,7 @@ def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command:
 def run_campaign(campaign: Campaign, out: Path, *, dask: str | None, quiet: bool = False) -> SweepReport:
     cases_dir = out / CASES
     cases_dir.mkdir(parents=True, exist_ok=True)
-    write_json({"fingerprint": campaign.fingerprint, "source": campaign.source,
+    write_json({"fingerprint": campaign.fingerprint, "code": code_fingerprint(), "source": campaign.source,
                 "cases": [c.case_id for c in campaign.cases]}, out / STATE)  # fmt: skip
     done: dict[str, dict] = {}
     for c in campaign.cases:
