@@ -101,5 +101,25 @@ def test_the_loads_follow_the_measured_lateral_acceleration():
     bf.observe(_meas(ay=1.0))
     fmax_l, fmax_r = _gear_max(bf)
     roll = A320.mass_kg * 1.0 * A320.cg_height_m / (2 * C)
-    assert fmax_r - fmax_l == pytest.approx(2 * 0.9 * roll, rel=1e-9)
+    assert fmax_r - fmax_l == pytest.approx(2 * 0.9 * roll * _usable(bf), rel=1e-9)
     assert not math.isclose(fmax_l, fmax_r)
+
+
+def _usable(bf) -> float:
+    from controllers.braking import B_USABLE
+
+    return bf.numbers[B_USABLE]
+
+
+def test_the_most_a_gear_is_asked_is_its_tyre_at_the_slip_the_brakes_hold_to():
+    """mu Fz times the tyre's force at 0.8 of its peak slip over its peak: 98 % on this curve,
+    on any surface (eq. 13 scales force and slip alike)."""
+    from plant.tyre import pure_force
+
+    bf = _bf(0.9, 0.3)
+    tyre = A320.main_gear.longitudinal
+    for mu in (0.9, 0.3, 0.05):
+        peak = tyre.peak_slip * mu / tyre.mu0
+        ratio = pure_force(tyre, 0.8 * peak, 1e5, mu) / pure_force(tyre, peak, 1e5, mu)
+        assert _usable(bf) == pytest.approx(ratio, rel=1e-9), mu
+    assert 0.97 < _usable(bf) < 0.99

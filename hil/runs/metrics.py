@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from controllers.types import Fault
+
 TLC_MIN_SPEED_MPS = 5.0  # time-to-line-crossing and sideslip are read only above this speed
 STOP_SPEED_MPS = 1.0
 
@@ -88,6 +90,8 @@ def compute_metrics(
         "solve_time_p50_us": _pct(solve, 50),
         "solve_time_p99_us": _pct(solve, 99),
         "solve_time_max_us": float(solve.max()) if solve.size else None,
+        # periods whose command a fallback law gave (mpc: OSQP had no solved answer)
+        "fallback_periods": int(np.count_nonzero(series["faults"].astype(np.int64) & int(Fault.SOLVER_FALLBACK))),
         "sim_time_s": sim_time,
         "wall_time_s": wall_time_s,
         "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else None,
