@@ -14,6 +14,7 @@ diagnostics included. A SIL run is bit-repeatable, so where a case runs does not
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -64,8 +65,11 @@ def dask_client(dask: str | None, n_tasks: int) -> Iterator:
         # the Bokeh pages off, but the scheduler still serves its health routes over HTTP, by
         # default on port 8787: on a random loopback port it cannot collide with another
         # engineer's cluster on this shared machine.
+        # silence_logs: a worker whose heartbeat meets the scheduler closing logs two tracebacks at
+        # ERROR at the end of a good campaign (and a cancelled task's at WARNING on Ctrl-C); what
+        # goes wrong reaches this process as an exception or a case's error, not as a log line
         cluster = LocalCluster(n_workers=min(where, n_tasks), threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
+                               host="127.0.0.1", dashboard_address=None, silence_logs=logging.CRITICAL,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # fmt: skip
         client = Client(cluster)
     else:
