@@ -372,7 +372,7 @@ def dominance(rows, controller: str = "mpc", *, margin_m: float = 0.1, share: fl
 
 def dominance_lines(d: Dominance, keys: list[str], *, max_listed: int = 40) -> list[str]:
     lines = [f"## `{d.controller}` against the others ({d.points} points)", "",
-             f"- Rule 1, keeps the runway wherever another controller does: broken at {len(d.lost)} points.",
+             f"- Rule 1, keeps the runway wherever another controller does: broken at {len(d.lost)} point{'' if len(d.lost) == 1 else 's'}.",
              f"- Rule 2, where all keep it, max |y| within {d.margin_m:g} m of the best other's on at least "
              f"{d.share:.0%}: {d.all_kept - len(d.worse)} of {d.all_kept} points ({1 - d.worse_share:.1%}).",
              f"- Points breaking either rule: **{d.broken}** (target 0).", ""]  # fmt: skip
