@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: {path}")
     d = dominance(report.rows)
     if d is not None:  # the envelope's check of mpc against the others (summary.md lists the points)
-        print(f"mpc against the others: {d.broken} point{' breaks' if d.broken == 1 else 's break'} a rule (rule 1: {len(d.lost)} lost where another "
+        verb = "point breaks" if d.broken == 1 else "points break"
+        print(f"mpc against the others: {d.broken} {verb} a rule (rule 1: {len(d.lost)} lost where another "
               f"kept the runway; rule 2: {d.all_kept - len(d.worse)}/{d.all_kept} within {d.margin_m:g} m of the best)")  # fmt: skip
     return 0
