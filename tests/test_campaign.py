@@ -366,6 +366,21 @@ def alive_in_group(pgid: int) -> list[int]:
     return alive
 
 
+def assert_group_gone(proc: subprocess.Popen, what: str) -> None:
+    """Within 10 s no process of ``proc``'s group runs any more."""
+    deadline = time.monotonic() + 10
+    while alive_in_group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not alive_in_group(proc.pid), f"processes of the {what} sweep still run"
+
+
+def kill_group(proc: subprocess.Popen) -> None:
+    """What a test started and left running: SIGKILL to its whole group."""
+    if proc.poll() is None or alive_in_group(proc.pid):
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+
+
 @pytest.mark.slow
 def test_a_sweep_killed_part_way_resumes_with_only_the_missing_cases(local_run, tmp_path):
     """SIGKILL to the whole campaign (hil sweep, its scheduler, its workers) part-way through:
@@ -384,14 +399,9 @@ def test_a_sweep_killed_part_way_resumes_with_only_the_missing_cases(local_run, 
             time.sleep(0.005)
         os.killpg(proc.pid, signal.SIGKILL)
         assert proc.wait(30) == -signal.SIGKILL
-        deadline = time.monotonic() + 10
-        while alive_in_group(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not alive_in_group(proc.pid), "processes of the killed sweep still run"
+        assert_group_gone(proc, "killed")
     finally:
-        if proc.poll() is None or alive_in_group(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(30)
+        kill_group(proc)
         log.close()
     kept = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (out / "cases").glob("*.json")}
     assert 0 < len(kept) < 8, f"killed with {len(kept)} of 8 cases done: not part-way"
@@ -430,14 +440,9 @@ def test_a_sweep_sent_sigterm_says_so_and_leaves_no_process(local_run, tmp_path)
         on_disk = len(list((out / "cases").glob("*.json")))
         assert f"stopped by SIGTERM with {on_disk} of 8 cases on disk" in err, err[-2000:]
         assert "the same command resumes" in err, err[-2000:]
-        deadline = time.monotonic() + 10
-        while alive_in_group(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not alive_in_group(proc.pid), "processes of the stopped sweep still run"
+        assert_group_gone(proc, "stopped")
     finally:
-        if proc.poll() is None or alive_in_group(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(30)
+        kill_group(proc)
 
 
 def free_port() -> int:
