@@ -89,19 +89,31 @@ def test_candump_sees_every_frame_of_the_rig_sound_by_the_icd_alone(lockstep_run
     assert {"PLANT_STATUS", "CTRL_STATUS"} <= set(before), f"no start-barrier announcements before the run: {sorted(before)}"
 
 
+def same_frames(a: list, b: list) -> bool:
+    """The same frames, each id's in the same order. Frames of two senders sent at one instant
+    may reach two sockets in either order: the kernel delivers each frame to every socket in a
+    loop of its own, and on two CPUs two such loops interleave (seen in the VM: a PLANT_STATUS
+    and a RUDDER_CMD swapped between candump and the run's recorder). One sender's frames, and
+    so one id's, keep their order."""
+    ids = {f[0] for f in a} | {f[0] for f in b}
+    return len(a) == len(b) and all([f for f in a if f[0] == i] == [f for f in b if f[0] == i] for i in ids)
+
+
 def test_three_recorders_agree_frame_for_frame(lockstep_run):
     """candump -L, hil record to .asc and to .blf, all listening before the first frame: the
     two hil recordings are the capture up to the end-of-run frame, injected frames included,
-    and the run's own bus.log (its recorder starts with the run) is a contiguous part of it."""
+    and the run's own bus.log (its recorder starts with the run) is a contiguous part of it:
+    every frame, none twice, each id's in order (``same_frames``)."""
     capture = [key(m) for m in lockstep_run.capture]
     assert set(injected_keys(lockstep_run)) <= set(capture)
     for path in lockstep_run.recordings:
         got = [key(m) for m in read_log(path)]
-        assert got and got == capture[: len(got)], f"{path.name}: {len(got)} frames, first difference at {_first_diff(got, capture)}"
+        assert got and same_frames(got, capture[: len(got)]), \
+            f"{path.name}: {len(got)} frames, first difference at {_first_diff(got, capture)}"  # fmt: skip
         assert got[-1][0] == 0x140, f"{path.name} ends with id {got[-1][0]:#x}, not the end-of-run PLANT_STATUS"
         assert set(injected_keys(lockstep_run)) <= set(got), f"{path.name} lacks injected frames"
     own = [key(m) for m in read_log(lockstep_run.out / "bus.log")]
-    assert own and any(capture[i:i + len(own)] == own for i in range(len(capture) - len(own) + 1)), \
+    assert own and any(same_frames(capture[i:i + len(own)], own) for i in range(len(capture) - len(own) + 1)), \
         f"bus.log ({len(own)} frames) is not a contiguous part of candump's {len(capture)}"  # fmt: skip
 
 
