@@ -122,7 +122,7 @@ class BrakingFunction:
         # the force at that share of the peak slip, over the peak's (the same on any mu: eq. 13)
         mu0 = gear.longitudinal.mu0
         k[B_USABLE] = pure(*self._curve, config.peak_slip_share * self._peak0, 1.0, mu0) / mu0
-        k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = k[B_USABLE] * self._fmax_l, k[B_USABLE] * self._fmax_r
+        k[B_GEAR_FMAX_L], k[B_GEAR_FMAX_R] = gear_most_N(k, config.mu_left, self._fz), gear_most_N(k, config.mu_right, self._fz)
         k[B_GEAR_FZ_L], k[B_GEAR_FZ_R] = self._fz, self._fz
         k[B_GEAR_MU_L], k[B_GEAR_MU_R] = config.mu_left, config.mu_right
         self._numbers = k
@@ -168,8 +168,8 @@ class BrakingFunction:
         """This period's torques delivering ``yaw_moment_cmd_Nm`` (call ``observe`` first): the
         policy's force split, shifted by the yaw-moment loop; each gear's target slip from the
         tyre curve at its surface and load; a feed-forward torque R F and PI slip loops on the
-        measured wheel speeds against the measured ground speed (held below ``min_slip_speed_mps``, where wheel-speed slip is too
-        coarse). Compiled: ``_deliver``."""
+        measured wheel speeds against the measured ground speed (held below
+        ``min_slip_speed_mps``, where wheel-speed slip is too coarse). Compiled: ``_deliver``."""
         t_l, t_r, s_l, s_r, m_est, given_up = _deliver(
             self._numbers, self._loops, meas.ground_speed_mps, meas.left_wheel_speed_radps,
             meas.right_wheel_speed_radps, meas.yaw_rate_radps, meas.longitudinal_accel_mps2, yaw_moment_cmd_Nm)  # fmt: skip
@@ -406,7 +406,7 @@ def _kappa(k, base_l, base_r, need):
 def _study_step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, long_accel_mps2, yaw_moment_cmd_Nm):
     """BrakingFunction.study_step on its numbers; ``loops`` (slip integrators, trim) in place.
     Returns (left torque, right torque, left target slip, right target slip)."""
-    r_m, c, dt, t_max = k[B_R_MAIN], k[B_C], k[B_DT], k[B_T_MAX]
+    r_m, dt, t_max = k[B_R_MAIN], k[B_DT], k[B_T_MAX]
     v_ref = nose_radps * k[B_R_NOSE]  # nose wheels are unbraked
     need = needed_force(k, v_ref)
     f_l, f_r = _split(k, need, yaw_moment_cmd_Nm)
@@ -424,9 +424,7 @@ def _study_step(k, loops, nose_radps, left_radps, right_radps, yaw_rate_radps, l
         target = k[B_DECEL]
         loops[2] += k[B_TRIM_RATE] * (target - decel) / target * dt
         loops[2] = min(max(loops[2], -0.5), 1.0)
-        yaw = c * yaw_rate_radps  # the study's slip, against the nose wheel's own speed
-        meas_l = 1.0 - left_radps * r_m / max(v_ref - yaw, 0.5)
-        meas_r = 1.0 - right_radps * r_m / max(v_ref + yaw, 0.5)
+        meas_l, meas_r = _measured_slips(k, v_ref, left_radps, right_radps, yaw_rate_radps)  # against the nose wheel
         pi_l, pi_r = _slip_pi(k, loops, s_l - meas_l, s_r - meas_r)
         t_l = ff_l + pi_l
         t_r = ff_r + pi_r

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.braking import (B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R, gear_most_N,
-                                 yaw_moment_bounds)  # fmt: skip
+from controllers.braking import (B_COUNT, B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R,
+                                 gear_most_N, yaw_moment_bounds)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -67,12 +67,12 @@ class LanePlanner:
         self.active = tuning.enabled and mu_left != mu_right and (room is None or side <= room)
         self.lines = {0: 0.0, 1: side, -1: -side}  # +: the left half (+y)
         self.lane = 0
-        self._k = None
+        self._dry = 1 if mu_left > mu_right else -1
+        self._k = np.empty(B_COUNT)  # the braking function's numbers with the surfaces of a line
 
     def _gear_moment(self, numbers: np.ndarray, lane: int, v_mps: float, sign: float) -> float:
         """What the gears give in the needed direction on ``lane``, at the present loads."""
-        k = self._k if self._k is not None and self._k.shape == numbers.shape else np.empty_like(numbers)
-        self._k = k
+        k = self._k
         k[:] = numbers
         mu_l = self.mu[0] if lane >= 0 else self.mu[1]  # the centre: each gear on its own half
         mu_r = self.mu[1] if lane <= 0 else self.mu[0]
@@ -88,7 +88,8 @@ class LanePlanner:
         tn = self.tuning
         if not self.active:
             return 0.0
-        f = self._disturbance = disturbance_Nm if self._disturbance is None else self._disturbance + self._gain * (disturbance_Nm - self._disturbance)
+        f = disturbance_Nm if self._disturbance is None else self._disturbance + self._gain * (disturbance_Nm - self._disturbance)
+        self._disturbance = f
         if v_mps >= tn.min_speed_mps:
             self._choose(numbers, v_mps, f, rudder_most_Nm)
         step = tn.slew_mps * self.period_s
@@ -101,9 +102,7 @@ class LanePlanner:
         sign = -disturbance_Nm  # the brakes must oppose it
         centre = self._gear_moment(numbers, 0, v_mps, sign)
         if self.lane == 0:
-            if need > tn.usable * centre:
-                dry = 1 if self.mu[0] > self.mu[1] else -1
-                if self._gear_moment(numbers, dry, v_mps, sign) > centre:
-                    self.lane = dry
+            if need > tn.usable * centre and self._gear_moment(numbers, self._dry, v_mps, sign) > centre:
+                self.lane = self._dry
         elif need <= tn.back * tn.usable * centre:
             self.lane = 0

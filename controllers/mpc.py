@@ -243,7 +243,7 @@ class ConstrainedMpc(LateralController):
     def _step_speeds(self, vx_mps: float) -> np.ndarray:
         return np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
 
-    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate, y_ref_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate, x_true: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(P's upper triangle column by column, q, l, u) of this period's programme in scaled
         variables U / scale: min 0.5 U'PU + q'U with l <= A U <= u.
 
@@ -253,8 +253,8 @@ class ConstrainedMpc(LateralController):
         rate on the first (what goes out this period); each block's Mt within what the
         braking function can give at that block's speed. Built by ``mpc_qp.build``.
 
-        ``x`` is relative to the line held, ``y_ref_m`` (its y and integral shifted: the model
-        does not depend on y); the edges' rows are on the true position."""
+        ``x`` is relative to the line held (its y and integral shifted: the model does not
+        depend on y); the edges' rows are on ``x_true``, the state on the runway (default ``x``)."""
         tn = self.tuning
         d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
         u_prev = np.asarray(self.u_prev, dtype=float)
@@ -270,9 +270,8 @@ class ConstrainedMpc(LateralController):
         mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
                                self._lost_rows, lo)  # fmt: skip
         y_max = self._edge_y if self._edge_y is not None else self._inf / 2
-        x_true = np.array(x, dtype=float)
-        x_true[2] += y_ref_m
-        mpc_qp.edge_rows(self._resp, x_true, d, self._scale, y_max, self._edge_rows, self._edge_vals, hi)
+        mpc_qp.edge_rows(self._resp, np.asarray(x if x_true is None else x_true, dtype=float), d, self._scale, y_max,
+                         self._edge_rows, self._edge_vals, hi)  # fmt: skip
         return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
@@ -284,7 +283,7 @@ class ConstrainedMpc(LateralController):
             x = x.copy()
             x[2] -= y_ref
             x[4] -= self._ref_integral
-        px, q, lo, hi = self.qp(x, vx_mps, est, y_ref)
+        px, q, lo, hi = self.qp(x, vx_mps, est, x_true)
         # OSQP's own solver object, not the wrapper's update()/solve(): they copy and check
         # every vector and build a results namespace each call, three times the solve itself
         solver = self._solver._solver

@@ -19,6 +19,7 @@ that to hold the compiled code to its source.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
@@ -28,6 +29,7 @@ import numba
 _PACKAGES = ("plant", "controllers")
 
 
+@functools.cache  # the sources do not change under a running process; a campaign asks twice
 def code_fingerprint() -> str:
     """Of every source file of ``plant`` and ``controllers``: what a closed loop's result depends on."""
     root = Path(__file__).resolve().parent.parent

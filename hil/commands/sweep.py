@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs
     out = check_writable(Path(args.out))
     resumed = open_campaign_folder(out, campaign, force=args.force, command="hil sweep " + shlex.join(sys.argv[2:]))
+
     def stop(signum, frame):  # SIGTERM as Ctrl-C: the engine's workers are shut down on the way out
         raise KeyboardInterrupt(signum)
 

@@ -253,8 +253,6 @@ def table(rep: dict) -> str:
     return "\n".join(lines)
 
 
-
-
 def _ms(value, digits: int = 2) -> str:
     """A figure the rig run may not have (too short, or a loaded machine matched no pair): '-'."""
     return "-" if value is None else f"{value:.{digits}f}"
