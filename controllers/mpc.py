@@ -18,6 +18,10 @@ changes) and only updated and warm-started in the loop. Differences from the pap
 - Move blocking: the inputs are held over blocks of 1, 1, 2, 3, 5, 8 steps, 12 variables in all.
 - Hard limits rather than weights: rudder angle and rate, and Mt within what differential
   braking can give on this runway while the target deceleration holds.
+- The main gears' grip. The linear model's main-gear side force grows with the slip angle
+  without bound, and does not fall when a gear brakes; the tyres' does both (eq. 11-13). The
+  plan keeps that side force within what friction leaves after the braking it plans
+  (MpcTuning.grip_share), and so gives up braking where direction needs the side force.
 - Absolute inputs with the shared ``Weights`` (as ``lqr``), where eq. (35)-(38) optimise
   increments; a small penalty on the moves keeps the plan from chattering on estimator noise.
 - When OSQP has no solved answer within its own time limit, this period's command is the
@@ -70,6 +74,19 @@ class MpcTuning:
     # off, 3 deg toward the edge, tests/test_mpc.py) its plan ran off the runway
     edge_margin_m: float = 0.5
     edge_cost: float = 0.0
+    # the main gears' grip: the side force the model asks of them (their cornering stiffness
+    # times the predicted slip angle, k_r (b r - vy) / vx) within what friction leaves after
+    # braking. Each gear's friction is about a circle of radius mu Fz (eq. 11-12); its chord,
+    # F_y <= mu Fz - F_x, lies inside, so summed over the gears |F| <= share S - (need - L),
+    # S their most braking force. Linear in the plan: the programme gives up braking for side
+    # force itself, where otherwise it brakes the only grippy gear at its limit and the linear
+    # model counts on a side force that gear no longer has (envelope point 25/8, README). Soft:
+    # a slack in units of the given-up braking's size, costing grip_cost per unit (an exact
+    # penalty) and per unit squared. Kept on even where no braking at all could meet it (the
+    # tyres past their peak, both gears on ice): switched off there (tried), it lost the point
+    # it is for. grip_share 0 switches it off
+    grip_share: float = 1.0
+    grip_cost: float = 1.0
     lane: LaneTuning = LaneTuning()  # the line held on a split (controllers/lane.py)
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
@@ -151,15 +168,17 @@ class ConstrainedMpc(LateralController):
         # L_j >= need_j - (the most the gears give at block j's Mt): the largest total a force
         # difference d = Mt/c leaves is min(2 F_l,max - d, 2 F_r,max + d) (braking.py)
         self._given_up_scale = self.design.mass_kg * tuning.decel_given_up_mps2  # N, as the cost sizes it
-        n_all = nv + nb + 1  # inputs, given-up braking per block, the edge slack
+        n_all = nv + nb + 2  # inputs, given-up braking per block, the edge slack, the grip slack
         self.n_all = n_all
-        edge = n_all - 1
+        edge, grip = n_all - 2, n_all - 1
         n_steps = self.n_steps
         # constraints: each variable boxed; rudder block-to-block moves within rate x step; the
         # two lines under each block's given-up braking; each predicted CG position within the
-        # edge band, less the slack (rows rebuilt each period: they depend on the speed)
+        # edge band, less the slack; two grip lines per block, at its last step (rows rebuilt
+        # each period: they depend on the speed)
         n_moves = nb - 1
-        n_rows = n_all + n_moves + 2 * nb + 2 * n_steps
+        n_grip = 2 * nb
+        n_rows = n_all + n_moves + 2 * nb + 2 * n_steps + n_grip
         a = np.zeros((n_rows, n_all))
         a[:n_all, :n_all] = np.eye(n_all)
         for j in range(n_moves):
@@ -172,23 +191,30 @@ class ConstrainedMpc(LateralController):
             a[row + 1, nv + j], a[row + 1, N_INPUTS * j + 1] = 1.0, mt_per_l  # L + d >= need - 2 F_r,max
         self._lost_rows = n_all + n_moves
         self._edge_rows = self._lost_rows + 2 * nb
+        self._grip_rows = self._edge_rows + 2 * n_steps
         a[self._edge_rows:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
-        a[self._edge_rows:, edge] = -1.0
+        a[self._edge_rows:self._grip_rows, edge] = -1.0
+        for j in range(nb):  # +-F - L_j - s
+            row = self._grip_rows + 2 * j
+            a[row:row + 2, nv + j] = -1.0
+            a[row:row + 2, grip] = -1.0
+        self._grip_step = starts[1:] - 1  # each block's last step
         width = ctx.runway_width_m
         self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width and tuning.edge_cost > 0 else None
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
         inf = osqp.constant("OSQP_INFTY")
         self._inf = inf
-        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb), np.full(2 * n_steps, -inf)])
-        self._u = np.concatenate([np.zeros(nv), np.full(nb + 1, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf),
-                                  np.full(2 * n_steps, inf)])  # fmt: skip
+        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb), np.full(2 * n_steps + n_grip, -inf)])
+        self._u = np.concatenate([np.zeros(nv), np.full(nb + 2, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf),
+                                  np.full(2 * n_steps + n_grip, inf)])  # fmt: skip
         a_csc = sp.csc_matrix(a)
-        # where each edge row's input entries sit in the CSC data, row by row (the update order)
+        # where each edge and grip row's input entries sit in the CSC data, row by row (the
+        # update order)
         pos = {}
         for col in range(nv):
             for i in range(a_csc.indptr[col], a_csc.indptr[col + 1]):
                 pos[(a_csc.indices[i], col)] = i
-        self._edge_idx = np.array([pos[(self._edge_rows + r, col)] for r in range(2 * n_steps) for col in range(nv)], dtype=np.int64)
+        self._edge_idx = np.array([pos[(r, col)] for r in range(self._edge_rows, n_rows) for col in range(nv)], dtype=np.int64)
         self._edge_vals = np.zeros(self._edge_idx.size)
         self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
 
@@ -199,12 +225,14 @@ class ConstrainedMpc(LateralController):
         self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
         self._px_inputs = np.zeros(order.size)
         # the edge slack: at least a unit weight, so that with the edges off it rests at 0
-        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm, [max(tuning.edge_cost, 1.0)]])
+        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm,
+                                   [max(tuning.edge_cost, 1.0), tuning.grip_cost]])  # fmt: skip
         self._q = np.zeros(nv)
         self._q_all = np.zeros(n_all)
         self._q_all[edge] = tuning.edge_cost
+        self._q_all[grip] = tuning.grip_cost
         diag = np.arange(nv, n_all)
-        pattern = sp.csc_matrix((np.ones(order.size + nb + 1), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
+        pattern = sp.csc_matrix((np.ones(order.size + nb + 2), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
                                 shape=(n_all, n_all))  # fmt: skip
         self._solver = osqp.OSQP()
         settings = dict(
@@ -251,7 +279,9 @@ class ConstrainedMpc(LateralController):
         z = x[1:] weighted by Q_z each step, inputs by R on each step of their block, block-to-
         block moves by the move penalty. The limits: the rudder's box on every block and its
         rate on the first (what goes out this period); each block's Mt within what the
-        braking function can give at that block's speed. Built by ``mpc_qp.build``.
+        braking function can give at that block's speed; the main gears' side force within
+        what that block's braking leaves of their friction (``mpc_qp.grip_rows``), softly.
+        Built by ``mpc_qp.build``.
 
         ``x`` is relative to the line held (its y and integral shifted: the model does not
         depend on y); the edges' rows are on ``x_true``, the state on the runway (default ``x``)."""
@@ -272,6 +302,10 @@ class ConstrainedMpc(LateralController):
         y_max = self._edge_y if self._edge_y is not None else self._inf / 2
         mpc_qp.edge_rows(self._resp, np.asarray(x if x_true is None else x_true, dtype=float), d, self._scale, y_max,
                          self._edge_rows, self._edge_vals, hi)  # fmt: skip
+        mpc_qp.grip_rows(self._resp, np.asarray(x, dtype=float), d, self._scale, self.braking.numbers, vx_mps, self.decel,
+                         self._t_mt_bounds, self._step_speeds(vx_mps), self._grip_step, self.design.kr_N_per_rad,
+                         self.design.b_m, tn.grip_share, self._given_up_scale, self._inf,
+                         self._grip_rows, 2 * self.n_steps * self.n_var, self._edge_vals, hi)  # fmt: skip
         return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:

@@ -208,3 +208,37 @@ def edge_rows(resp, x, d, scale, y_max, first_row, vals, hi):
             vals[(2 * k + 1) * nv + j] = -g
         hi[first_row + 2 * k] = y_max - free
         hi[first_row + 2 * k + 1] = y_max + free
+
+
+@njit
+def grip_rows(resp, x, d, scale, braking, vx_mps, decel, t_blocks, v_steps, grip_step, kr, b, share, scale_N, inf,
+              first_row, first_val, vals, hi):  # fmt: skip
+    """The main gears' side force within their friction's chord (MpcTuning.grip_share), two
+    rows per block j at its last step k: F = k_r (b r_k - vy_k) / v_k, the model's main-gear
+    side force, within what the block's braking need - L_j leaves of share S, less the slack:
+
+        +-F - L_j - s <= share S - need_j
+
+    S = F_l,max + F_r,max at the present loads and surfaces; all in units of ``scale_N``.
+    ``vals`` from ``first_val`` gets the rows' input entries, row by row; ``hi`` their upper
+    bounds, less what x0 and the disturbances give. Off (unbounded) with ``share`` <= 0."""
+    n_blocks, nv = grip_step.shape[0], scale.shape[0]
+    n_col = resp.shape[2]
+    cap = share * (braking[B_GEAR_FMAX_L] + braking[B_GEAR_FMAX_R])
+    off = share <= 0.0
+    for j in range(n_blocks):
+        k = grip_step[j]
+        per = kr / v_steps[k] / scale_N  # side force per rad of slip angle, in scale_N
+        free = 0.0
+        for c in range(N_STATES):
+            free += (b * resp[k, 1, c] - resp[k, 0, c]) * x[c]
+        for c in range(N_DIST):
+            free += (b * resp[k, 1, n_col - N_DIST + c] - resp[k, 0, n_col - N_DIST + c]) * d[c]
+        free *= per
+        top = (cap - needed_force(braking, max(vx_mps - decel * t_blocks[j], 0.0))) / scale_N
+        for r in range(2):
+            sign = 1.0 - 2.0 * r  # +F, then -F
+            base = first_val + (2 * j + r) * nv
+            for c in range(nv):
+                vals[base + c] = sign * per * (b * resp[k, 1, N_STATES + c] - resp[k, 0, N_STATES + c]) * scale[c]
+            hi[first_row + 2 * j + r] = inf if off else top - sign * free

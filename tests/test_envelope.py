@@ -11,6 +11,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from controllers.mpc import MpcTuning
 from hil.campaign import parse_campaign
 from hil.runs.campaign import dominance, run_campaign
 from hil.runs.sil import run_sil
@@ -56,6 +57,36 @@ def test_mpc_keeps_a_split_the_rudder_cannot_hold_and_says_what_it_gave_up():
     assert not mpc["left_runway"], msg
     assert mpc["decel_given_up_mps2"] > 0.1, msg
     assert mpc["stop_distance_cost_m"] > 0.0, msg
+
+
+# point 25, draw 8 of the envelope campaign: 1.5 m toward the 0.05 half and heading 1.5 deg
+# toward it, the right main gear (the only one on 0.5) 2.4 m from the split
+GRIPPY_GEAR_ONLY = {"surface.mu_left": 0.05, "surface.mu_right": 0.5, "initial.speed_mps": 74.94,
+                    "braking.target_decel_mps2": 1.881, "wind.crosswind_mps": 2.996, "model.weathercock": True,
+                    "initial.lateral_offset_m": 1.461, "initial.heading_deg": 1.49, "aircraft.mass_kg": 61751.0,
+                    "sim.max_time_s": 240.0, "runway.length_m": 4000.0}  # fmt: skip
+
+
+@pytest.mark.slow
+def test_mpc_keeps_the_main_gears_within_their_grip_where_only_one_gear_has_any():
+    """Without the grip rows, mpc brakes the right gear at its most against the rudder (in the
+    linear model a side force toward the centre); a tyre braked to its limit has no side force
+    left, and the aircraft slides over the split onto 0.05 and off, its main gears at 10 deg
+    of slip angle. With them the plan keeps the side force it asks of the main gears within
+    what friction leaves after braking: the slip angle stays within a few degrees, the aircraft
+    crosses the split only briefly, and it keeps the runway."""
+    sc = scenario(**GRIPPY_GEAR_ONLY)
+    on = run_sil(sc, "mpc")
+    off = run_sil(sc, "mpc", controller_options={"tuning": MpcTuning(grip_share=0.0)})
+
+    def alpha(r):  # the main gears' largest slip angle over the first 10 s, deg
+        return float(np.abs(r.series["alpha_main_deg"][r.series["t_s"] <= 10.0]).max())
+
+    msg = "; ".join(f"grip rows {k}: left {r.metrics['left_runway']}, max |y| {r.metrics['max_abs_lateral_m']:.2f} m, "
+                    f"main gears' slip angle over 0-10 s at most {alpha(r):.2f} deg" for k, r in (("on", on), ("off", off)))
+    assert off.metrics["left_runway"], msg
+    assert not on.metrics["left_runway"], msg
+    assert alpha(on) < 4.0 and alpha(off) > 2.0 * alpha(on), msg
 
 
 @pytest.mark.slow

@@ -3,12 +3,14 @@ disturbance, the fallback, and whole runs where the limits bind and where they d
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 import scipy.linalg
 
+from controllers import braking as B
 from controllers.base import make_controller
 from controllers.estimator import LateralEstimate
 from controllers.lateral import Weights
@@ -233,3 +235,72 @@ def test_mpc_with_every_solve_failing_runs_as_lqr(fmt):
     # both within 3 cm of the centre line on the rig's brakes: 2 % of the figure or 2 mm
     assert fb["max_abs_lateral_m"] == pytest.approx(lqr["max_abs_lateral_m"], rel=0.02, abs=2e-3), msg
     assert fb["max_abs_heading_deg"] == pytest.approx(lqr["max_abs_heading_deg"], rel=0.02, abs=5e-3), msg
+
+
+def _grip_case(mpc: ConstrainedMpc, x, vx, d):
+    """What the grip rows should hold, simulated by scipy's expm: each block's last step's
+    main-gear side force k_r (b r - vy) / v for a plan U, and the cap share S - need there."""
+    tn = mpc.tuning
+    nb = len(tn.blocks)
+    blk = np.repeat(np.arange(nb), tn.blocks)
+    ends = np.cumsum(tn.blocks) - 1
+    k = mpc.braking.numbers
+    cap = tn.grip_share * (k[B.B_GEAR_FMAX_L] + k[B.B_GEAR_FMAX_R])
+    t_blocks = np.concatenate([[0.0], np.cumsum(tn.blocks)[1:] * tn.step_s])
+
+    def forces(u_blocks):
+        f, out = np.asarray(x, dtype=float), []
+        for step, v in enumerate(_step_speeds(mpc, vx)):
+            p, gu, gd = _zoh(mpc, v, tn.step_s)
+            f = p @ f + gu @ u_blocks[blk[step]] + gd @ d
+            if step in ends:
+                out.append(mpc.design.kr_N_per_rad * (mpc.design.b_m * f[1] - f[0]) / v)
+        return np.array(out)
+
+    caps = np.array([cap - mpc.braking.needed_force_N(max(vx - CTX.target_decel_mps2 * t, 0.0)) for t in t_blocks])
+    return forces, caps
+
+
+def test_the_grip_rows_are_the_main_gears_side_force_within_what_braking_leaves():
+    """Each row, for any plan: +-F/GS - L - s <= hi; so row . U (scaled) + (cap - need)/GS - hi
+    must be +-F/GS of the plan, F simulated independently (matrix exponential, step by step)."""
+    mpc = ConstrainedMpc(CTX)
+    x, vx, d = np.array([0.8, 0.01, 1.0, 0.02, 0.5]), 60.0, np.array([2e5, -1e4])
+    _, _, lo, hi = mpc.qp(x, vx, LateralEstimate(*x[:4], *d))
+    forces, caps = _grip_case(mpc, x, vx, d)
+    gs, nv = mpc._given_up_scale, mpc.n_var
+    first = 2 * mpc.n_steps * nv  # the grip rows' entries follow the edge rows'
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        u = rng.uniform(-1.0, 1.0, nv)  # scaled inputs, within their boxes
+        f = forces((u * mpc._scale).reshape(-1, 2))
+        for j in range(len(caps)):
+            for r, sign in enumerate((1.0, -1.0)):
+                row = 2 * j + r
+                got = mpc._edge_vals[first + row * nv : first + (row + 1) * nv] @ u + caps[j] / gs - hi[mpc._grip_rows + row]
+                assert got == pytest.approx(sign * f[j] / gs, rel=1e-6, abs=1e-9), f"block {j}, sign {sign}: {got * gs:.1f} N vs {sign * f[j]:.1f} N"
+
+
+def test_the_plan_gives_up_braking_for_the_side_force_it_asks_of_the_gears():
+    """Sliding sideways at 3.5 m/s on a split at 3 m/s^2: the plan's side force at the main gears
+    asks more than the friction braking leaves. With the grip rows the plan gives up braking
+    for it (each block's L at least F - (S - need), up to the slack); without, it gives up
+    nothing in the block that goes out now."""
+    x, vx, d = np.array([-3.5, 0.0, 0.0, 0.0, 0.0]), 60.0, np.zeros(2)
+    ctx = dataclasses.replace(CTX, target_decel_mps2=3.0)
+    given_up = {}
+    for share in (1.0, 0.0):
+        mpc = ConstrainedMpc(ctx, tuning=MpcTuning(grip_share=share))
+        mpc.law(x, vx, LateralEstimate(*x[:4], *d))
+        sol = np.array(mpc._solver._solver.solution.x)
+        given_up[share] = sol[mpc.n_var : mpc.n_var + mpc.n_blocks] * mpc._given_up_scale
+        slack = sol[-1] * mpc._given_up_scale
+        if share:
+            forces, caps = _grip_case(mpc, x, vx, d)
+            f = forces(mpc.plan)
+            short = np.abs(f) - caps  # what each block's braking must give up, or the slack take
+            msg = f"side force {f.round()} N, cap {caps.round()} N, given up {given_up[share].round()} N, slack {slack:.0f} N"
+            assert short.max() > 0.0, f"the case does not ask more than friction leaves: {msg}"
+            assert np.all(given_up[share] + slack >= short - 1e-3 * np.abs(short).max()), msg
+    msg = f"given up per block with the rows {given_up[1.0].round()} N, without {given_up[0.0].round()} N"
+    assert given_up[1.0][0] > 5e4 and abs(given_up[0.0][0]) < 1.0, msg  # the first block: what goes out now
