@@ -1,5 +1,6 @@
 """``mpc`` against closed forms and its own limits: discretisation, least squares, the known
-disturbance, the fallback, and whole runs where the limits bind and where they do not."""
+disturbance, the main gears' grip, the fallback, and whole runs where the limits bind and
+where they do not."""
 
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ def _zoh(mpc: ConstrainedMpc, v: float, h: float) -> tuple[np.ndarray, np.ndarra
 
 def _step_speeds(mpc: ConstrainedMpc, vx: float) -> np.ndarray:
     h, n = mpc.tuning.step_s, sum(mpc.tuning.blocks)
-    return np.maximum(vx - CTX.target_decel_mps2 * (np.arange(n) + 0.5) * h, MIN_SPEED_MPS)
+    return np.maximum(vx - mpc.ctx.target_decel_mps2 * (np.arange(n) + 0.5) * h, MIN_SPEED_MPS)
 
 
 @pytest.mark.parametrize("vx", [72.0, 30.0, 4.0])
@@ -257,7 +258,7 @@ def _grip_case(mpc: ConstrainedMpc, x, vx, d):
                 out.append(mpc.design.kr_N_per_rad * (mpc.design.b_m * f[1] - f[0]) / v)
         return np.array(out)
 
-    caps = np.array([cap - mpc.braking.needed_force_N(max(vx - CTX.target_decel_mps2 * t, 0.0)) for t in t_blocks])
+    caps = np.array([cap - mpc.braking.needed_force_N(max(vx - mpc.ctx.target_decel_mps2 * t, 0.0)) for t in t_blocks])
     return forces, caps
 
 
