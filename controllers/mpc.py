@@ -214,8 +214,9 @@ class ConstrainedMpc(LateralController):
         for col in range(nv):
             for i in range(a_csc.indptr[col], a_csc.indptr[col + 1]):
                 pos[(a_csc.indices[i], col)] = i
-        self._edge_idx = np.array([pos[(r, col)] for r in range(self._edge_rows, n_rows) for col in range(nv)], dtype=np.int64)
-        self._edge_vals = np.zeros(self._edge_idx.size)
+        self._rows_idx = np.array([pos[(r, col)] for r in range(self._edge_rows, n_rows) for col in range(nv)], dtype=np.int64)
+        self._rows_vals = np.zeros(self._rows_idx.size)
+        self._grip_first_val = 2 * n_steps * nv  # the grip rows' entries follow the edge rows'
         self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
 
         # P: the inputs' dense block (upper triangle, column by column, built each period), then
@@ -288,9 +289,11 @@ class ConstrainedMpc(LateralController):
         tn = self.tuning
         d = np.array([est.yaw_moment_disturbance_Nm, est.side_force_disturbance_N])
         u_prev = np.asarray(self.u_prev, dtype=float)
-        mpc_qp.build(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
+        x = np.asarray(x, dtype=float)
+        v_steps = self._step_speeds(vx_mps)
+        mpc_qp.build(self._coeffs_flat, v_steps, tn.step_s / 2**tn.squarings, tn.taylor_order,
                      tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
-                     self._cost_norm, self._triu[0], self._triu[1], np.asarray(x, dtype=float), d, u_prev, self._phi,
+                     self._cost_norm, self._triu[0], self._triu[1], x, d, u_prev, self._phi,
                      self._gam, self._resp, self._px_inputs, self._q)  # fmt: skip
         self._px[: self._px_inputs.size] = self._px_inputs
         self._q_all[: self.n_var] = self._q
@@ -300,12 +303,11 @@ class ConstrainedMpc(LateralController):
         mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
                                self._lost_rows, lo)  # fmt: skip
         y_max = self._edge_y if self._edge_y is not None else self._inf / 2
-        mpc_qp.edge_rows(self._resp, np.asarray(x if x_true is None else x_true, dtype=float), d, self._scale, y_max,
-                         self._edge_rows, self._edge_vals, hi)  # fmt: skip
-        mpc_qp.grip_rows(self._resp, np.asarray(x, dtype=float), d, self._scale, self.braking.numbers, vx_mps, self.decel,
-                         self._t_mt_bounds, self._step_speeds(vx_mps), self._grip_step, self.design.kr_N_per_rad,
-                         self.design.b_m, tn.grip_share, self._given_up_scale, self._inf,
-                         self._grip_rows, 2 * self.n_steps * self.n_var, self._edge_vals, hi)  # fmt: skip
+        mpc_qp.edge_rows(self._resp, x if x_true is None else np.asarray(x_true, dtype=float), d, self._scale, y_max,
+                         self._edge_rows, self._rows_vals, hi)  # fmt: skip
+        mpc_qp.grip_rows(self._resp, x, d, self._scale, self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds,
+                         v_steps, self._grip_step, self.design.kr_N_per_rad, self.design.b_m, tn.grip_share,
+                         self._given_up_scale, self._inf, self._grip_rows, self._grip_first_val, self._rows_vals, hi)  # fmt: skip
         return self._px, self._q_all, lo, hi
 
     def law(self, x: np.ndarray, vx_mps: float, est: LateralEstimate) -> tuple[float, float, Fault]:
@@ -322,7 +324,7 @@ class ConstrainedMpc(LateralController):
         # every vector and build a results namespace each call, three times the solve itself
         solver = self._solver._solver
         solver.update_data_vec(q=q, l=lo, u=hi)
-        solver.update_data_mat(P_x=px, P_i=None, A_x=self._edge_vals, A_i=self._edge_idx)
+        solver.update_data_mat(P_x=px, P_i=None, A_x=self._rows_vals, A_i=self._rows_idx)
         solver.solve()
         info = solver.info
         self.last_status = info.status

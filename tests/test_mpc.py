@@ -270,7 +270,7 @@ def test_the_grip_rows_are_the_main_gears_side_force_within_what_braking_leaves(
     _, _, lo, hi = mpc.qp(x, vx, LateralEstimate(*x[:4], *d))
     forces, caps = _grip_case(mpc, x, vx, d)
     gs, nv = mpc._given_up_scale, mpc.n_var
-    first = 2 * mpc.n_steps * nv  # the grip rows' entries follow the edge rows'
+    first = mpc._grip_first_val
     rng = np.random.default_rng(3)
     for _ in range(3):
         u = rng.uniform(-1.0, 1.0, nv)  # scaled inputs, within their boxes
@@ -278,7 +278,7 @@ def test_the_grip_rows_are_the_main_gears_side_force_within_what_braking_leaves(
         for j in range(len(caps)):
             for r, sign in enumerate((1.0, -1.0)):
                 row = 2 * j + r
-                got = mpc._edge_vals[first + row * nv : first + (row + 1) * nv] @ u + caps[j] / gs - hi[mpc._grip_rows + row]
+                got = mpc._rows_vals[first + row * nv : first + (row + 1) * nv] @ u + caps[j] / gs - hi[mpc._grip_rows + row]
                 assert got == pytest.approx(sign * f[j] / gs, rel=1e-6, abs=1e-9), f"block {j}, sign {sign}: {got * gs:.1f} N vs {sign * f[j]:.1f} N"
 
 
