@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import sys
 
-from hil.errors import HilError
+from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
+
+NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes hil run starts
 
 
 def _commands():
@@ -31,18 +35,67 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global _disk_failed
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except HilError as exc:
+    except (HilError, OSError) as exc:
         if args.debug:
             raise
-        print(f"hil {args.command}: error: {exc}", file=sys.stderr)
-        return getattr(exc, "exit_code", 2)  # 2: bad input; a run that ran and failed says its own
+        io = isinstance(exc, RunIOError) or (isinstance(exc, OSError) and not isinstance(exc, HilError))
+        text = str(exc) if not io or isinstance(exc, RunIOError) else _os_error(exc)
+        _say(args.command, text)
+        _disk_failed = io or getattr(exc, "result", {}).get("status") == "io_error"  # hil run's RunFailed
+        return IO_ERROR_EXIT if io else getattr(exc, "exit_code", 2)  # 2: bad input; a run that ran and failed says its own
     except KeyboardInterrupt:
         return 130
+    finally:
+        from hil.runs.folder import release
+
+        release()
+
+
+def entry() -> None:
+    """The ``hil`` command. After a disk failed, exit handlers and threads that still want to
+    write (rerun's flush of a recording, buffered logs) could hold the process for ever: it
+    ends at once, its results already reported."""
+    code = main()
+    if _disk_failed:
+        _flush_quietly()
+        os._exit(code)
+    sys.exit(code)
+
+
+_disk_failed = False
+
+
+def _os_error(exc: OSError) -> str:
+    code = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"an I/O error: {where}{exc.strerror or exc}{f' ({code})' if code else ''}"
+
+
+def _say(command: str, text: str) -> None:
+    """The error on stderr; a node also says it on stdout, hil run's channel, in case its stderr
+    (a log file) is on the disk that failed."""
+    line = f"hil {command}: error: {text}"
+    for stream, prefix in ((sys.stderr, ""), (sys.stdout, "ERROR ")):
+        if stream is sys.stdout and command not in NODE_COMMANDS:
+            continue
+        try:
+            print(prefix + line, file=stream, flush=True)
+        except (OSError, ValueError):
+            pass
+
+
+def _flush_quietly() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -4,11 +4,15 @@
      +-- ConfigError (ValueError)  a bad scenario, DBC, mapping or bus spec: names file, key, value
      +-- BusError (OSError)        a bus could not be opened or failed while running
      +-- PeerLostError (TimeoutError)  a node stopped hearing a peer it needs
+     +-- RunIOError                a file of a run could not be written (disk full, read-only,
+                                   failing): names the file and the system's reason; exit 4
 
 A corrupt, late or unknown frame is not an exception: receivers count it and go on.
 """
 
 from __future__ import annotations
+
+import errno
 
 
 class HilError(Exception):
@@ -29,3 +33,19 @@ class BusError(HilError, OSError):
 
 class PeerLostError(HilError, TimeoutError):
     """A required peer went silent for longer than its timeout."""
+
+
+IO_ERROR_EXIT = 4  # a command that could not write its files: not bad input (2), not a failed run (1)
+
+
+class RunIOError(HilError):
+    """A file could not be written: names it, and what the system said (ENOSPC, EROFS, EIO...)."""
+
+    exit_code = IO_ERROR_EXIT
+
+    def __init__(self, path, exc: OSError | str):
+        self.path = str(path)
+        self.errno = getattr(exc, "errno", None)
+        code = errno.errorcode.get(self.errno, "") if self.errno else ""
+        said = getattr(exc, "strerror", None) or str(exc)
+        HilError.__init__(self, f"cannot write {path}: {said}{f' ({code})' if code else ''}")

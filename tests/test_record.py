@@ -19,6 +19,7 @@ import can
 import pytest
 
 from hil.bus.codec import RigCodec, load_codec
+from hil.bus.dbc import shipped
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.commands import record as rec_cli
 from hil.nodes import recorder as rec
@@ -69,7 +70,7 @@ def test_run_ended_needs_a_sound_plant_status(msg, ended, rejected):
 
 
 def test_run_ended_follows_a_signal_map():
-    codec = load_codec(None, Path(__file__).resolve().parents[1] / "dbc" / "examples" / "supplier_ecu.toml")
+    codec = load_codec(None, shipped("examples/supplier_ecu.toml"))
     until = rec.RunEnded(codec)
     assert until(codec.encode("PLANT_STATUS", {**STATUS, "Phase": 2}, 0))
     assert not until(codec.encode("RUDDER_CMD", {"RudderAngleCmd": 0.0}, 0))

@@ -20,11 +20,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.bus.codec import RigCodec, load_codec
-from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.dbc import DEFAULT_DBC, shipped
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SMState
 from hil.errors import ConfigError
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "dbc" / "examples"
+EXAMPLES = shipped("examples")  # through the package, as an installed rig finds them
 MAP = EXAMPLES / "supplier_ecu.toml"
 SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 

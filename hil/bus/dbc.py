@@ -6,6 +6,8 @@ The DBC is the single source of truth for ids, layout, scaling, senders, receive
 
 from __future__ import annotations
 
+import os
+from importlib import resources
 from pathlib import Path
 
 import cantools
@@ -13,7 +15,18 @@ from cantools.database.can import Database, Message
 
 from hil.errors import ConfigError
 
-DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "aog.dbc"
+
+def shipped(name: str) -> Path:
+    """The path of a file the package ``dbc`` ships (``"aog.dbc"``, ``"examples/supplier_ecu.toml"``).
+
+    Found through the import system, not this file's place: a checkout (editable install) and a
+    wheel's site-packages lay the files out differently. ``os.fspath`` insists on a real file:
+    cantools and the signal maps' relative ``dbc`` key need one (a zipped install would fail here).
+    """
+    return Path(os.fspath(resources.files("dbc").joinpath(*name.split("/"))))
+
+
+DEFAULT_DBC = shipped("aog.dbc")
 
 
 def load_database(path: str | Path = DEFAULT_DBC) -> Database:

@@ -21,7 +21,8 @@ def add_node_arguments(p, *, out_help: str) -> None:
     p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
     p.add_argument("--scenario", required=True, help="built-in scenario name or TOML file")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
                    help="TOML map of the rig's messages onto another DBC, e.g. a brake ECU supplier's (README: signal maps)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help=out_help)

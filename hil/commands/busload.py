@@ -135,7 +135,8 @@ def add_subparser(sub, common) -> None:
         "the DBC rate, and the total load at 500 kbit/s and 1 Mbit/s. With --log, also the load "
         "and frame rates measured in the log against the DBC's rates.",
     )
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC file (default: the rig's dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="DBC file (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--log", type=Path, default=None, help="a bus log python-can reads: candump .log, .asc, .blf, ...")
     p.set_defaults(func=run)
 

@@ -33,7 +33,8 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to listen (default: 5)")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC (default: dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the rig's DBC (default: dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="TOML map of the rig's messages onto another DBC")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE * 100, metavar="PCT",
                    help=f"allowed error of the mean period against the cycle time, percent (default: {DEFAULT_TOLERANCE * 100:g})")  # fmt: skip

@@ -11,7 +11,8 @@ from pathlib import Path
 from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
-from hil.errors import ConfigError
+from hil.errors import BusError, ConfigError, RunIOError
+from hil.nodes.base import Heartbeat
 from hil.nodes.process import StopRequest
 from hil.nodes.recorder import READY, RunEnded, check_out, log_channel, open_writer, record
 
@@ -32,7 +33,8 @@ def add_subparser(sub, common) -> None:
                    help="run-end (default): stop after a PLANT_STATUS with Phase >= 2 (STOPPED) whose DLC and CRC are "
                         "good, decoded with --dbc/--signal-map; never: only SIGINT/SIGTERM or --duration")  # fmt: skip
     p.add_argument("--until-id", default=None, metavar="none", help="'none': the same as --until never (kept for scripts)")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC, to decode PLANT_STATUS (default: dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the rig's DBC, to decode PLANT_STATUS (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="the rig's signal map onto another DBC, if it runs on one")
     p.set_defaults(func=run)
 
@@ -62,10 +64,18 @@ def run(args: argparse.Namespace) -> int:
                 # already sitting in its reader's buffer.
                 print(f"hil record: {describe(spec)} -> {args.out}", file=sys.stderr, flush=True)
                 print(READY, flush=True)
-                result = record(bus, writer, channel=log_channel(spec), until=until,
-                                duration_s=args.duration, stop=stop.is_set)  # fmt: skip
+                heartbeat = Heartbeat()
+                result = record(bus, writer, channel=log_channel(spec), until=until, duration_s=args.duration,
+                                stop=stop.is_set, beat=lambda frames: heartbeat(frames, 0.0))  # fmt: skip
+            except BusError:
+                raise
+            except OSError as exc:  # the disk, not the bus: name the file
+                raise RunIOError(args.out, exc) from None
             finally:
-                writer.stop()
+                try:
+                    writer.stop()
+                except OSError as exc:  # its last buffer, on a disk that is full
+                    raise RunIOError(args.out, exc) from None
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
           f"{result.seconds:.1f} s, {result.bad} bad frames skipped"
           f"{f', {until.rejected} corrupt PLANT_STATUS not taken as the end' if until is not None and until.rejected else ''})")  # fmt: skip

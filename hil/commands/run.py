@@ -16,7 +16,7 @@ from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.nodes.launcher import NODES, RunFailed, RunPlan, launch
-from hil.runs.folder import add_out_arguments, new_run_id, prepare
+from hil.runs.folder import add_out_arguments, held_lock, new_run_id, prepare
 from hil.runs.runfolder import check_out_dir
 from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.scenario import load_scenario
@@ -41,7 +41,8 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
     p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the interface control document (default: dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
                    help="TOML map of the rig's messages onto another DBC, passed to every node (README: signal maps)")  # fmt: skip
     add_out_arguments(p)
@@ -50,9 +51,10 @@ def add_subparser(sub, common) -> None:
                    f"is missing (default: {STARTUP_TIMEOUT_S:.0f} s; run-time time-outs start after it)")  # fmt: skip
     p.add_argument("--start-delay", action="append", default=[], metavar="NODE=S",
                    help=f"start NODE ({', '.join(NODES)}) S seconds after the others, to rehearse a slow machine; repeatable")  # fmt: skip
-    p.epilog = ("exit status: 0 the run completed; 1 it did not (a node lost, the plant aborted: metrics.json says "
-                "status and why); 2 bad input, before anything ran; 128+N stopped by signal N (130 Ctrl-C, 143 SIGTERM), "
-                "the nodes stopped in order and the folder complete")
+    p.epilog = ("exit status: 0 the run completed; 1 it did not (a node lost or silent, the plant aborted, a file the "
+                "disk refused: metrics.json says status and why, where it could be written); 2 bad input or --out held "
+                "by another run, before anything ran; 128+N stopped by signal N (130 Ctrl-C, 143 SIGTERM), the nodes "
+                "stopped in order and the folder complete")
     p.set_defaults(func=run)
 
 
@@ -79,7 +81,7 @@ def run(args) -> int:
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *_argv(args)]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
-                   run_id=run_id)  # fmt: skip
+                   run_id=run_id, lock_fd=held_lock(args.out))  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:

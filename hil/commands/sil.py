@@ -39,7 +39,8 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--brakes", choices=("internal", "ecu"), default="internal",
                    help="internal: the plant's own brake model (default); ecu: the emulated brake ECU in the loop, "
                         "as hil run --brakes ecu")  # fmt: skip
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the rig's DBC whose scaling quantises every value (default: dbc/aog.dbc)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the rig's DBC whose scaling quantises every value (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
                    help="TOML map of the rig's messages onto another DBC (README: signal maps); quantise by that DBC's scaling")  # fmt: skip
     p.set_defaults(func=run)

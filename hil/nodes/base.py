@@ -49,6 +49,25 @@ PEER_LOST_EXIT = 3  # a node's exit status when it ends because a peer it needs 
 ECHO_MEMORY = 64  # sends remembered per own id: covers the echo delay at 100 frames/s with room
 ENOBUFS_RETRIES = 20  # a full transmit queue drains in well under a frame time per retry...
 ENOBUFS_BACKOFF_S = 0.0005  # ... so 20 retries 0.5 ms apart (10 ms, one cycle) before giving up
+HEARTBEAT_ENV = "HIL_HEARTBEAT"  # set by hil run: its nodes say on stdout that their loop turns
+HEARTBEAT_S = 0.2  # a line at most this often: 100 bytes a second per node, a syscall every 200 ms
+
+
+class Heartbeat:
+    """``ALIVE <frames sent> <simulated time of the last send>`` on stdout, at most every
+    HEARTBEAT_S, from the node's own loop (never a thread: a deadlocked loop must fall silent).
+    hil run tells a node that is alive but stuck (stopped, deadlocked) from one that died by
+    these lines (``hil.nodes.process``). Only under hil run (HEARTBEAT_ENV): a node run by hand
+    keeps its stdout quiet."""
+
+    def __init__(self):
+        self.on = os.environ.get(HEARTBEAT_ENV) == "1"
+        self._next = 0.0
+
+    def __call__(self, sent: int, last_sent_sim_s: float) -> None:
+        if self.on and (now := time.monotonic()) >= self._next:
+            self._next = now + HEARTBEAT_S
+            print(f"ALIVE {sent} {last_sent_sim_s:.3f}", flush=True)
 
 
 class Node:
@@ -89,6 +108,13 @@ class Node:
         self.faults = None
         self.sim_time_s = 0.0  # the sending node keeps this at its simulated time, for the faults' schedule
         self.run_id: str | None = None  # stamps what the node writes (hil run passes it to every node)
+        self.frames_sent = 0  # the run's frames and the announcements, for the heartbeat
+        self.last_sent_sim_s = 0.0
+        self._heartbeat = Heartbeat()
+
+    def beat(self) -> None:
+        """Called from the node's loop: hil run's sign that the loop still turns."""
+        self._heartbeat(self.frames_sent, self.last_sent_sim_s)
 
     def drop_foreign_traffic(self) -> bool:
         """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
@@ -159,6 +185,8 @@ class Node:
                 self.tx_retries += 1
                 time.sleep(ENOBUFS_BACKOFF_S)
         self._sent_data[msg.arbitration_id].append(bytes(msg.data))
+        self.frames_sent += 1
+        self.last_sent_sim_s = self.sim_time_s
         return True
 
     # ------------------------------------------------------------------ receiving
@@ -167,7 +195,9 @@ class Node:
         None. ``now_s`` is the supervision time: simulated time in lockstep; None in real
         time, for the wall clock read when the frame arrived. Whether the message's
         supervision is VALID is the caller's to ask (``valid``): a lockstep node must see the
-        frame of its period even while supervision is INVALID, to answer it safely."""
+        frame of its period even while supervision is INVALID, to answer it safely. Every
+        node's loop polls, so this is where its heartbeat comes from."""
+        self.beat()
         msg = self.bus.recv(timeout_s)
         if msg is None:
             return None
@@ -177,6 +207,7 @@ class Node:
         """Every frame waiting now (up to ``max_frames``, so a babbling sender cannot hold a
         real-time loop), and of those the ones this node takes: a rejected or foreign frame does
         not stop the draining, as it would a loop on ``poll``."""
+        self.beat()
         taken = []
         for _ in range(max_frames):
             msg = self.bus.recv(0.0)
@@ -273,7 +304,10 @@ def peer_timeout_s(codec: RigCodec, message: str, realtime: bool) -> float:
 
 
 def log(node: str, text: str) -> None:
-    print(f"[{node}] {text}", file=sys.stderr, flush=True)
+    try:
+        print(f"[{node}] {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass  # its log on a full or failing disk: a node in the loop goes on without its log line
 
 
 def try_realtime_priority(node: str, priority: int, cpu: int | None = None) -> bool:

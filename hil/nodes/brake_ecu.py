@@ -20,6 +20,7 @@ from pathlib import Path
 from hil.bus.codec import RigCodec
 from hil.bus.faults import injector_for
 from hil.nodes.base import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
+from hil.nodes.warmup import ecu_first_step
 from hil.scenario import Scenario
 from hil.bus.signals import Phase, brake_status_frame
 from plant.brake_ecu import BrakeEcu, BrakeStatus, EcuFault
@@ -52,6 +53,7 @@ class BrakeEcuNode:
             from hil.runs.recording.stream import Recording
 
             self._log = RowLog(Recording(*recording), entities.ecu_batches(realtime))
+        ecu_first_step(scenario)  # before it says it is there
 
     def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
         if "WHEEL_SPEEDS" not in self.node.latest or not self.node.valid("WHEEL_SPEEDS", t_s):

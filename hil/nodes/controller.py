@@ -33,6 +33,7 @@ from hil.bus.faults import injector_for
 from hil.nodes.base import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.scenario import Scenario
 from hil.bus.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
+from hil.nodes.warmup import controller_first_step
 from hil.runs.sil import controller_context
 
 
@@ -42,7 +43,8 @@ class ControllerNode:
                  recording: tuple[Path, str] | None = None):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
-        self.ctrl = make_controller(controller, dataclasses.replace(controller_context(scenario), realtime=realtime))
+        ctx = dataclasses.replace(controller_context(scenario), realtime=realtime)
+        self.ctrl = make_controller(controller, ctx)
         self.node = Node("CTRL", bus, codec, sends=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS"),
                          receives=(*SENSOR_MESSAGES, "PLANT_STATUS"))  # fmt: skip
         self.node.faults = injector_for(scenario.faults, "CTRL", codec)  # the scenario's [faults] in its sending
@@ -72,6 +74,7 @@ class ControllerNode:
             self._entities = entities
             self._log = RowLog(Recording(*recording), entities.controller_batches(self.period, realtime))
             self._diagnose = getattr(self.ctrl, "diagnostics", None)
+        controller_first_step(scenario, controller, ctx, codec, diagnostics=recording is not None)  # before it says it is there
 
     def run(self) -> int:
         if self.realtime:

@@ -21,22 +21,29 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.bus.codec import load_codec
-from hil.errors import HilError
+from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
 from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.nodes.process import NodeProcess, StopRequest, stop_in_order
 from hil.runs import folder
 from hil.runs.plot import plot_runs
 from hil.runs.progress import Progress
 from hil.runs.runfolder import read_timeseries
-from hil.runs.timing import write_timing
+from hil.runs.timing import run_timing
 from hil.scenario import load_scenario
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
+RESERVE = ".hil-reserve"
+RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
+WRITE_GRACE_S = 60.0  # after its END line, the plant has this long to write its files and exit
+SILENT_S = 3.0  # a started node with no heartbeat for this long is silent. Each node's loop
+# turns every 1-200 ms (its poll time-outs), in the micro-VM too; 3 s is 15 heartbeats missed,
+# which a loaded 2-core machine does not do to a process that runs. Checked only once a node's
+# first heartbeat came (its start-up is the start-up limit's) and only until the plant's END.
 
 
 class RunFailed(HilError):
@@ -63,6 +70,34 @@ class RunPlan:
     start_delays: tuple[tuple[str, float], ...] = ()  # (node, seconds): rehearse a slow start
     signal_map: Path | None = None  # the rig's messages on another DBC (hil.bus.signal_map)
     run_id: str = ""  # stamps every file of the run; the recording id (default: a new one)
+    lock_fd: int | None = None  # the run folder's lock (hil.runs.folder.lock), held by every node too
+
+
+@dataclass
+class Losses:
+    """What went wrong with the nodes, as the run's report says it."""
+
+    lost: list[str] = field(default_factory=list)  # one line per node gone or silent
+    silent: dict[str, dict] = field(default_factory=dict)  # node -> when it fell silent, its state
+    io_errors: list[str] = field(default_factory=list)  # files that could not be written
+
+    def account(self, n: NodeProcess, *, after_end: bool) -> str:
+        """Book a node that exited with a failure; the line that says so."""
+        n.reported = True
+        if n.proc.returncode == IO_ERROR_EXIT:  # its disk: the file and the reason, from its last word
+            said = (n.error or n.tail()).split(": error: ", 1)[-1]
+            self.io_errors.append(text := f"node {n.name}: {said}")
+            return text
+        when = "after the run ended" if after_end else "before the run did"
+        self.lost.append(text := f"node {n.name} ended {when} ({n.exit_text()}): {n.tail()}")
+        return text
+
+    def status(self, default: str) -> tuple[str, str]:
+        if self.io_errors:
+            return "io_error", "; ".join(self.io_errors + self.lost)
+        if self.lost:
+            return "node_lost", "; ".join(self.lost)
+        return default, ""
 
 
 def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, list[str]]]:
@@ -87,43 +122,49 @@ def launch(plan: RunPlan) -> dict:
     run, RunFailed (carrying the same dict) otherwise."""
     out = Path(plan.out)
     run_id = plan.run_id or folder.new_run_id()
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    (out / "recordings").mkdir(exist_ok=True)
+    fds = () if plan.lock_fd is None else (plan.lock_fd,)
     recorder_argv, argvs = _argvs(plan, out, run_id)
     delays = dict(plan.start_delays)
     nodes: list[NodeProcess] = []
-    lost: list[str] = []
-    status, reason = "completed", ""
+    losses = Losses()
+    status = "completed"
+    reason = ""
     with StopRequest() as stop:
         try:
-            nodes.append(NodeProcess("record", recorder_argv, out / "logs"))
+            (out / "logs").mkdir(parents=True, exist_ok=True)
+            (out / "recordings").mkdir(exist_ok=True)
+            _reserve(out)
+            nodes.append(NodeProcess("record", recorder_argv, out / "logs", pass_fds=fds))
             _wait_ready(nodes[0], plan.startup_timeout_s, stop)
-            plant = _supervise(plan, argvs, delays, nodes, lost, stop, out)
+            plant = _supervise(plan, argvs, delays, nodes, losses, stop, out, fds)
             if stop.signum:
                 status, reason = "interrupted", f"{stop.name} to hil run: the nodes were stopped in order"
                 stop_in_order(nodes)
             else:
+                for n in nodes:  # a silent node will not follow the end: no grace to wait out
+                    if n.name in losses.silent:
+                        n.close()
                 stop_in_order(nodes, wait_first_s=END_GRACE_S)  # they follow the plant's end
-                if lost:
-                    status, reason = "node_lost", "; ".join(lost)
-                elif plant.proc.returncode != 0:
+                if plant.proc.returncode not in (0, IO_ERROR_EXIT) and not losses.lost:
                     status, reason = "aborted", f"the plant ended with {plant.exit_text()}: {plant.tail()}"
-        except BaseException as exc:  # KeyboardInterrupt, a node that never got ready...
+        except BaseException as exc:  # KeyboardInterrupt, a node that never got ready, a disk that refuses...
             stop_in_order(nodes)
+            if isinstance(exc, OSError):
+                losses.io_errors.append(f"hil run: {exc}")
             status, reason = ("interrupted" if isinstance(exc, KeyboardInterrupt) else "aborted"), str(exc) or type(exc).__name__
         finally:
             for n in nodes:
                 n.close()  # reaped, whatever happened
-    for n in nodes:  # an early exit the loop did not catch (the recorder dying at the very end)
-        if n.name != "plant" and n.proc.returncode not in (0, None) and not n.reported:
-            lost.append(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}")
-            if status == "completed":
-                status, reason = "node_lost", "; ".join(lost)
-    result = _gather(plan, out, run_id, status, reason)
+    for n in nodes:  # an exit the loop did not catch (the recorder dying at the very end, a node's disk)
+        if not n.reported and (n.proc.returncode == IO_ERROR_EXIT or n.name != "plant" and n.proc.returncode not in (0, None)):
+            losses.account(n, after_end=True)
+    if status in ("completed", "aborted") and (losses.lost or losses.io_errors):
+        status, reason = losses.status(status)
+    result = _gather(plan, out, run_id, status, reason, losses)
     result["exit_codes"] = {n.name: n.proc.returncode for n in nodes}
-    if status != "completed":
+    if result["status"] != "completed":
         code = 128 + stop.signum if stop.signum else 1
-        raise RunFailed(f"run {status}: {reason} (the run's files are in {out})", code, result)
+        raise RunFailed(f"run {result['status']}: {result['status_reason']} (the run's files are in {out})", code, result)
     return result
 
 
@@ -133,44 +174,79 @@ def _wait_ready(node: NodeProcess, timeout_s: float, stop: StopRequest) -> None:
         raise KeyboardInterrupt
 
 
-def _supervise(plan, argvs, delays, nodes, lost, stop, out) -> NodeProcess:
+def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> NodeProcess:
     """Start the nodes on their delays and watch them until the plant has ended (or a stop is
     asked for); returns the plant's process."""
     t0 = time.monotonic()
     pending = sorted(argvs, key=lambda name: delays.get(name, 0.0))
     plant = None
     bar = Progress(plan.duration_s or load_scenario(plan.scenario).max_time_s, f"{plan.controller} {plan.mode}", unit="s simulated")
+
+    def lose(n: NodeProcess, text: str) -> None:
+        bar.close()
+        if plan.mode == "lockstep" and n.name != "record" and plant is not None and n is not plant:
+            # lockstep cannot go on without it: the plant ends the run as ABORTED now, rather
+            # than after its peer time-out
+            print(f"hil run: {text}; lockstep cannot go on: stopping the run", file=sys.stderr, flush=True)
+            plant.terminate()
+        else:
+            print(f"hil run: {text}; the others go on in their safe state", file=sys.stderr, flush=True)
+
     try:
         while (plant is None or plant.alive) and not stop.signum:
-            while pending and time.monotonic() - t0 >= delays.get(pending[0], 0.0):
+            now = time.monotonic()
+            while pending and now - t0 >= delays.get(pending[0], 0.0):
                 name = pending.pop(0)
-                nodes.append(NodeProcess(name, argvs[name], out / "logs"))
+                nodes.append(NodeProcess(name, argvs[name], out / "logs", pass_fds=fds))
                 if name == "plant":
                     plant = nodes[-1]
                 elif plan.mode == "realtime":
                     _keep_off_plant_cpu(nodes[-1].proc.pid)
-            if plant is not None and (t := plant.progress()) is not None:
-                bar.update(t)
-            # a node that saw the end of the run exits 0 before the plant does; any other exit
-            # (a peer it lost, a crash, a signal) is a node gone before the run ended
             for n in nodes:
+                n.read()  # before judging silence: a line that waited in the pipe is a heartbeat
+            if plant is not None and plant.progress_s is not None:
+                bar.update(plant.progress_s)
+            if plant is not None and plant.ended_at is not None and now - plant.ended_at > WRITE_GRACE_S:
+                losses.lost.append(f"node plant did not exit {WRITE_GRACE_S:.0f} s after its run ended ({plant.ended}), "
+                                   f"writing its files; process state {plant.process_state()}: stopped")  # fmt: skip
+                plant.reported = True
+                break
+            for n in nodes:
+                # a node that saw the end of the run exits 0 before the plant does; any other exit
+                # (a peer it lost, a crash, a signal, a disk) is a node gone before the run ended
+                running = plant is None or plant.ended is None
                 if n is not plant and not n.reported and n.proc.poll() not in (None, 0):
+                    text = losses.account(n, after_end=not running)
+                    if running:
+                        lose(n, text)
+                elif not n.reported and running and n.silence(now) > SILENT_S:
+                    losses.silent[n.name] = silent = _silent(n, t0, now)
+                    losses.lost.append(silent["text"])
                     n.reported = True
-                    lost.append(f"node {n.name} ended before the run did ({n.exit_text()}): {n.tail()}")
-                    bar.close()
-                    if plan.mode == "lockstep" and n.name != "record" and plant is not None:
-                        # lockstep cannot go on without it: the plant ends the run as ABORTED
-                        # now, rather than after its peer time-out
-                        print(f"hil run: {lost[-1]}; lockstep cannot go on: stopping the run", file=sys.stderr, flush=True)
-                        plant.terminate()
-                    else:
-                        print(f"hil run: {lost[-1]}; the others go on in their safe state", file=sys.stderr, flush=True)
-            time.sleep(0.05)
+                    lose(n, silent["text"])
+                    if n is plant:
+                        break  # nothing runs the run any more
+            else:
+                time.sleep(0.05)
+                continue
+            break
     finally:
         bar.close()
     if plant is None:  # stopped before the plant was started
         raise KeyboardInterrupt
     return plant
+
+
+def _silent(n: NodeProcess, t0: float, now: float) -> dict:
+    """What the report says of a node alive but silent: since when, its last frame, its state."""
+    state = n.process_state()
+    since = (n.alive_at if n.alive_at is not None else n.started) - t0
+    sent = (f"its last frame sent at t = {n.last_sent_sim_s:.2f} s simulated, {n.sent_at - t0:.1f} s after the nodes started"
+            if n.sent_at is not None and n.frames_sent else "no frame sent")  # fmt: skip
+    when = f"went silent {since:.1f} s after the nodes started" if n.alive_at is not None else "stopped during its start-up"
+    text = f"node {n.name} {when} and stayed so ({sent}; alive, not answering, process state {state})"
+    return {"node": n.name, "silent_since_s": round(since, 3), "last_sent_sim_s": n.last_sent_sim_s,
+            "frames_sent": n.frames_sent, "process_state": state, "text": text}  # fmt: skip
 
 
 def _keep_off_plant_cpu(pid: int) -> None:
@@ -184,45 +260,93 @@ def _keep_off_plant_cpu(pid: int) -> None:
             pass  # not permitted, or the process is gone: the run goes on, misses will show it
 
 
-def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str) -> dict:
-    """What the nodes left, put together: timing.json, metrics.json with the controller's
-    solve times and the run's status, plot.png and the merged recording; each from what
-    exists, so a run that lost a node still leaves everything its survivors wrote. Only files
-    stamped with this run's id are read."""
-    result: dict = {"status": status, "status_reason": reason, "run_id": run_id}
+def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, losses: Losses) -> dict:
+    """What the nodes left, put together: timing.json and metrics.json (with the controller's
+    solve times and the run's status) first, in the room the run kept for them, then plot.png and
+    the merged recording; each from what exists, so a run that lost a node still leaves
+    everything its survivors wrote. Only files stamped with this run's id are read. A file the
+    disk refuses is named in ``status_reason`` (status ``io_error``) and the others are still
+    tried; metrics.json is written again if that changed the status."""
+    result: dict = {"run_id": run_id}
+    _reserve(out, keep=False)  # the room kept for these files
     codec = load_codec(plan.dbc, plan.signal_map)
-    result["timing"] = timing = write_timing(out, codec, plan.mode, plan.bus, run_id)
+    result["timing"] = timing = run_timing(out, codec, plan.mode, plan.bus, run_id)
+    _write(losses, lambda: folder.write_json(timing, out / "timing.json", run_id))
     metrics = {}
     if (out / "metrics.json").exists():
         metrics = json.loads((out / "metrics.json").read_text())
         if metrics.get("run_id") != run_id:
             metrics = {}  # not this run's: an earlier run's file cannot be in a prepared folder, but be sure
-    metrics.update(status=status, status_reason=reason, controller=plan.controller, mode=plan.mode, bus=plan.bus,
-                   brakes=plan.brakes, nodes=timing["nodes"])  # fmt: skip
+    metrics.update(controller=plan.controller, mode=plan.mode, bus=plan.bus, brakes=plan.brakes, nodes=timing["nodes"],
+                   silent_nodes=list(losses.silent.values()))  # fmt: skip
     for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
         metrics[key] = timing["controller"].get(key)  # the controller's own measurements, every period
-    folder.write_json(metrics, out / "metrics.json", run_id)
-    result["metrics"] = metrics
+
+    def write_metrics() -> tuple[str, str]:
+        st, why = losses.status(status) if losses.io_errors else (status, reason)
+        metrics.update(status=st, status_reason=why)
+        if not _write(losses, lambda: folder.write_json(metrics, out / "metrics.json", run_id)):
+            st, why = losses.status(status)
+            metrics.update(status=st, status_reason=why)
+        return st, why
+
+    written = write_metrics()
     if (out / "timeseries.csv").exists():
         scenario = load_scenario(plan.scenario)
-        plot_runs(
+        _write(losses, lambda: plot_runs(
             [(f"{plan.controller} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
             runway_width_m=scenario.plant.runway.width_m,
             title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
             path=out / "plot.png",
-        )
+        ))  # fmt: skip
+    result["recording"], result["recording_verified"] = None, False
     try:
         result["recording"] = _record(plan, out, run_id, codec)
-    except HilError as exc:  # the run's other files stand; say what is missing
+    except (HilError, OSError, RuntimeError) as exc:  # the run's other files stand; say what is missing
         print(f"hil run: no merged recording: {exc}", file=sys.stderr)
-        result["recording"], result["recording_verified"] = None, False
-        return result
-    from hil.runs.recording.read import verify
+    if result["recording"] is not None:
+        from hil.runs.recording.read import verify
 
-    result["recording_verified"], said = verify(result["recording"])
-    if not result["recording_verified"]:
-        print(f"hil run: rerun rrd verify {result['recording']} failed: {said}", file=sys.stderr)
+        result["recording_verified"], said = verify(result["recording"])
+        if not result["recording_verified"]:
+            print(f"hil run: rerun rrd verify {result['recording']} failed: {said}", file=sys.stderr)
+    final = losses.status(status) if losses.io_errors else (status, reason)
+    if final != written:
+        final = write_metrics()
+    result["metrics"], (result["status"], result["status_reason"]) = metrics, final
     return result
+
+
+def _reserve(out: Path, keep: bool = True) -> None:
+    """Keep RESERVE_BYTES of the disk for the run's own last files (a file made at the start,
+    removed before they are written): a disk that the nodes fill still takes timing.json and
+    metrics.json saying ``io_error`` and why. Where the room is not there, nothing is kept."""
+    path = out / RESERVE
+    try:
+        if not keep:
+            path.unlink(missing_ok=True)
+            return
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.posix_fallocate(fd, 0, RESERVE_BYTES)
+        finally:
+            os.close(fd)
+    except OSError:
+        try:
+            path.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _write(losses: Losses, write) -> bool:
+    """One of the run's own files; False (and the file named in ``losses``) if the disk refused."""
+    try:
+        write()
+        return True
+    except RunIOError as exc:
+        losses.io_errors.append(f"hil run: {exc}")
+        print(f"hil run: {exc}", file=sys.stderr, flush=True)
+        return False
 
 
 def _record(plan: RunPlan, out: Path, recording_id: str, codec=None) -> Path | None:

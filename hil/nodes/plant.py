@@ -39,6 +39,7 @@ from hil.bus.faults import injector_for
 from hil.runs.metrics import compute_metrics, trade_metrics
 from hil.nodes.base import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.runs.runfolder import write_json, write_timeseries
+from hil.nodes.warmup import plant_first_step
 from hil.scenario import Scenario
 from hil.bus.signals import END_PHASE, Phase, SignalRanges, sensor_frames
 from hil.runs.sil import COLUMNS, end_reason, row
@@ -254,6 +255,7 @@ class PlantNode:
     # ------------------------------------------------------------------ lockstep
     def run_lockstep(self) -> str:
         self._open_recording(realtime=False)
+        plant_first_step(self.scenario, realtime=False, brakes=self.brakes)  # before the barrier: ready means ready
         plant = AircraftPlant(self.scenario.plant, steps_per_call=self.steps)
         out = plant.outputs(0.0)
         if not self._start_barrier(out, lockstep=True):
@@ -297,8 +299,7 @@ class PlantNode:
                 return False
             if time.monotonic() > deadline:
                 # a dead peer: end the run as ABORTED, so the other nodes stop too
-                missing = sorted(set(needed) - got)
-                self.abort_cause = f"lockstep period {k}: no {', '.join(missing)} within {self.lockstep_timeout_s:g} s"
+                self.abort_cause = f"lockstep period {k}: {self._silent_senders(set(needed) - got)} within {self.lockstep_timeout_s:g} s"
                 log("plant", self.abort_cause + ": aborting")
                 return False
             dec = self.node.poll(0.2, t_s)
@@ -308,6 +309,14 @@ class PlantNode:
                 got.update(m for m in needed if self._arrived(m) > before[m])
         return True
 
+    def _silent_senders(self, missing: set[str]) -> str:
+        """'nothing from CTRL (RUDDER_CMD, BRAKE_TORQUE_CMD), nor from BECU (BRAKE_STATUS)': by
+        the node that went silent, as the DBC names its senders."""
+        by: dict[str, list[str]] = {}
+        for m in sorted(missing):
+            by.setdefault("/".join(sorted(self.node.codec.senders(m))) or "?", []).append(m)
+        return "nothing from " + ", nor from ".join(f"{who} ({', '.join(ms)})" for who, ms in by.items())
+
     def _arrived(self, message: str) -> int:
         """Frames of ``message`` received so far, taken or rejected."""
         return self.node.received.get(message, 0) + sum(self.node.rejected.get(message, {}).values())
@@ -315,6 +324,7 @@ class PlantNode:
     # ------------------------------------------------------------------ real time
     def run_realtime(self) -> str:
         self._open_recording(realtime=True)
+        plant_first_step(self.scenario, realtime=True, brakes=self.brakes)
         plant = AircraftPlant(self.scenario.plant, steps_per_call=1)
         dt = self.scenario.plant.physics_dt_s
         out = plant.outputs(0.0)
@@ -393,6 +403,14 @@ class PlantNode:
 
     def _finish(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
         self._end(reason, out)
+        print(f"END {reason}", flush=True)  # hil run: the run is over, the files follow
+        try:
+            self._write_files(reason, out, wall_s)
+        finally:
+            self._close_recording(reason)  # also when a write failed: its thread must not outlive the node
+        log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
+
+    def _write_files(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.rows:
             self._write_run(reason, wall_s)
@@ -403,8 +421,6 @@ class PlantNode:
              "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
              "periods": len(self.rows)},
         )  # fmt: skip
-        self._close_recording(reason)
-        log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
 
     def _write_run(self, reason: str, wall_s: float) -> None:
         table = np.array(self.rows, dtype=float)

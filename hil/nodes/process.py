@@ -4,7 +4,13 @@
   run`` alone, which then stops the nodes in order (``stop_in_order``).
 - The kernel sends each node SIGTERM if ``hil run`` itself dies, even by SIGKILL
   (``PR_SET_PDEATHSIG``): no node outlives the launcher, none stays on a real bus.
-- Its stderr goes to DIR/logs/<node>.log; stdout carries READY and PROGRESS lines only.
+- Its stderr goes to DIR/logs/<node>.log; stdout is hil run's channel: READY, PROGRESS t (the
+  plant's simulated time), ALIVE (the heartbeat, ``hil.nodes.base.Heartbeat``), END (the plant's
+  run is over) and ERROR (a node's last word, which reaches hil run even when its log's disk is
+  full).
+- A node whose heartbeat stops while its process lives is silent, not dead: ``silence`` says
+  since when, and ``process_state`` what the kernel says it is doing (stopped, sleeping on a
+  lock...).
 - A stop is SIGTERM (the node finishes its files and leaves in its safe state), then SIGKILL
   after a grace period, as ROS launch does.
 """
@@ -22,8 +28,11 @@ import time
 from pathlib import Path
 
 from hil.errors import HilError, PeerLostError
+from hil.nodes.base import HEARTBEAT_ENV
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped by a signal",
+           "t": "stopped by a debugger", "Z": "exited, not reaped", "X": "dead"}  # proc(5)  # fmt: skip
 # the order a stop goes in: commands to safe first, then the plant (it writes the run), then
 # the brake ECU, and the recorder last so it logs everything the others said on the way out
 STOP_ORDER = ("controller", "plant", "brake-ecu", "record")
@@ -50,61 +59,135 @@ def exit_text(returncode: int | None) -> str:
 
 
 class NodeProcess:
-    def __init__(self, name: str, argv: list[str], logs: Path):
+    def __init__(self, name: str, argv: list[str], logs: Path, *, pass_fds: tuple[int, ...] = ()):
         self.name = name
         self.log_path = logs / f"{name}.log"
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=self._log, bufsize=0,
-            start_new_session=True, preexec_fn=die_with_parent,
+            start_new_session=True, preexec_fn=die_with_parent, pass_fds=pass_fds, env={**os.environ, HEARTBEAT_ENV: "1"},
         )  # fmt: skip
-        self.reported = False  # its early exit has been reported
+        self.started = time.monotonic()
+        self.reported = False  # its early exit (or its silence) has been reported
+        self._pending = b""
+        self.ready = False
+        self.progress_s: float | None = None  # PROGRESS: the last simulated time it reported
+        self.alive_at: float | None = None  # monotonic time of its last heartbeat
+        self.frames_sent = 0
+        self.sent_at: float | None = None  # monotonic time its count of frames sent last grew
+        self.last_sent_sim_s: float | None = None
+        self.ended: str | None = None  # END: the plant's run is over (its reason)
+        self.ended_at: float | None = None
+        self.error: str | None = None  # ERROR: the node's last word
+        self._stopped_since: float | None = None
 
     @property
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def wait_ready(self, timeout_s: float = 60.0) -> None:
-        """Wait for the node's READY line; read the pipe unbuffered so no line hides in a buffer."""
+    def read(self) -> None:
+        """Take every line the node has written so far, without blocking."""
+        if self.proc.stdout.closed:
+            return
         fd = self.proc.stdout.fileno()
-        seen = b""
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            if not select.select([fd], [], [], min(left, 0.2))[0]:
-                continue
-            chunk = os.read(fd, 4096)
+        while select.select([fd], [], [], 0)[0]:
+            try:
+                chunk = os.read(fd, 65536)
+            except OSError:
+                return
             if not chunk:
+                return
+            self._pending += chunk
+            *lines, self._pending = self._pending.split(b"\n")
+            for line in lines:
+                self._line(line.decode(errors="replace").strip())
+
+    def _line(self, line: str) -> None:
+        word, _, rest = line.partition(" ")
+        now = time.monotonic()
+        try:
+            if word == "READY":
+                self.ready = True
+            elif word == "PROGRESS":
+                self.progress_s = float(rest)
+            elif word == "ALIVE":
+                sent, sim = rest.split()
+                self.alive_at = now
+                if int(sent) != self.frames_sent or self.sent_at is None:
+                    self.frames_sent, self.sent_at, self.last_sent_sim_s = int(sent), now, float(sim)
+            elif word == "END":
+                self.ended, self.ended_at = rest or "ended", now
+            elif word == "ERROR":
+                self.error = rest
+        except ValueError:
+            pass  # a line cut short by a killed node: the next one says the same
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        """Wait for the node's READY line."""
+        deadline = time.monotonic() + timeout_s
+        fd = self.proc.stdout.fileno()
+        while (left := deadline - time.monotonic()) > 0:
+            select.select([fd], [], [], min(left, 0.2))
+            self.read()
+            if self.ready:
+                return
+            if not self.alive:
                 self.proc.wait()
                 raise HilError(f"node {self.name} ended before it was ready ({self.exit_text()}): {self.tail()}")
-            seen += chunk
-            if b"READY\n" in seen:
-                return
         raise PeerLostError(f"node {self.name} not ready within {timeout_s:.0f} s: {self.tail()}")
 
     def progress(self) -> float | None:
         """The last simulated time the node reported (``PROGRESS t`` lines), without blocking."""
-        fd = self.proc.stdout.fileno()
-        got = None
-        while select.select([fd], [], [], 0)[0]:
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                break
-            for line in chunk.decode(errors="replace").splitlines():
-                if line.startswith("PROGRESS "):
-                    try:
-                        got = float(line.split()[1])
-                    except (IndexError, ValueError):
-                        pass
-        return got
+        self.read()
+        return self.progress_s
+
+    def silence(self, now: float) -> float:
+        """Seconds since its last heartbeat; 0 once it has exited (that is an exit, not a
+        silence). Before its first heartbeat it is starting up, which is the start-up limit's
+        business, unless the kernel says it is stopped (SIGSTOP, a debugger): then since when."""
+        if not self.alive:
+            return 0.0
+        if self.alive_at is not None:
+            return now - self.alive_at
+        if self._state_code() in ("T", "t"):
+            self._stopped_since = self._stopped_since or now
+            return now - self._stopped_since
+        self._stopped_since = None
+        return 0.0
+
+    def _state_code(self) -> str:
+        try:
+            stat = Path(f"/proc/{self.proc.pid}/stat").read_text()
+            return stat[stat.rindex(")") + 2]
+        except (OSError, ValueError, IndexError):
+            return "?"
+
+    def process_state(self) -> str:
+        """What the kernel says the process is doing (``/proc/PID/stat`` and ``wchan``)."""
+        code = self._state_code()
+        if code == "?":
+            return "unknown (no /proc entry)"
+        what = _STATES.get(code, "?")
+        try:
+            wchan = Path(f"/proc/{self.proc.pid}/wchan").read_text().strip()
+        except OSError:
+            wchan = ""
+        return f"{code} ({what}{f', waiting in {wchan}' if wchan and wchan != '0' and code in 'SD' else ''})"
 
     def exit_text(self) -> str:
         return exit_text(self.proc.returncode)
 
     def tail(self, n: int = 3) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        lines = self.log_path.read_text(errors="replace").strip().splitlines()
-        return " | ".join(lines[-n:]) if lines else "(no output)"
+        """The end of its log; and its ERROR line where the log does not have it (a full disk)."""
+        try:
+            if not self._log.closed:
+                self._log.flush()
+            lines = self.log_path.read_text(errors="replace").strip().splitlines()[-n:]
+        except OSError:
+            lines = []
+        if self.error and self.error not in lines:
+            lines.append(self.error)
+        return " | ".join(lines) if lines else "(no output)"
 
     def terminate(self) -> None:
         if self.alive:
@@ -122,7 +205,11 @@ class NodeProcess:
         if self.alive:
             self.proc.kill()
         self.proc.wait()
-        self._log.close()
+        self.read()  # its last words (an ERROR line written on the way out)
+        try:
+            self._log.close()
+        except OSError:
+            pass  # a log on a full disk: what it had is what there is
         self.proc.stdout.close()
 
 

@@ -108,10 +108,11 @@ def record(
     until: Callable[[can.Message], bool] | None = None,
     duration_s: float | None = None,
     stop: Callable[[], bool] = lambda: False,
+    beat: Callable[[int], None] = lambda frames: None,
 ) -> RecordResult:
     """Write every frame ``bus`` receives to ``writer`` until ``until(frame)`` (the frame is
     written; e.g. ``RunEnded(codec)``; None: never), ``duration_s`` has passed, or ``stop()``
-    is true. Does not close either.
+    is true; ``beat(frames)`` once a turn of the loop (hil run's heartbeat). Does not close either.
 
     A frame that cannot be received or written is counted in ``bad`` and skipped; BusError
     after MAX_CONSECUTIVE_ERRORS failures in a row, since then the bus itself is gone.
@@ -122,6 +123,7 @@ def record(
     next_flush = start + FLUSH_S
     reason = "stopped"
     while not stop():
+        beat(frames)
         now = time.monotonic()
         if deadline is not None and now >= deadline:
             reason = "duration"

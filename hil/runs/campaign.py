@@ -77,9 +77,12 @@ def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command:
     """Make ``out`` this campaign's folder; True when it resumes one. A campaign folder (it has
     ``campaign.json``) is resumed if its fingerprint matches, refused with one line if not (with
     ``--force`` its cases are dropped); any other folder goes through ``folder.prepare``."""
-    from hil.runs.folder import new_run_id, prepare
+    from hil.runs.folder import lock, new_run_id, prepare
 
     state = out / STATE
+    run_id = new_run_id()
+    out.mkdir(parents=True, exist_ok=True)
+    lock(out, run_id=run_id, command=command)  # before its state is read: a running campaign may be writing it
     if state.exists():
         try:
             old = json.loads(state.read_text())
@@ -99,7 +102,7 @@ def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command:
 
         shutil.rmtree(out / CASES, ignore_errors=True)
         state.unlink()
-    prepare(out, run_id=new_run_id(), command=command, force=force)
+    prepare(out, run_id=run_id, command=command, force=force)
     return False
 
 

@@ -27,8 +27,21 @@ def _stats_ms(values_s: list[float]) -> dict:
 
 
 def read_log(path: Path) -> list[can.Message]:
+    """The data frames of a bus log, up to its first line that does not parse: a recorder
+    killed hard, or stopped by a full disk, leaves its last line cut short."""
+    frames = []
     with can.LogReader(str(path)) as reader:
-        return [m for m in reader if not m.is_error_frame]
+        lines = iter(reader)
+        while True:
+            try:
+                m = next(lines)
+            except StopIteration:
+                break
+            except ValueError:
+                break
+            if not m.is_error_frame:
+                frames.append(m)
+    return frames
 
 
 def bus_timing(frames: list[can.Message], codec: RigCodec) -> dict:
@@ -109,6 +122,16 @@ def node_stats(out_dir: Path, run_id: str | None) -> dict[str, dict]:
 
 
 def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str | None = None) -> dict:
+    """timing.json (``run_timing``) written into ``out_dir``; the dict."""
+    from hil.runs.folder import write_json
+
+    timing = run_timing(out_dir, codec, mode, bus, run_id)
+    write_json(timing, Path(out_dir) / "timing.json", run_id)
+    return timing
+
+
+def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str | None = None) -> dict:
+    """From the nodes' files (``nodes/*.json`` of this run) and the recorder's ``bus.log``."""
     out_dir = Path(out_dir)
     stats = node_stats(out_dir, run_id)
     timing: dict = {"mode": mode, "bus": bus, "nodes": sorted(stats), "per_message": node_counts(stats, codec)}
@@ -126,7 +149,4 @@ def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: st
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
                                                      "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us")}  # fmt: skip
-    from hil.runs.folder import write_json
-
-    write_json(timing, out_dir / "timing.json", run_id)
     return timing

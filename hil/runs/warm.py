@@ -15,17 +15,35 @@ from dataclasses import replace
 
 
 def warm() -> float:
-    """Run every controller for a few periods; returns the wall time it took."""
+    """Compile every kernel any command can call; returns the wall time it took.
+
+    The SIL loop of every controller, with the diagnostics a recorded run logs;
+    the rig's brakes and the study's, and the ECU; and each node's own first step (``hil.nodes.warmup``) in lockstep and real
+    time, on the wire's values: after this, no run adds to the cache (tests/test_warm.py).
+    """
     from controllers.base import controller_names
-    from hil.runs.sil import run_sil
+    from hil.bus.codec import load_codec
+    from hil.nodes.warmup import controller_first_step, ecu_first_step, plant_first_step
+    from hil.runs.sil import controller_context, run_sil
     from hil.scenario import load_scenario
 
     t0 = time.perf_counter()
     scenario = load_scenario("paper-0.9-0.3")
     short = replace(scenario, max_time_s=0.05)
+    codec = load_codec()
     for name in controller_names():
-        run_sil(short, name)
+        run_sil(short, name, diagnostics=True)  # what a recorded run calls; an unrecorded one calls less
+        if name != "none":  # hil compare --study-brakes: the study's eq. (20) brakes under each lateral law
+            run_sil(short, name, diagnostics=True, controller_options={"study_brakes": True})
+        for realtime in (False, True):
+            ctx = replace(controller_context(scenario), realtime=realtime)
+            controller_first_step(scenario, name, ctx, codec, diagnostics=True)
     run_sil(short, "none", brakes="ecu")
+    run_sil(short, "none", wire=False)
+    for realtime in (False, True):
+        for brakes in ("internal", "ecu"):
+            plant_first_step(scenario, realtime=realtime, brakes=brakes)
+    ecu_first_step(scenario)
     return time.perf_counter() - t0
 
 

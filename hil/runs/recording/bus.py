@@ -18,7 +18,7 @@ import numpy as np
 
 from hil.bus.codec import RigCodec
 from hil.runs.recording.stream import Recording
-from hil.runs.timing import latency_samples
+from hil.runs.timing import latency_samples, read_log
 
 SENSOR_CLOCK = "WHEEL_SPEEDS"
 
@@ -47,8 +47,7 @@ def sim_times(frames: list[can.Message], codec: RigCodec, period_s: float) -> np
 
 def log_bus(rec: Recording, log_path: Path, codec: RigCodec, *, period_s: float) -> int:
     """Log the whole bus log; returns the number of frames."""
-    with can.LogReader(str(log_path)) as reader:
-        frames = [m for m in reader if not m.is_error_frame]
+    frames = read_log(log_path)
     if not frames:
         return 0
     t_sim = sim_times(frames, codec, period_s)

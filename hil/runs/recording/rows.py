@@ -19,6 +19,7 @@ import numpy as np
 from hil.runs.recording.stream import Recording
 
 FLUSH_S = 1.0
+FLUSH_WAIT_S = 5.0  # a batch not on disk after this long: the disk is failing (RunIOError, raised by close)
 
 
 class RowLog:
@@ -59,7 +60,7 @@ class RowLog:
             rows, extras = item
             try:
                 self._write(self.rec, np.array(rows, dtype=float), extras)
-                self.rec.flush()
+                self.rec.flush(FLUSH_WAIT_S)
             except BaseException as exc:  # noqa: BLE001 - kept, and raised by close(): never lost silently
                 self.error = self.error or exc
 

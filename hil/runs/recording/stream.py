@@ -15,6 +15,7 @@ SIM_TIME = "sim_time"
 WALL_TIME = "wall_time"
 PERIOD = "period"
 _SCALARS = "Scalars:scalars"  # the Scalars archetype's component, as rerun names it
+CLOSE_TIMEOUT_S = 10.0  # a recording still not on disk after this long is not going to be
 
 _rr = None
 
@@ -163,11 +164,20 @@ class Recording:
     def blueprint(self, blueprint) -> None:
         self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
 
-    def flush(self) -> None:
-        self.stream.flush()
+    def flush(self, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
+        """Bounded: a sink that cannot write (a full disk) must not hold its process for ever.
+        RunIOError naming the file if rerun's writer gave up."""
+        try:
+            self.stream.flush(timeout_sec=timeout_s)
+        except RuntimeError as exc:  # rerun: "File-writer thread shut down prematurely", a time-out
+            from hil.errors import RunIOError
+
+            raise RunIOError(self.path, f"rerun's file writer stopped ({exc})") from None
 
     def close(self) -> None:
-        self.stream.flush()
+        # a writer that gave up (the flush raised) is left alone: rerun's disconnect then waits
+        # on it for ever (seen on a full disk); the process ends without it (hil.cli.entry)
+        self.flush()
         self.stream.disconnect()
 
 

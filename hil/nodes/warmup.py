@@ -1,0 +1,66 @@
+"""A node's first step, taken once before it says it is there, and thrown away.
+
+Ready means ready: a node announces itself at the start barrier (and prints READY) only when it
+can answer within one period. The first call of a numba kernel loads it from the cache (tens of
+milliseconds) or compiles it (seconds, more on a loaded machine); an OSQP workspace is set up on
+the first solve; rerun loads on the first logged row. All of that happens here, on a throwaway
+copy of what the node runs, fed a measurement made the way the node makes one (the scenario's
+first sensor frames through the codec), so none of it falls into the run's first period. Start-up
+is the start-up limit's business (``--startup-timeout``); run-time time-outs never see it.
+
+``python -m hil.runs.warm`` calls the same functions for every controller, so that what a node
+compiles here is what the warm-up compiled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from controllers.base import make_controller
+from controllers.types import Measurement
+from hil.bus.codec import RigCodec
+from hil.bus.signals import command_frames, measurement_from, sensor_frames
+from hil.scenario import Scenario
+from plant.aircraft import AircraftPlant, PlantInputs
+from plant.brake_ecu import BrakeEcu
+
+
+def _wire_measurement(scenario: Scenario, codec: RigCodec) -> Measurement:
+    """The scenario's first sensor frames, encoded and decoded as the controller node gets them."""
+    out = AircraftPlant(scenario.plant).outputs(0.0)
+    frames = {}
+    for name, values in sensor_frames(out.sensors).items():
+        frames[name] = codec.decode(codec.encode(name, values, 0)).values
+    return measurement_from(frames)
+
+
+def controller_first_step(scenario: Scenario, name: str, ctx, codec: RigCodec, *, diagnostics: bool) -> None:
+    """Step a throwaway ``name`` controller as the node would: a valid period, its diagnostics
+    when the run records them, then an invalid one (the safe-state path a stale sensor takes)."""
+    ctrl = make_controller(name, ctx)
+    meas = _wire_measurement(scenario, codec)
+    period = scenario.control_period_s
+    for k, m in enumerate((meas, meas, dataclasses.replace(meas, valid=False))):
+        cmd = ctrl.step(k * period, m)
+        if diagnostics and getattr(ctrl, "diagnostics", None) is not None:
+            ctrl.diagnostics()
+        for msg, values in command_frames(cmd).items():
+            codec.encode(msg, values, k)
+
+
+def plant_first_step(scenario: Scenario, *, realtime: bool, brakes: str) -> None:
+    """A throwaway plant stepped as the node steps it (a control period in lockstep, one
+    physics step in real time; the ECU's reported torques or the plant's own hydraulics)."""
+    steps = 1 if realtime else round(scenario.control_period_s / scenario.plant.physics_dt_s)
+    plant = AircraftPlant(scenario.plant, steps_per_call=steps)
+    applied = 0.0 if brakes == "ecu" else None
+    inputs = PlantInputs(brake_applied_left_Nm=applied, brake_applied_right_Nm=applied)
+    plant.step(0.0, inputs)
+    plant.step(steps * scenario.plant.physics_dt_s, PlantInputs())
+
+
+def ecu_first_step(scenario: Scenario) -> None:
+    ecu = BrakeEcu(scenario.plant.aircraft)
+    period = scenario.control_period_s
+    ecu.step(0.0, period, (0.0, 0.0), (0.0, 0.0, 0.0))
+    ecu.step(period, period, None, None)
