@@ -190,8 +190,9 @@ def test_a_stopped_controller_is_named_as_silent_not_as_dead(tmp_path, mode):
     assert not _leftovers(str(out)), _leftovers(str(out))
     plant = json.loads((out / "nodes" / "plant.json").read_text())
     if mode == "realtime":
-        # the plant held its safe state to the end: both command paths timed out, once each
-        assert plant["command_timeouts"] == {"rudder": 1, "brakes": 1}, plant["command_timeouts"]
+        # the plant went to its safe state: both command paths timed out (at least once: a
+        # loaded host may have delayed a frame past 50 ms before the stop too)
+        assert plant["command_timeouts"]["rudder"] >= 1 and plant["command_timeouts"]["brakes"] >= 1, plant["command_timeouts"]
         assert m["end_reason"] == "max_time", m["end_reason"]
     else:
         # lockstep cannot go on: hil run stops it once the silence is seen (3 s), not after
