@@ -83,13 +83,19 @@ def _send_sensors(bus, counter: int) -> None:
         bus.send(CODEC.encode(name, values, counter))
 
 
-def _drain(bus, seconds: float) -> list:
+def _drain_frames(bus, seconds: float) -> list:
+    """(frame, decoded) for everything received in ``seconds``; the virtual bus stamps each frame
+    with the wall clock when it is sent, so a late reader still sees when the node sent it."""
     out, end = [], time.monotonic() + seconds
     while (left := end - time.monotonic()) > 0:
         m = bus.recv(left)
         if m is not None:
-            out.append(CODEC.decode(m))
+            out.append((m, CODEC.decode(m)))
     return out
+
+
+def _drain(bus, seconds: float) -> list:
+    return [d for _, d in _drain_frames(bus, seconds)]
 
 
 def _announce_controller(bus) -> None:
@@ -105,10 +111,20 @@ def test_the_start_barrier_names_who_is_missing(channel, tmp_path, mode):
     t0 = time.monotonic()
     reason = node.run_lockstep() if mode == "lockstep" else node.run_realtime()
     waited = time.monotonic() - t0
-    assert reason == "aborted" and 0.5 <= waited < 3.0, (reason, waited)
-    assert "brake ECU (BRAKE_STATUS)" in node.abort_cause and "controller" not in node.abort_cause, node.abort_cause
-    phases = [d.values["Phase"] for d in _drain(peer, 0.1) if d.name == "PLANT_STATUS"]
+    status = [(m.timestamp, d.values["Phase"]) for m, d in _drain_frames(peer, 0.1) if d.name == "PLANT_STATUS"]
+    phases = [ph for _, ph in status]
     assert phases[:1] == [0] and phases[-1] == 6, phases  # INIT while waiting, then ABORTED
+    # the barrier's own time, from its frames: first announcement to the ABORTED end
+    gave_up = next(ts for ts, ph in status if ph == 6) - status[0][0]
+    print(f"\n{mode}: the barrier gave up {gave_up:.3f} s after its first announcement ({waited:.2f} s in all)")
+    # not before its limit (the call's wall time holds the limit: the barrier starts inside it) ...
+    assert reason == "aborted" and waited >= 0.5, (reason, waited)
+    # ... and at it: a loop that turns every 10 ms sees its deadline pass at once; 1 s more is a
+    # host stall a loaded 2-core machine does not reach (the rest of ``waited`` is the node's
+    # first step before the barrier, seconds on a cold kernel cache)
+    assert gave_up < 0.5 + 1.0, f"the barrier gave up {gave_up:.3f} s after its first announcement, its limit is 0.5 s"
+    assert waited < 60.0, waited  # and no hang
+    assert "brake ECU (BRAKE_STATUS)" in node.abort_cause and "controller" not in node.abort_cause, node.abort_cause
     assert not (tmp_path / "metrics.json").exists()
 
 
@@ -117,9 +133,18 @@ def test_controller_announces_itself_until_the_run_starts(channel, tmp_path):
     plant = channel()
     t0 = time.monotonic()
     assert ctrl.run() == 3  # PEER_LOST_EXIT: the plant never came
-    assert 0.6 <= time.monotonic() - t0 < 3.0
-    status = [d.values for d in _drain(plant, 0.1) if d.name == "CTRL_STATUS"]
-    assert len(status) >= 5 and all(s["Mode"] == Mode.INIT for s in status[:-1]), status  # then FINISHED
+    took = time.monotonic() - t0
+    frames = [(m.timestamp, d.values) for m, d in _drain_frames(plant, 0.1) if d.name == "CTRL_STATUS"]
+    status = [v for _, v in frames]
+    assert all(s["Mode"] == Mode.INIT for s in status[:-1]) and status[-1]["Mode"] == Mode.FINISHED, status
+    init = [ts for ts, _ in frames[:-1]]
+    every = (init[-1] - init[0]) / max(len(init) - 1, 1)
+    print(f"\n{len(init)} announcements, one every {every * 1e3:.0f} ms; gave up after {took:.2f} s")
+    # its limit, then the exit: not before it, and not a hang (the rest is writing its stats)
+    assert 0.6 <= took < 10.0, took
+    # every 100 ms (ANNOUNCE_PERIOD_S) for 0.6 s: 6 or 7; a loaded host delays some, so at least
+    # 4, and on average under two announcement periods apart
+    assert len(init) >= 4 and every < 0.2, (len(init), every)
     assert "plant" in ctrl.abort_cause
 
 
@@ -128,17 +153,26 @@ def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, t
     plant = channel()
     worker = threading.Thread(target=ctrl.run, daemon=True)
     worker.start()
-    live = []
-    for k in range(20):
+    frames = []
+    for k in range(20):  # periods 0-19, then the sensors stop
         _send_sensors(plant, k & 0xF)
-        live += [d for d in _drain(plant, 0.01) if d.name == "CTRL_STATUS"]
-    after = _drain(plant, 0.3)  # sensors have stopped
-    status = [d.values for d in after if d.name == "CTRL_STATUS"]
-    rudder = [d.values["RudderAngleCmd"] for d in after if d.name == "RUDDER_CMD"]
-    assert len(rudder) >= 15, f"the controller must keep sending at the DBC rate; {len(rudder)} commands in 0.3 s"
-    assert status and all(s["Mode"] == Mode.SAFE and s["FaultFlags"] & Fault.SENSOR_STALE for s in status), status
-    assert all(r == 0.0 for r in rudder[-10:]), rudder[-10:]
-    assert live and live[-1].values["Mode"] == Mode.ACTIVE, "while sensors came, the controller was active"
+        frames += _drain_frames(plant, 0.01)
+    frames += _drain_frames(plant, 0.5)
+    # the window from the controller's own report: its first CTRL_STATUS SAFE (sent with the
+    # answer of period 20, the first stale one) on; before it, ACTIVE (after its INIT announcement)
+    status = [(m.timestamp, d.values) for m, d in frames if d.name == "CTRL_STATUS"]
+    went_safe = next((ts for ts, v in status if v["Mode"] == Mode.SAFE), None)
+    assert went_safe is not None, [v for _, v in status]
+    before = [v["Mode"] for ts, v in status if ts < went_safe]
+    assert before and before[-1] == Mode.ACTIVE and set(before) <= {Mode.INIT, Mode.ACTIVE}, f"while sensors came: {before}"
+    assert all(v["Mode"] == Mode.SAFE and v["FaultFlags"] & Fault.SENSOR_STALE for ts, v in status if ts >= went_safe), status
+    safe = [(m.timestamp, d.values["RudderAngleCmd"]) for m, d in frames if d.name == "RUDDER_CMD" and m.timestamp >= went_safe]
+    every = (safe[-1][0] - safe[0][0]) / max(len(safe) - 1, 1)
+    print(f"\n{len(safe)} safe commands, one every {every * 1e3:.1f} ms")
+    # at the DBC rate (10 ms, checked every 5 ms poll: 10-15 ms apart); on average under 2 cycles
+    # holds with a loaded host delaying the odd one (a controller that stopped sending would not)
+    assert len(safe) >= 10 and every < 0.02, f"the controller must keep sending at the DBC rate: {len(safe)}, every {every * 1e3:.1f} ms"
+    assert all(r == 0.0 for _, r in safe[-10:]), safe[-10:]
     plant.send(CODEC.encode("PLANT_STATUS", {"SimTime": 1.0, "Phase": 2, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0))
     worker.join(2.0)
     assert not worker.is_alive(), "an ended PLANT_STATUS must end the controller"
@@ -146,22 +180,26 @@ def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, t
 
 
 def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_path):
-    node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path, duration_s=0.8, command_timeout_s=0.1)
+    # the stand-in controller below is a Python loop on a possibly loaded host: a 0.25 s time-out
+    # (the rig's is 50 ms) keeps its own stalls from timing the plant out while it still answers
+    node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path, duration_s=1.0, command_timeout_s=0.25)
     ctrl = channel()
     worker = threading.Thread(target=node.run_realtime, daemon=True)
     worker.start()
     _announce_controller(ctrl)
-    answered, t_end = 0, time.monotonic() + 0.3
-    while time.monotonic() < t_end:  # a controller that answers for 0.3 s, then dies
+    # a controller that answers the run's first 30 periods (counted in the plant's own
+    # WHEEL_SPEEDS, so the plant's start-up, however long, is not), then dies
+    answered, deadline = 0, time.monotonic() + 120
+    while answered < 30 and worker.is_alive() and time.monotonic() < deadline:
         m = ctrl.recv(0.05)
         if m is not None and m.arbitration_id == CODEC.frame_id("WHEEL_SPEEDS"):
             c = m.data[6] & 0xF
             ctrl.send(CODEC.encode("RUDDER_CMD", {"RudderAngleCmd": 5.0}, c))
             ctrl.send(CODEC.encode("BRAKE_TORQUE_CMD", {"LeftBrakeTorqueCmd": 30000.0, "RightBrakeTorqueCmd": 40000.0}, c))
             answered += 1
-    statuses = [d.values for d in _drain(ctrl, 1.5) if d.name == "PLANT_STATUS"]
-    worker.join(3.0)
-    assert answered > 10 and not worker.is_alive()
+    worker.join(30.0)
+    statuses = [d.values for d in _drain(ctrl, 0.1) if d.name == "PLANT_STATUS"]
+    assert answered == 30 and not worker.is_alive(), answered
     # with its own brakes both paths come from the controller: both time out, each once
     assert node.command_timeouts == {"rudder": 1, "brakes": 1}, node.command_timeouts
     assert any(s["CommandTimeout"] == 3 for s in statuses), "PLANT_STATUS must flag both paths' safe default"
@@ -209,10 +247,18 @@ def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answ
     t0 = time.monotonic()
     reason = node.run_lockstep()
     waited = time.monotonic() - t0
-    # the peer time-out is 500 cycles of RUDDER_CMD (5 s), after the barrier's 0.3 s of quiet
-    assert 5.0 <= waited < 8.0 and "within 5 s" in node.abort_cause, (waited, node.abort_cause)
-    phases = [d.values["Phase"] for d in _drain(listener, 0.1) if d.name == "PLANT_STATUS"]
+    frames = _drain_frames(listener, 0.1)
+    phases = [d.values["Phase"] for _, d in frames if d.name == "PLANT_STATUS"]
     assert reason == "aborted" and phases and phases[-1] == 6, (reason, phases)  # Phase.ABORTED
+    # the peer time-out is 500 cycles of RUDDER_CMD (5 s), from period 0 (its WHEEL_SPEEDS, after
+    # the barrier's 0.3 s of quiet) to the ABORTED end, both stamped from the plant's own frames
+    period0 = next(m.timestamp for m, d in frames if d.name == "WHEEL_SPEEDS")
+    aborted = next(m.timestamp for m, d in frames if d.name == "PLANT_STATUS" and d.values["Phase"] == 6)
+    print(f"\nno answer to period 0: ABORTED {aborted - period0:.3f} s after it ({waited:.2f} s in all)")
+    assert "within 5 s" in node.abort_cause, node.abort_cause
+    # not before the time-out; after it, the loop's 0.2 s poll and 1 s more for a loaded host
+    assert 5.0 <= aborted - period0 < 5.0 + 1.2, aborted - period0
+    assert waited < 60.0, waited  # the node's first step and barrier before it: seconds, not a hang
     stats = (tmp_path / "nodes" / "plant.json").read_text()
     assert '"end_reason": "aborted"' in stats and not (tmp_path / "metrics.json").exists()
 
@@ -234,14 +280,16 @@ def test_a_crc_valid_frame_with_an_undefined_enum_is_rejected_not_fatal(channel)
 def test_losing_the_brake_ecu_times_out_the_brake_path_alone(channel, tmp_path):
     """Real time, brakes from the ECU: the ECU stops, the controller goes on. The brakes go to
     their safe default (equal torques), the rudder keeps following its commands."""
-    node = PlantNode(SCENARIO, channel(), CODEC, brakes="ecu", out_dir=tmp_path, duration_s=0.8)
+    # a 0.25 s command time-out (the rig's is 50 ms): the stand-in controller and ECU below are a
+    # Python loop on a possibly loaded host, whose own stalls must not time out a path
+    node = PlantNode(SCENARIO, channel(), CODEC, brakes="ecu", out_dir=tmp_path, duration_s=1.0, command_timeout_s=0.25)
     peer = channel()
     worker = threading.Thread(target=node.run_realtime, daemon=True)
     worker.start()
     _announce_controller(peer)
     peer.send(CODEC.encode("BRAKE_STATUS", {"LeftBrakeTorqueApplied": 0.0, "RightBrakeTorqueApplied": 0.0,
                                             "AntiskidActiveLeft": 0, "AntiskidActiveRight": 0, "Fault": 0}, 0))  # fmt: skip
-    t_end, k_ecu = time.monotonic() + 2.0, 1
+    t_end, k_ecu = time.monotonic() + 120, 1  # until the plant's run is over (its start-up not counted)
     while worker.is_alive() and time.monotonic() < t_end:
         m = peer.recv(0.05)
         if m is None or m.arbitration_id != CODEC.frame_id("WHEEL_SPEEDS"):
@@ -253,7 +301,7 @@ def test_losing_the_brake_ecu_times_out_the_brake_path_alone(channel, tmp_path):
             peer.send(CODEC.encode("BRAKE_STATUS", {"LeftBrakeTorqueApplied": 30000.0, "RightBrakeTorqueApplied": 40000.0,
                                                     "AntiskidActiveLeft": 0, "AntiskidActiveRight": 0, "Fault": 0}, k_ecu & 0xF))  # fmt: skip
             k_ecu += 1
-    worker.join(3.0)
+    worker.join(30.0)
     assert not worker.is_alive()
     assert node.command_timeouts == {"rudder": 0, "brakes": 1}, node.command_timeouts
     idx = {n: i for i, n in enumerate(COLUMNS)}

@@ -25,6 +25,7 @@ from hil.runs.recording.runs import write_compare, write_sil
 from hil.runs.recording.snapshot import software_vulkan
 from hil.runs.sil import run_sil
 from hil.scenario import load_scenario
+from tests.rig_events import run_events_of, watch_bus_log
 
 SHORT = 'name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = {t}\n'
 
@@ -162,13 +163,17 @@ def test_a_bus_run_that_loses_its_controller_still_leaves_a_verified_merged_reco
     out = tmp_path / "killed"
     p = _hil_run(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr", "--mode", "realtime", "--duration", "8")
     pid = _pid_of("controller", out)
-    deadline = time.monotonic() + 120
-    while not (out / "recordings" / "plant.rrd").exists() or (out / "recordings" / "plant.rrd").stat().st_size < 200_000:
-        assert time.monotonic() < deadline and p.poll() is None, "the run never got going"
-        time.sleep(0.2)
-    time.sleep(2.0)  # a few seconds into the run
+    # half-way, as the rig reports it: the plant at SimTime 3 s and the controller's answers on
+    # the bus (bus.log, the recorder's), not a file's size and a sleep
+    ev = watch_bus_log(out, p, lambda ev: ev.sim_time_s >= 3.0 and ev.after_rolling["RUDDER_CMD"] >= 100,
+                       what="SimTime 3 s with 100 RUDDER_CMD answered")  # fmt: skip
+    killed = time.time()
     os.kill(pid, signal.SIGKILL)
     stdout, stderr = p.communicate(timeout=300)
+    ev = run_events_of(out / "bus.log")
+    print(f"\nSIGKILL {killed - ev.rolling_s:.2f} s after ROLLING; the run's end ({ev.end_phase and ev.end_phase.name}) "
+          f"{ev.end_s - killed if ev.ended else float('nan'):.2f} s after it")  # fmt: skip
+    assert ev.rolling_s < killed and ev.ended and killed < ev.end_s, f"the SIGKILL at {killed:.3f} was not inside the run: {ev.window()}"
     assert p.returncode != 0, "losing the controller is not a good run"
     assert "controller" in stderr and "SIGKILL" in stderr, stderr
     rows = _check_file(out / "recording.rrd")

@@ -14,8 +14,10 @@ import can
 import pytest
 
 from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.signals import Phase
 from hil.scenario import load_scenario
 from hil.runs.sil import run_sil
+from tests.rig_events import run_events_of
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
@@ -96,15 +98,47 @@ def test_busload_measures_the_recorded_log(ecu_run):
 
 
 def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
-    """Functional only: no timing assertions in a test (``hil bench --rig`` reports them)."""
+    """The run's window from what the rig reports (bus.log, the recorder's stamps: the plant's
+    first ROLLING to its end of run); what the rig controls judged exactly, the figures the host
+    moves printed, the pace and the latency held to bounds a loaded 2-core machine meets, the
+    deadline misses only printed (``hil bench --rig`` measures them properly)."""
     out = tmp_path / "rt"
     hil_run(out, "--mode", "realtime", "--duration", "3", "--controller", "lqr")
     m = json.loads((out / "metrics.json").read_text())
     t = json.loads((out / "timing.json").read_text())
+    plant = json.loads((out / "nodes" / "plant.json").read_text())
+    ev = run_events_of(out / "bus.log")
+    with can.LogReader(str(out / "bus.log")) as reader:
+        sensors = [f.timestamp for f in reader if f.arbitration_id == ev.codec.frame_id("WHEEL_SPEEDS")]
+    lat, jit = t["sensor_to_command_latency"], t["per_message"]["WHEEL_SPEEDS"]
+    steps = plant["periods"] * 10  # 1 kHz physics, 100 Hz periods
+    wake = plant["step_timing"].get("wake_late_us", {})
+    print(f"\nrun {ev.window()['run_s']:.3f} s wall for {m['sim_time_s']:.2f} s; {len(sensors)} WHEEL_SPEEDS; deadline misses "
+          f"{plant['deadline_misses']} of {steps} steps, woken late p99/max {wake.get('p99', 0) / 1e3:.2f}/{wake.get('max', 0) / 1e3:.2f} ms; latency p50/p99/max {lat['p50_ms']:.2f}/{lat['p99_ms']:.2f}/{lat['max_ms']:.2f} ms, "
+          f"{lat['unanswered']} unanswered; WHEEL_SPEEDS rate {jit['rate_vs_dbc']:.4f} of the DBC's, jitter {jit.get('period_jitter')}; "
+          f"command time-outs {plant['command_timeouts']}")  # fmt: skip
+    # what the rig controls: the simulated end, a sensor frame every period and all of them in the run
     assert m["end_reason"] == "max_time" and abs(m["sim_time_s"] - 3.0) < 0.02, m["sim_time_s"]
-    assert t["mode"] == "realtime" and t["plant_deadline_misses"] is not None
-    assert t["sensor_to_command_latency"]["n"] > 200
-    assert 0.9 < t["per_message"]["WHEEL_SPEEDS"]["rate_vs_dbc"] < 1.1
+    assert ev.end_phase == Phase.TIME_UP, ev.window()
+    # (period 0's sensor frames go out just before its PLANT_STATUS, the first ROLLING)
+    assert len(sensors) == plant["periods"] and ev.rolling_s - 0.01 <= sensors[0] and sensors[-1] <= ev.end_s, \
+        (len(sensors), plant["periods"], sensors[0] - ev.rolling_s, ev.window())  # fmt: skip
+    assert t["mode"] == "realtime" and plant["deadline_misses"] is not None
+    # wall clock: the plant's deadlines are absolute (start + i dt), so lateness never adds up; only
+    # a stall in the last periods moves the end. 10 %, hil check's tolerance, holds with a core busy
+    assert abs(ev.window()["run_s"] - 3.0) < 0.3, f"3 s simulated took {ev.window()['run_s']:.3f} s from ROLLING to the end"
+    assert 0.9 < t["per_message"]["WHEEL_SPEEDS"]["rate_vs_dbc"] < 1.1  # the same 10 %, over the run's sensor frames
+    # the controller answers the sets of the run: a period whose answer the bus log does not pair
+    # (more than 4 commands later) is a controller far behind; 10 % allows for a slow first period
+    # on a loaded machine, and the median must be inside one cycle (the plant applies a command
+    # in the period after its sensors: a median past it is a loop a period behind)
+    assert lat["n"] >= 0.9 * plant["periods"] and lat["p50_ms"] < 10.0, lat
+    # deadline misses and wake-up lateness are printed, not judged: on this VM they are the
+    # hypervisor's (1-50 % of the steps missed, a step woken up to 40 ms late, in repetitions
+    # beside another engineer's work, README "Real-time tests"), so no bound a loaded 2-core
+    # machine meets says anything of the rig. What the rig's deadlines do control is judged
+    # above: they are absolute, so the run keeps pace however many steps end late (a plant too
+    # slow for 1 kHz would fall behind, and fail the 10 %)
 
 
 def test_bad_input_fails_before_any_process_starts(tmp_path):
