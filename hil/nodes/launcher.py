@@ -37,7 +37,6 @@ from hil.scenario import load_scenario
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
-RESERVE = ".hil-reserve"
 RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
 WRITE_GRACE_S = 60.0  # after its END line, the plant has this long to write its files and exit
 SILENT_S = 3.0  # a started node with no heartbeat for this long is silent. Each node's loop
@@ -321,7 +320,7 @@ def _reserve(out: Path, keep: bool = True) -> None:
     """Keep RESERVE_BYTES of the disk for the run's own last files (a file made at the start,
     removed before they are written): a disk that the nodes fill still takes timing.json and
     metrics.json saying ``io_error`` and why. Where the room is not there, nothing is kept."""
-    path = out / RESERVE
+    path = out / folder.RESERVE
     try:
         if not keep:
             path.unlink(missing_ok=True)

@@ -35,9 +35,7 @@ def read_log(path: Path) -> list[can.Message]:
         while True:
             try:
                 m = next(lines)
-            except StopIteration:
-                break
-            except ValueError:
+            except (StopIteration, ValueError):  # the end, or a line cut short
                 break
             if not m.is_error_frame:
                 frames.append(m)
