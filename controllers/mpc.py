@@ -80,7 +80,7 @@ class MpcTuning:
     # F_y <= mu Fz - F_x, lies inside, so summed over the gears |F| <= share S - (need - L),
     # S their most braking force. Linear in the plan: the programme gives up braking for side
     # force itself, where otherwise it brakes the only grippy gear at its limit and the linear
-    # model counts on a side force that gear no longer has (envelope point 25/8, README). Soft:
+    # model counts on a side force that gear no longer has (envelope point 25/8, docs/results.md). Soft:
     # a slack in units of the given-up braking's size, costing grip_cost per unit (an exact
     # penalty) and per unit squared. Kept on even where no braking at all could meet it (the
     # tyres past their peak, both gears on ice): switched off there (tried), it lost the point

@@ -13,10 +13,11 @@ NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes 
 
 
 def _commands():
-    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, review, run,
-                              sil, snapshot, sweep, sweep_m)  # fmt: skip
+    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, results, review,
+                              run, sil, snapshot, sweep, sweep_m)  # fmt: skip
 
-    return [run, sil, compare, sweep, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults]
+    return [run, sil, compare, sweep, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults,
+            results]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     global _disk_failed
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # this command again (hil.commands._args.reexec)
     try:
         return int(args.func(args) or 0)
     except (HilError, OSError) as exc:
@@ -51,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
-        from hil.runs.folder import release
+        from hil.artefacts.folder import release
 
         release()
 

@@ -27,6 +27,25 @@ class ConfigError(HilError, ValueError):
         super().__init__(f"{source}: {key}: expected {expected}, got {got!r}")
 
 
+class Said(str):
+    """A description in the "got" part of a ConfigError ("an unknown key", "no such file"),
+    shown as it is; any other value is shown quoted, as the file wrote it."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+def shown(got: object) -> object:
+    """A parsed TOML value for the "got" part of a message: in TOML's words, not Python's."""
+    if isinstance(got, bool):
+        return Said("true" if got else "false")
+    if isinstance(got, dict):
+        return Said("a table")
+    if isinstance(got, list):
+        return Said("an array")
+    return got
+
+
 class BusError(HilError, OSError):
     """A bus could not be opened or used."""
 

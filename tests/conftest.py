@@ -7,8 +7,8 @@ import functools
 
 import pytest
 
-from hil.scenario import Scenario, load_scenario, parse_scenario
-from hil.runs.sil import RunResult, run_sil
+from hil.config.scenario import Scenario, load_scenario, parse_scenario
+from hil.sil.loop import RunResult, run_sil
 
 
 def scenario_from(mu_left: float, mu_right: float, **tables) -> Scenario:

@@ -17,9 +17,9 @@ import can
 import pytest
 
 import hil.bus.transport
+from hil.bus.netns import in_private_netns, reexec_in_private_netns, run_in_private_netns, setup_loopback_multicast
 from hil.bus.transport import DEFAULT_GROUP, RCVBUF_BYTES, BusSpec, describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError
-from hil.bus.netns import in_private_netns, reexec_in_private_netns, run_in_private_netns, setup_loopback_multicast
 
 BURST = 5000
 DATA_ID = 0x110

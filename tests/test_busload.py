@@ -8,9 +8,9 @@ import can
 import pytest
 
 from hil.bus.codec import RigCodec
-from hil.commands import busload
-from hil.commands.busload import frame_bits, measured_load, worst_case_load
 from hil.bus.dbc import load_database
+from hil.commands import busload
+from hil.bus.load import frame_bits, measured_load, worst_case_load
 from hil.errors import ConfigError
 
 

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import pytest
 
-from hil.campaign import load_campaign, parse_campaign
+from hil.campaigns.engine import SilCase, run_sil_cases
+from hil.campaigns.grid import TIMING_METRICS, open_campaign_folder, run_case
+from hil.config.campaign import load_campaign, parse_campaign
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.runs.campaign import TIMING_METRICS, open_campaign_folder, run_case
-from hil.runs.engine import SilCase, run_sil_cases
-from hil.runs.sil import run_sil
-from hil.scenario import load_scenario
+from hil.sil.loop import run_sil
 
 HIL = [sys.executable, "-m", "hil.cli"]
 DASK = str(Path(sys.executable).parent / "dask")
@@ -511,6 +511,7 @@ def test_sil_cases_on_dask_come_back_whole_as_run_sil_gives_them():
     """hil compare's and hil sweep-m's cases on the engine: the whole RunResult (every series,
     metrics, diagnostics) equal to an in-process run_sil, bit for bit, but for the clock's."""
     import numpy as np
+
     from controllers.mpc_paper import MpcPaperTuning
 
     def same(a, b) -> bool:  # one value, or a diagnostics' field: floats, strings, arrays
@@ -542,7 +543,7 @@ def test_sil_cases_on_dask_come_back_whole_as_run_sil_gives_them():
 
 @pytest.mark.slow
 def test_a_failing_case_is_recorded_and_the_campaign_goes_on(tmp_path):
-    from hil.runs.campaign import run_campaign, write_outputs
+    from hil.campaigns.grid import run_campaign, write_outputs
 
     c = load_campaign("example")
     c = dataclasses.replace(c, cases=(dataclasses.replace(c.cases[0], controller="no-such-controller"),

@@ -20,8 +20,8 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.bus.check import BusCheck, CheckConfig, table
 from hil.bus.codec import load_codec
+from hil.bus.health import BusCheck, CheckConfig, table
 from hil.bus.netns import run_in_private_netns
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.errors import ConfigError
@@ -141,7 +141,7 @@ COUNT_TOLERANCE = 0.10  # hil check's own tolerance: frames within 10 % (or 2) o
 JITTER_P99_CYCLES = 5  # p99 of abs(period - cycle) under 5 cycle times: the rig's own real-time
 # time-out (peer_timeout_s: a receiver's supervision and the plant's command paths give up on a
 # frame 5 cycles late), so a p99 inside it means no receiver would have gone to its safe state
-# on account of the host; a busy core leaves the rig's p99 at a few ms (README "Tests")
+# on account of the host; a busy core leaves the rig's p99 at a few ms (docs/testing.md)
 
 
 def _in_netns(*role: str, timeout: float = 420) -> dict:
@@ -244,7 +244,7 @@ CHECK_S = 2.0
 # The rig's run, simulated seconds (= wall seconds in real time) from ROLLING: hil check's
 # process, its start-up (it imports the whole CLI: 1.5 s idle) and its CHECK_S window and its
 # exit, must lie inside it. Measured here 3.4-15.5 s in all with a core busy beside another
-# engineer's work (README "Real-time tests"), so twice the worst; the test asserts it did.
+# engineer's work (docs/testing.md, "Real-time tests"), so twice the worst; the test asserts it did.
 RIG_S = 30.0
 SENDER_S = CHECK_S + 10.0  # the test sender's sending, from its READY: the same room
 STARTUP_S = 300.0  # the rig's own start-up limit (--startup-timeout's default)

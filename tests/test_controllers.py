@@ -14,7 +14,7 @@ from controllers.lateral import Weights
 from controllers.lqr import finite_horizon_gain
 from controllers.mpc_paper import WeightedMpcProblem, step_weights
 from controllers.refmodel import C_D, DesignModel
-from hil.runs.sil import ideal_measurement
+from hil.sil.loop import ideal_measurement
 from plant.aircraft import AircraftPlant, PlantInputs
 from plant.params import PlantConfig, Runway
 from plant.presets import A320

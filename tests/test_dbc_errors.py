@@ -13,9 +13,9 @@ import pytest
 
 from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
-from hil.bus.ranges import check_ranges
+from hil.config.ranges import check_ranges
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.scenario import load_scenario
 
 AOG = DEFAULT_DBC.read_text()
 SCENARIO = "paper-0.9-0.3"

@@ -1,6 +1,6 @@
 """The controllers beyond the study's two runways: off-centre on one surface, a split the
 rudder cannot hold, the trade between direction and deceleration, Mt* as the gears give it,
-and a seeded slice of the envelope campaign (hil/campaigns/envelope.toml)."""
+and a seeded slice of the envelope campaign (hil/config/campaigns/envelope.toml)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from controllers.mpc import MpcTuning
-from hil.campaign import parse_campaign
-from hil.runs.campaign import dominance, run_campaign
-from hil.runs.sil import run_sil
-from hil.scenario import load_scenario
+from hil.campaigns.grid import dominance, run_campaign
+from hil.config.campaign import parse_campaign
+from hil.config.scenario import load_scenario
+from hil.sil.loop import run_sil
 
 
 def scenario(base: str = "paper-0.9-0.3", **overrides):
@@ -112,7 +112,7 @@ def test_the_study_brakes_still_give_the_split_its_moment():
 
 
 def _envelope_slice(pairs: list[list[float]], samples: int):
-    src = resources.files("hil").joinpath("campaigns/envelope.toml")
+    src = resources.files("hil.config").joinpath("campaigns/envelope.toml")
     data = tomllib.loads(src.read_text())
     data = copy.deepcopy(data)
     data["grid"] = {"surface.mu_left,surface.mu_right": pairs}

@@ -1,4 +1,4 @@
-"""Fault injection (``hil.bus.faults``): the [faults] schema's one-line errors, the injector on
+"""Fault injection (``hil.config.fault_plan``, ``hil.inject``): the [faults] schema's one-line errors, the injector on
 python-can's virtual bus with a real receiving Node, and a lockstep bus run with faults that
 completes, counts match, and repeats exactly."""
 
@@ -14,11 +14,12 @@ import uuid
 import pytest
 
 from hil.bus.codec import RigCodec
-from hil.bus.faults import FaultInjector, check_mode, injector_for, parse_faults
 from hil.bus.transport import BusSpec, open_bus
+from hil.config.fault_plan import check_mode, parse_faults
+from hil.config.scenario import parse_scenario
 from hil.errors import ConfigError
-from hil.nodes.base import Node
-from hil.scenario import parse_scenario
+from hil.inject.injector import FaultInjector, injector_for
+from hil.nodes.node import Node
 
 CODEC = RigCodec()
 SRC = "scenarios/f.toml"

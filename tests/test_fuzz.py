@@ -34,7 +34,7 @@ from hypothesis import strategies as st
 from hil.bus.codec import RigCodec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import BusSpec, open_bus
-from hil.nodes.base import Node
+from hil.nodes.node import Node
 from hil.nodes.recorder import RunEnded
 
 SEED = int(os.environ.get("HIL_FUZZ_SEED", "20190105"))

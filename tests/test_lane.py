@@ -18,7 +18,7 @@ from controllers.braking import BrakingFunction
 from controllers.lane import LanePlanner, LaneTuning, worst_brake_moment_Nm
 from controllers.mpc import MpcTuning
 from controllers.types import Measurement
-from hil.runs.sil import controller_context, run_sil
+from hil.sil.loop import controller_context, run_sil
 from tests.test_envelope import scenario
 
 

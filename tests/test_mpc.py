@@ -22,8 +22,8 @@ from controllers.refmodel import C_D, MIN_SPEED_MPS
 from controllers.types import Fault, Measurement
 from hil.bus.codec import RigCodec
 from hil.bus.signals import WireQuantiser
-from hil.scenario import load_scenario
-from hil.runs.sil import controller_context, run_sil
+from hil.config.scenario import load_scenario
+from hil.sil.loop import controller_context, run_sil
 from plant.aircraft import Sensors
 from tests.conftest import run_builtin, run_case, run_study
 

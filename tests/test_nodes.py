@@ -10,14 +10,14 @@ import can
 import pytest
 
 from controllers.types import Fault, Mode
-from hil.bus.transport import BusSpec, open_bus
 from hil.bus.codec import RigCodec
-from hil.nodes.controller import ControllerNode
-from hil.nodes.base import Node
-from hil.nodes.plant import PlantNode
-from hil.scenario import load_scenario
-from hil.runs.sil import COLUMNS
-from plant.brake_ecu import BrakeEcu, EcuFault
+from hil.bus.transport import BusSpec, open_bus
+from hil.config.scenario import load_scenario
+from hil.nodes.controller_node import ControllerNode
+from hil.nodes.node import Node
+from hil.nodes.plant_node import PlantNode
+from hil.sil.loop import COLUMNS
+from plant.ecu_model import BrakeEcu, EcuFault
 from plant.presets import A320
 
 CODEC = RigCodec()
@@ -203,7 +203,7 @@ def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_pa
     # with its own brakes both paths come from the controller: both time out, each once
     assert node.command_timeouts == {"rudder": 1, "brakes": 1}, node.command_timeouts
     assert any(s["CommandTimeout"] == 3 for s in statuses), "PLANT_STATUS must flag both paths' safe default"
-    rows = node.rows  # hil.runs.sil.COLUMNS, then command_timeout
+    rows = node.rows  # hil.sil.loop.COLUMNS, then command_timeout
     last = rows[-1]
     idx = {n: i for i, n in enumerate(COLUMNS)}
     assert last[-1] == 3.0, "the last rows run on both paths' safe default"

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.commands.sweep_m import sweep
-from hil.scenario import load_scenario
+from hil.campaigns.mweight import sweep
+from hil.config.scenario import load_scenario
 from tests.conftest import run_study
 
 pytestmark = pytest.mark.slow
@@ -32,7 +32,7 @@ def test_weighted_mpc_halves_the_lqr_deviation_with_smaller_heading_and_sideslip
 
 
 def test_m_sweep_is_flat_unlike_the_study():
-    """Known deviation, see README ("The M sweep"): the study finds the largest minimum TLC at
+    """Known deviation, see docs/model.md ("Known deviations from the study"): the study finds the largest minimum TLC at
     M = 0, clearly. Here the minimum TLC changes by about 1 % over M = 0..100, and M = 0 is not
     the largest. Decaying weights shorten the effective horizon, and over the 0.5 s horizon
     the frozen-speed model error they are meant to discount is small (the speed falls 1 m/s).

@@ -12,8 +12,8 @@ from controllers.base import ControllerContext, make_controller
 from controllers.pilot import N_AIR, N_PADE, MocmDesign, PilotTuning, pade
 from controllers.refmodel import DesignModel
 from controllers.types import Measurement
-from hil.scenario import load_scenario
-from hil.runs.sil import run_sil
+from hil.config.scenario import load_scenario
+from hil.sil.loop import run_sil
 from plant.presets import A320
 from tests.conftest import run_builtin, run_case
 

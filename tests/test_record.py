@@ -20,12 +20,11 @@ import pytest
 
 from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import shipped
+from hil.bus.netns import run_in_private_netns
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.commands import record as rec_cli
-from hil.nodes import recorder as rec
 from hil.errors import BusError, ConfigError
-from hil.bus.netns import run_in_private_netns
-
+from hil.nodes import recorder as rec
 
 CODEC = RigCodec()
 STATUS = {"SimTime": 12.5, "Phase": 0, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}

@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 
 from hil.bus.codec import RigCodec
-from hil.runs.recording import log as entities
-from hil.runs.recording.read import entity_rows, stores, verify
-from hil.runs.recording.runs import write_compare, write_sil
-from hil.runs.recording.snapshot import software_vulkan
-from hil.runs.sil import run_sil
-from hil.scenario import load_scenario
+from hil.config.scenario import load_scenario
+from hil.recording import log as entities
+from hil.recording.read import entity_rows, stores, verify
+from hil.recording.render import software_vulkan
+from hil.recording.runs import write_compare, write_sil
+from hil.sil.loop import run_sil
 from tests.rig_events import run_events_of, watch_bus_log
 
 SHORT = 'name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = {t}\n'

@@ -15,8 +15,8 @@ import pytest
 
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.signals import Phase
-from hil.scenario import load_scenario
-from hil.runs.sil import run_sil
+from hil.config.scenario import load_scenario
+from hil.sil.loop import run_sil
 from tests.rig_events import run_events_of
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
@@ -135,7 +135,7 @@ def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
     assert lat["n"] >= 0.9 * plant["periods"] and lat["p50_ms"] < 10.0, lat
     # deadline misses and wake-up lateness are printed, not judged: on this VM they are the
     # hypervisor's (1-50 % of the steps missed, a step woken up to 40 ms late, in repetitions
-    # beside another engineer's work, README "Real-time tests"), so no bound a loaded 2-core
+    # beside another engineer's work, docs/testing.md, "Real-time tests"), so no bound a loaded 2-core
     # machine meets says anything of the rig. What the rig's deadlines do control is judged
     # above: they are absolute, so the run keeps pace however many steps end late (a plant too
     # slow for 1 kHz would fall behind, and fail the 10 %)

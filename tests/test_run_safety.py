@@ -19,8 +19,8 @@ import can
 import pytest
 
 from hil.bus.codec import load_codec
-from hil.nodes.plant import PlantNode
-from hil.scenario import load_scenario
+from hil.config.scenario import load_scenario
+from hil.nodes.plant_node import PlantNode
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 

@@ -10,15 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hil.config.scenario import AIRCRAFT_BOUNDS, BOUNDS, Scenario, builtin_names, load_scenario, parse_scenario
 from hil.errors import ConfigError
-from hil.scenario import (
-    AIRCRAFT_BOUNDS,
-    BOUNDS,
-    Scenario,
-    builtin_names,
-    load_scenario,
-    parse_scenario,
-)
 from plant.params import SurfacePatch, overridable_fields
 from plant.presets import PRESETS
 
@@ -406,7 +399,7 @@ def test_override_must_be_a_number_within_its_bounds(bad):
     assert "[10000, 600000]" in err.expected, str(err)
 
 
-# The aircraft class the model describes (hil.scenario.AIRCRAFT_BOUNDS); written out here so a
+# The aircraft class the model describes (hil.config.scenario.AIRCRAFT_BOUNDS); written out here so a
 # changed bound is a visible test change: (low, high, low open, high open)
 AIRCRAFT_RANGES = {
     "mass_kg": (1e4, 6e5, False, False),
@@ -478,9 +471,9 @@ def test_what_the_model_cannot_mean_is_rejected_naming_file_key_and_value(tmp_pa
     assert text.startswith(f"{path}: {table}.{key}: expected a number in ") and repr(value) in text and "\n" not in text, text
 
 
-def test_the_readme_lists_every_bound():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    table = readme[readme.index("### Scenario bounds"):]
+def test_the_docs_list_every_bound():
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    table = page[page.index("## Scenario bounds"):]
     table = table[: table.index("\n\n", table.index("|"))].replace("\\|", "|")  # a bar escaped in a cell
     for key, interval in BOUNDS.items():
         assert f"`{key}`" in table and interval in table, (key, interval)

@@ -28,8 +28,8 @@ EXAMPLES = shipped("examples")  # through the package, as an installed rig finds
 MAP = EXAMPLES / "supplier_ecu.toml"
 SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 
-from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
 from tests.test_codec import crc8_j1850_bitwise  # noqa: E402 - the independent CRC the codec is checked by
+from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
 
 
 @pytest.fixture(scope="module")

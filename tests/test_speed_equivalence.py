@@ -1,16 +1,21 @@
-"""The compiled kernels give the results the pure-Python plant and controllers gave.
+"""The compiled kernels give the results the pure-Python plant and controllers gave, and every
+controller gives what it gave when its reference was written.
 
-Two holds on them:
+Three holds:
 - against the past: ``tests/data/sil_golden.json`` holds the SIL metrics of every controller on
   five runways (the study's two and three it never ran), written by the pure-Python code before
-  the kernels (``tests/data/make_sil_golden.py``). Every metric must match within
-  ``REL`` relative or ``ABS`` absolute (in the metric's own unit: m, deg, N m), a time within one
-  control period (an event may fall one period later), the end reason and runway exit exactly.
-  Since then the rig's brakes deliver Mt* and ``lqr`` looks 1 s ahead (controllers/braking.py,
-  controllers/lqr.py): the controllers on the study's brakes, ``none`` and ``pilot``, must still
-  give what they gave; ``lqr``, ``mpc-paper`` and ``mpc`` are held by their own tests.
+  the kernels (``tests/data/make_sil_golden.py``). The controllers on the study's brakes,
+  ``none`` and ``pilot``, must still give what they gave.
+- against the reference: since then the rig's brakes deliver Mt* and ``lqr`` looks 1 s ahead
+  (controllers/braking.py, controllers/lqr.py); ``tests/data/sil_reference.json`` holds
+  ``lqr``, ``mpc-paper`` and ``mpc`` on the same five runways, written by the code at the commit
+  it names. A change that moves them must rewrite that file (``--reference``), visibly.
 - against their own source: ``NUMBA_DISABLE_JIT=1`` runs each kernel as the Python it is written
   in; a short run of every controller that way must equal the compiled run to ``SOURCE_REL``.
+
+Every metric must match within a relative and an absolute tolerance (in the metric's own unit:
+m, deg, N m), a time within one control period (an event may fall one period later), the end
+reason and runway exit exactly; a failure lists every difference, the largest first.
 """
 
 from __future__ import annotations
@@ -25,51 +30,67 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.base import controller_names
-from hil.runs.sil import run_sil
+from hil.sil.loop import run_sil
 from tests.data.make_sil_golden import scenarios
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "sil_golden.json").read_text())
+REFERENCE = json.loads((Path(__file__).parent / "data" / "sil_reference.json").read_text())
 # The kernels sum some small matrix products in another order than numpy's BLAS did; over a
 # run of thousands of periods that moves a metric by parts in 1e6 at most (measured: 6 mm of
 # a 1308 m stop, the worst). REL and ABS leave room above that, far below any physical effect.
 REL = 1e-4
 ABS = 1e-3
+# The MPCs' loops have bounds (the yaw moment's, the rudder's) that a rounding difference of
+# 1e-16 can move a period across (see _KERNEL_RUN below); on another CPU the compiled code may
+# round otherwise, so their tolerance leaves room for that, still far below a change of the law.
+MPC_REL = 5e-3
+MPC_ABS = 1e-2
 SOURCE_REL = 1e-9
 PERIOD_S = 0.01  # the scenarios' control period
 
 
-def _differences(got: dict, want: dict) -> list[str]:
+def _differences(got: dict, want: dict, rel: float = REL, abs_: float = ABS) -> list[tuple[float, str]]:
+    """(relative size, text) of every metric outside the tolerance; an exact one counts as inf."""
     bad = []
     for key, w in want.items():
         g = got.get(key)
         if isinstance(w, float) and isinstance(g, float):
-            tol = PERIOD_S + 1e-9 if key.endswith("_time_s") else ABS
-            if not math.isclose(g, w, rel_tol=REL, abs_tol=tol):
-                bad.append(f"{key}: {g!r} against {w!r} before")
+            tol = PERIOD_S + 1e-9 if key.endswith("_time_s") else abs_
+            if not math.isclose(g, w, rel_tol=rel, abs_tol=tol):
+                size = abs(g - w) / max(abs(w), tol)
+                bad.append((size, f"{key}: {g!r} against {w!r} (relative {abs(g - w) / abs(w) if w else math.inf:.2e})"))
         elif g != w:
-            bad.append(f"{key}: {g!r} against {w!r} before")
+            bad.append((math.inf, f"{key}: {g!r} against {w!r}"))
     return bad
 
 
-UNCHANGED_SINCE = ("none", "pilot")  # the laws the golden file still describes
+REFERENCES = {  # controller -> (reference, rel, abs)
+    "none": (GOLDEN, REL, ABS),
+    "pilot": (GOLDEN, REL, ABS),
+    "lqr": (REFERENCE["metrics"], REL, ABS),
+    "mpc-paper": (REFERENCE["metrics"], MPC_REL, MPC_ABS),
+    "mpc": (REFERENCE["metrics"], MPC_REL, MPC_ABS),
+}
 
 
 @pytest.mark.slow
-def test_every_controller_gives_what_the_pure_python_code_gave():
+@pytest.mark.parametrize("name", REFERENCES)
+def test_every_controller_gives_what_its_reference_holds(name):
+    ref, rel, abs_ = REFERENCES[name]
     bad = []
     for label, scenario in scenarios():
-        for name in UNCHANGED_SINCE:
-            got = run_sil(scenario, name).metrics
-            bad += [f"{label}/{name}: {d}" for d in _differences(got, GOLDEN[f"{label}/{name}"])]
-    assert not bad, "\n".join(bad)
+        got = run_sil(scenario, name).metrics
+        bad += [(size, f"{label}/{name}: {text}") for size, text in _differences(got, ref[f"{label}/{name}"], rel, abs_)]
+    bad.sort(key=lambda b: -b[0])
+    source = "sil_golden.json (pure Python, 83a3dd2)" if ref is GOLDEN else f"sil_reference.json ({REFERENCE['written_at']})"
+    assert not bad, f"{len(bad)} metrics differ from {source}, the largest first:\n" + "\n".join(text for _, text in bad)
 
 
 _SOURCE_RUN = """
 import json, sys
 import numpy as np
-from hil.campaign import parse_campaign
-from hil.runs.sil import run_sil
+from hil.config.campaign import parse_campaign
+from hil.sil.loop import run_sil
 case = parse_campaign({"base": "paper-0.9-0.3", "controllers": ["none"],
                        "set": {"sim.max_time_s": 1.0, "wind.crosswind_mps": 5.0, "model.weathercock": True}}, "t")
 sc = case.cases[0].scenario
@@ -84,8 +105,8 @@ json.dump(out, sys.stdout)
 _KERNEL_RUN = """
 import json
 import numpy as np
-from hil.runs.sil import controller_context
-from hil.scenario import load_scenario
+from hil.sil.loop import controller_context
+from hil.config.scenario import load_scenario
 from controllers.base import make_controller
 from controllers import braking as B, mpc_qp
 from controllers.estimator import LateralEstimate

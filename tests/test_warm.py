@@ -1,4 +1,4 @@
-"""The warm-up covers everything: after ``python -m hil.runs.warm``, a recorded ``hil sil`` and a
+"""The warm-up covers everything: after ``python -m hil.kernels.warm``, a recorded ``hil sil`` and a
 ``hil run`` of every controller compile nothing (numba's index files are left as they were).
 
 A kernel the warm-up missed is compiled by the first run that calls it, inside that run: the
@@ -39,7 +39,7 @@ def _index_files() -> dict[str, str]:
 def test_after_the_warm_up_no_run_compiles_anything(tmp_path):
     if os.environ.get("NUMBA_DISABLE_JIT") == "1":
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
-    subprocess.run([sys.executable, "-m", "hil.runs.warm"], check=True, capture_output=True, timeout=600)
+    subprocess.run([sys.executable, "-m", "hil.kernels.warm"], check=True, capture_output=True, timeout=600)
     before = _index_files()
     assert before, f"the warm-up left no index file in {numba.config.CACHE_DIR}"
     runs = []

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.scenario import load_scenario
+from hil.config.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -140,8 +140,8 @@ def test_sil_runs_from_an_empty_folder_on_the_packaged_dbc(fresh, tmp_path):
 def test_builtins_and_the_example_map_load_through_the_package(fresh, tmp_path):
     bindir, site, env = fresh
     code = ("import json\n"
-            "from hil.scenario import builtin_names, load_scenario\n"
-            "from hil.campaign import builtin_campaigns, load_campaign\n"
+            "from hil.config.scenario import builtin_names, load_scenario\n"
+            "from hil.config.campaign import builtin_campaigns, load_campaign\n"
             "from hil.bus.codec import load_codec\n"
             "from hil.bus.dbc import DEFAULT_DBC, shipped\n"
             "from plant.jit import code_fingerprint\n"
@@ -152,8 +152,8 @@ def test_builtins_and_the_example_map_load_through_the_package(fresh, tmp_path):
             "    'fingerprint': code_fingerprint()}))")  # fmt: skip
     p = run([bindir / "python", "-c", code], cwd=empty_folder(tmp_path), env=env)
     got = printed_json(p)
-    assert set(got["scenarios"]) == {f.stem for f in (REPO / "hil" / "scenarios").glob("*.toml")}, shown(p)
-    assert set(got["campaigns"]) == {f.stem for f in (REPO / "hil" / "campaigns").glob("*.toml")}, shown(p)
+    assert set(got["scenarios"]) == {f.stem for f in (REPO / "hil" / "config" / "scenarios").glob("*.toml")}, shown(p)
+    assert set(got["campaigns"]) == {f.stem for f in (REPO / "hil" / "config" / "campaigns").glob("*.toml")}, shown(p)
     assert all(n > 0 for n in got["campaigns"].values()), shown(p)
     assert got["default_dbc"] == str(site / "dbc" / "aog.dbc"), shown(p)
     assert got["example_map"] == str(site / "dbc" / "examples" / "supplier_ecu.toml") and got["mapped"], shown(p)

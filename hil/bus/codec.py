@@ -19,7 +19,7 @@ Hot paths (why the code is shaped as it is):
   ``quantise`` (one error text for both), then packs with cantools ``strict=True``.
 - Construction (loading and validating the DBC) is once per process.
 
-A signal map (``hil.bus.signal_map``, ``load_codec``) puts the rig's logical names on another
+A signal map (``hil.config.signal_map``, ``load_codec``) puts the rig's logical names on another
 DBC: the codec then holds a *logical* cantools Database, the supplier's messages with the rig's
 message and signal names (ids, scaling and byte order the supplier's), plus each message's own
 E2E scheme (``E2EScheme``). The rig's own scheme keeps its fixed-position fast path, so a codec
@@ -37,7 +37,7 @@ from cantools.database.can import Database, Message
 
 from hil.bus import dbc as dbcmod
 from hil.bus.e2e import crc8
-from hil.errors import ConfigError, HilError
+from hil.errors import ConfigError, HilError, Said
 
 FRAME_BYTES = 8
 COUNTER_START, COUNTER_LENGTH = 48, 4  # byte 6, low nibble
@@ -185,7 +185,7 @@ def _check_scaling(where: Where, msg: Message, sig) -> None:
             raise ConfigError(src, key, f"a finite {bound}", value)
     unit = f" {sig.unit}" if sig.unit else ""
     if lo is not None and hi is not None and lo > hi:
-        raise ConfigError(src, key, "minimum <= maximum", _Said(f"[{lo:g}|{hi:g}]{unit}"))
+        raise ConfigError(src, key, "minimum <= maximum", Said(f"[{lo:g}|{hi:g}]{unit}"))
     raw_lo, raw_hi = _raw_bounds(sig)
     for value in (lo, hi):
         # the ends of the range must encode: round() as cantools does, then the bits must hold it
@@ -193,14 +193,8 @@ def _check_scaling(where: Where, msg: Message, sig) -> None:
             a, b = sorted((raw_lo * scale + offset, raw_hi * scale + offset))
             kind = "signed" if sig.is_signed else "unsigned"
             raise ConfigError(src, key, f"a range the raw bits can hold ({sig.length} bits {kind} at ({scale:g},{offset:g}) "
-                              f"carry [{a:g}, {b:g}]{unit})", _Said(f"[{lo:g}|{hi:g}]{unit}"))  # fmt: skip
+                              f"carry [{a:g}, {b:g}]{unit})", Said(f"[{lo:g}|{hi:g}]{unit}"))  # fmt: skip
 
-
-class _Said(str):
-    """A description in the "got" part of a message, shown without quotes."""
-
-    def __repr__(self) -> str:
-        return str(self)
 
 
 def _signal_row(where: Where, msg: Message, sig) -> tuple:
@@ -238,22 +232,22 @@ def _check_e2e_range(where: Where, msg: Message, name: str | None, top: int) -> 
     conv = sig.conversion
     if conv.scale != 1 or conv.offset != 0:
         raise ConfigError(where.source, key, "a raw field, factor 1 and offset 0 (the codec writes it raw)",
-                          _Said(f"({conv.scale:g},{conv.offset:g})"))  # fmt: skip
+                          Said(f"({conv.scale:g},{conv.offset:g})"))  # fmt: skip
     lo = 0 if sig.minimum is None else sig.minimum
     hi = top if sig.maximum is None else sig.maximum
     if lo > 0 or hi < top:
         raise ConfigError(where.source, key, f"a range covering [0, {top}], every value the codec writes there",
-                          _Said(f"[{lo:g}|{hi:g}]"))  # fmt: skip
+                          Said(f"[{lo:g}|{hi:g}]"))  # fmt: skip
 
 
 def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixed: dict | None = None,
                 physical_name: str = "") -> _Spec:  # fmt: skip
     """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
-    checked against its DBC where the map was read (``hil.bus.signal_map``). ``where`` names
+    checked against its DBC where the map was read (``hil.config.signal_map``). ``where`` names
     the file and the message in every error."""
     if msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES or msg.is_multiplexed():
         raise ConfigError(where.source, where.key(msg.name), "a classical, 11-bit, 8-byte (DLC 8), non-multiplexed frame",
-                          _Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
+                          Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
     rig = scheme is None
     if rig:
         prefix = camel_case(msg.name)
@@ -284,13 +278,13 @@ def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fix
 
 def load_codec(dbc_path: str | Path | None = None, signal_map_path: str | Path | None = None) -> RigCodec:
     """The codec every command and node uses: the rig's DBC (default ``dbc/aog.dbc``), put onto
-    another DBC by ``signal_map_path`` if given (``hil.bus.signal_map``). ConfigError on any
+    another DBC by ``signal_map_path`` if given (``hil.config.signal_map``). ConfigError on any
     bad file, naming it, the key and the value."""
     path = dbcmod.DEFAULT_DBC if dbc_path is None else dbc_path
     rig_db = dbcmod.load_database(path)
     if signal_map_path is None:
         return RigCodec(rig_db, source=str(path))
-    from hil.bus.signal_map import load_signal_map  # only a mapped codec needs the TOML reader
+    from hil.config.signal_map import load_signal_map  # only a mapped codec needs the TOML reader
 
     # the rig's DBC on its own first: a map read against a broken DBC would blame the map
     RigCodec(rig_db, source=str(path))
@@ -307,7 +301,7 @@ class RigCodec:
     present with its sender, receivers and value signals; 8-byte classical frames; Counter and
     Crc in place and raw; cycle time and data id set; every value signal with a finite non-zero
     scale, a finite offset and a range its raw bits hold; and the ranges the rig's own codes
-    need (``hil.bus.ranges.FIXED_NEEDS``: phases, modes, flags, counts)."""
+    need (``hil.config.ranges.FIXED_NEEDS``: phases, modes, flags, counts)."""
 
     def __init__(self, db: Database | str | Path | None = None, *, schemes: dict[str, E2EScheme] | None = None,
                  fixed: dict[str, dict] | None = None, physical_names: dict[str, str] | None = None,
@@ -335,7 +329,7 @@ class RigCodec:
         # A supplier counter counting to 256 (say) advances by the rig's 4-bit steps: per
         # message, the last rig count sent and the counter value it became.
         self._tx_counter: dict[str, tuple[int, int]] = {}
-        from hil.bus.ranges import FIXED_NEEDS, check_needs  # ranges reads the enums of the nodes' codes
+        from hil.config.ranges import FIXED_NEEDS, check_needs  # ranges reads the enums of the nodes' codes
 
         check_needs(self, FIXED_NEEDS)
 
@@ -345,15 +339,15 @@ class RigCodec:
             msg = names.get(name)
             if msg is None:
                 raise ConfigError(self.source, name, "a message the rig uses (BO_ ... " + name + ")",
-                                  _Said(f"no such message (the DBC has {', '.join(names)})"))  # fmt: skip
+                                  Said(f"no such message (the DBC has {', '.join(names)})"))  # fmt: skip
             where = self._where[name]
             if sender not in msg.senders:
                 raise ConfigError(where.source, where.key(name) + ": sender", f"{sender} (the rig's node that sends it)",
-                                  _Said(", ".join(msg.senders) or "none"))  # fmt: skip
+                                  Said(", ".join(msg.senders) or "none"))  # fmt: skip
             missing = [r for r in receivers if r not in msg.receivers]
             if missing:
                 raise ConfigError(where.source, where.key(name) + ": receivers", f"{', '.join(receivers)} among them "
-                                  "(the rig's nodes that read it)", _Said(", ".join(sorted(msg.receivers)) or "none"))  # fmt: skip
+                                  "(the rig's nodes that read it)", Said(", ".join(sorted(msg.receivers)) or "none"))  # fmt: skip
 
     def _check_value_signals(self) -> None:
         for name, (_, _, signals) in RIG_MESSAGES.items():
@@ -362,12 +356,12 @@ class RigCodec:
             missing = [s for s in signals if s not in have]
             if missing:
                 raise ConfigError(where.source, where.key(name, missing[0]), "a signal the rig sends in " + name,
-                                  _Said("no such signal"))  # fmt: skip
+                                  Said("no such signal"))  # fmt: skip
             extra = [s for s in have if s not in signals]
             if extra:
                 raise ConfigError(where.source, where.key(name, extra[0]),
                                   f"only the rig's signals in {name} ({', '.join(signals)}, Counter, Crc): nothing sends it",
-                                  _Said("a signal the rig does not know"))  # fmt: skip
+                                  Said("a signal the rig does not know"))  # fmt: skip
 
     def where(self, message: str, signal: str | None = None) -> tuple[str, str]:
         """(the DBC file, ``MESSAGE: Signal`` as that file names them) for error messages."""

@@ -25,7 +25,6 @@ from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
-
 from hil.errors import ConfigError
 
 COUNTER_MODULO = 16  # 4-bit alive counter

@@ -12,7 +12,8 @@ from enum import IntEnum
 
 from controllers.types import Command, Fault, Measurement, Mode
 from plant.aircraft import PlantInputs, Sensors
-from plant.brake_ecu import BrakeStatus
+from plant.ecu_model import BrakeStatus
+
 
 class Phase(IntEnum):
     """PLANT_STATUS.Phase; from STOPPED on, the run has ended and every node exits."""

@@ -43,8 +43,8 @@ from pathlib import Path
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from hil.errors import BusError, ConfigError
 from hil.bus.netns import in_private_netns, interfaces
+from hil.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
 

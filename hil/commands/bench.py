@@ -3,8 +3,8 @@
 The machine is shared and noisy, so every figure is a median of ``--repeat`` runs, with the
 spread shown, and every comparison is a ratio of two figures measured in the same invocation,
 repeat by repeat (the SIL loops and JSBSim's rollout take turns inside each repeat; the two
-campaign sizes alternate). What is measured, and how, is in ``hil.runs.bench_measure`` and
-``hil.runs.bench_jsbsim``; this module repeats, tables and writes the JSON.
+campaign sizes alternate). What is measured, and how, is in ``hil.bench.measure`` and
+``hil.bench.jsbsim``; this module repeats, tables and writes the JSON.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 
 from controllers.base import controller_names
 from hil.commands.compare import parse_controllers
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.scenario import load_scenario
 
 RIG_DURATION_S = 10.0  # the default table's real-time run: 1000 control periods, about 15 s of wall time
 
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     if args.rig_duration < 0:
         raise ConfigError("--rig-duration", "rig_duration", "seconds >= 0", args.rig_duration)
     scenario = load_scenario(args.scenario)
-    from hil.runs.bench_report import measure, say, table
+    from hil.bench.report import measure, say, table
 
     report = measure(args, scenario, names, sweep_repeat)
     if args.json == "-":
@@ -84,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
 
 def run_rig(args: argparse.Namespace) -> int:
     """The real-time rig, ``--repeat`` whole runs; medians across runs, worst cases inside each."""
-    from hil.runs.bench_measure import rig_once
-    from hil.runs.bench_report import say
+    from hil.bench.measure import rig_once
+    from hil.bench.report import say
 
     runs, bus = [], None
     with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from hil.commands._node_args import add_node_arguments, node_bus, recording_arg
-from hil.nodes.brake_ecu import BrakeEcuNode
-from hil.scenario import load_scenario
+from hil.commands._args import add_node_arguments, node_bus, recording_arg
+from hil.config.scenario import load_scenario
+from hil.nodes.ecu_node import BrakeEcuNode
 
 
 def add_subparser(sub, common) -> None:

@@ -1,5 +1,5 @@
 """``hil check``: listen to a bus and judge every message of the DBC: cycle time, CRC, counter,
-jitter (``hil.bus.check``). Exit 0 healthy, 1 on a violation, 2 on bad input."""
+jitter (``hil.bus.health``). Exit 0 healthy, 1 on a violation, 2 on bad input."""
 
 from __future__ import annotations
 
@@ -8,15 +8,14 @@ import json
 import time
 from pathlib import Path
 
-from hil.bus.check import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, table
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
-from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
+from hil.bus.health import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, table
 from hil.bus.transport import open_bus, parse_bus_spec
+from hil.commands._args import private_netns
 from hil.errors import ConfigError
 from hil.nodes.process import StopRequest
 
-NETNS_MARKER = "HIL_NETNS"
 
 
 def add_subparser(sub, common) -> None:
@@ -60,9 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None and not args.json.parent.is_dir():
         raise ConfigError("--json", "file", "a file in an existing folder", str(args.json))
     if spec.interface == "udp_multicast":
-        if not in_private_netns():
-            return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
-        setup_loopback_multicast()
+        if (code := private_netns(args)) is not None:
+            return code
     with StopRequest() as stop, open_bus(spec) as bus:
         listen(bus, check, config.duration_s, time.monotonic, stop.is_set)
     report = check.report(str(spec))
@@ -72,12 +70,3 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
-def _argv(args) -> list[str]:
-    """This command again, from its parsed arguments (it may be called from Python)."""
-    argv = ["check", "--bus", args.bus, "--duration", str(args.duration), "--dbc", str(args.dbc), "--tolerance", str(args.tolerance)]
-    for opt, value in (("--signal-map", args.signal_map), ("--messages", args.messages), ("--json", args.json)):
-        if value is not None:
-            argv += [opt, str(value)]
-    if args.debug:
-        argv.append("--debug")
-    return argv

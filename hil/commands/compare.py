@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from pathlib import Path
 
 from controllers.base import controller_names
+from hil.artefacts.folder import check_writable, prepare, write_json, write_run, write_text
+from hil.artefacts.plot import plot_runs
+from hil.artefacts.tables import metrics_table
+from hil.campaigns.engine import SilCase, parse_dask, run_sil_cases
+from hil.commands._args import add_dask_argument, add_out_arguments, prepare_out
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.runs.engine import SilCase, add_dask_argument, parse_dask, run_sil_cases
-from hil.runs.folder import add_out_arguments, prepare, prepare_out, write_text
-from hil.runs.plot import plot_runs
-from hil.runs.report import metrics_table
-from hil.runs.runfolder import check_out_dir, write_json, write_run
-from hil.scenario import load_scenario
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
 
@@ -53,9 +52,9 @@ def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
 def run(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     parse_dask(args.dask)
-    check_out_dir(args.out)
+    check_writable(args.out)
     scenario = load_scenario(args.scenario)
-    run_id = prepare_out(args, "hil compare " + shlex.join(sys.argv[2:]))
+    run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     study = {"study_brakes": True} if args.study_brakes else {}
     results = run_sil_cases([SilCase(n, scenario, n, study if n not in ("none", "pilot") else {}, diagnostics=True)
                              for n in names], dask=args.dask)  # fmt: skip
@@ -63,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     for name, res in results.items():
         sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")
         write_run(res, sub, run_id=run_id, plot=False, record=False)  # one recording holds them all
-    from hil.runs.recording.runs import write_compare
+    from hil.recording.runs import write_compare
 
     recording = write_compare(list(results.values()), out, recording_id=run_id)
     table = metrics_table({n: r.metrics for n, r in results.items()})

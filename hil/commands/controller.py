@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from controllers.base import controller_names
-from hil.commands._node_args import add_node_arguments, node_bus, recording_arg
-from hil.nodes.controller import ControllerNode
+from hil.commands._args import add_node_arguments, node_bus, recording_arg
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.scenario import load_scenario
+from hil.nodes.controller_node import ControllerNode
 
 
 def add_subparser(sub, common) -> None:

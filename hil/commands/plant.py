@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from hil.commands._node_args import add_node_arguments, node_bus, recording_arg
-from hil.nodes.base import PEER_LOST_EXIT
-from hil.nodes.plant import PlantNode
-from hil.scenario import load_scenario
+from hil.commands._args import add_node_arguments, node_bus, recording_arg
+from hil.config.scenario import load_scenario
+from hil.nodes.node import PEER_LOST_EXIT
+from hil.nodes.plant_node import PlantNode
 
 
 def add_subparser(sub, common) -> None:

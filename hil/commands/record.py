@@ -12,7 +12,7 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError, RunIOError
-from hil.nodes.base import Heartbeat
+from hil.nodes.node import Heartbeat
 from hil.nodes.process import StopRequest
 from hil.nodes.recorder import READY, RunEnded, check_out, log_channel, open_writer, record
 

@@ -26,7 +26,7 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.recording.snapshot import has_display, open_command
+    from hil.recording.render import has_display, open_command
 
     rrd = recording_of(args.run)
     cmd = open_command(rrd.resolve())

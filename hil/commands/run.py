@@ -7,21 +7,18 @@ import shlex
 from pathlib import Path
 
 from controllers.base import controller_names
-from hil.bus.transport import parse_bus_spec
+from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
 from hil.bus.codec import load_codec
-from hil.commands._node_args import MODES, check_bus_scenario, check_startup_timeout
-from hil.bus.faults import check_mode
-from hil.commands.sil import print_headline
 from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.transport import parse_bus_spec
+from hil.commands._args import MODES, add_out_arguments, check_bus_scenario, check_startup_timeout, private_netns
+from hil.commands.sil import print_headline
+from hil.config.fault_plan import check_mode
+from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.nodes.base import STARTUP_TIMEOUT_S
 from hil.nodes.launcher import NODES, RunFailed, RunPlan, launch
-from hil.runs.folder import add_out_arguments, held_lock, new_run_id, prepare
-from hil.runs.runfolder import check_out_dir
-from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
-from hil.scenario import load_scenario
+from hil.nodes.node import STARTUP_TIMEOUT_S
 
-NETNS_MARKER = "HIL_NETNS"
 
 
 def add_subparser(sub, common) -> None:
@@ -44,7 +41,7 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
                    help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
-                   help="TOML map of the rig's messages onto another DBC, passed to every node (README: signal maps)")  # fmt: skip
+                   help="TOML map of the rig's messages onto another DBC, passed to every node (docs/bus.md: signal maps)")  # fmt: skip
     add_out_arguments(p)
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
@@ -65,7 +62,7 @@ def run(args) -> int:
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
     check_duration(args.duration)
-    check_out_dir(args.out)
+    check_writable(args.out)
     scenario = load_scenario(args.scenario)
     check_bus_scenario(scenario, load_codec(args.dbc, args.signal_map))
     check_mode(scenario.faults, args.mode, scenario.source)  # faults a lockstep run cannot take
@@ -73,12 +70,11 @@ def run(args) -> int:
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
     if spec.interface == "udp_multicast":
-        if not in_private_netns():
-            return reexec_in_private_netns(_argv(args), env_marker=NETNS_MARKER)
-        setup_loopback_multicast()
+        if (code := private_netns(args)) is not None:
+            return code
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
     run_id = new_run_id()
-    prepare(args.out, run_id=run_id, command=shlex.join(["hil", *_argv(args)]), force=args.force)
+    prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
                    run_id=run_id, lock_fd=held_lock(args.out))  # fmt: skip
@@ -114,22 +110,6 @@ def report(args, bus: str, result: dict) -> None:
     print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
 
 
-def _argv(args) -> list[str]:
-    """This command again, from its parsed arguments (not sys.argv: it may be called from Python)."""
-    argv = ["run", "--scenario", args.scenario, "--controller", args.controller, "--bus", args.bus, "--mode", args.mode,
-            "--brakes", args.brakes, "--dbc", str(args.dbc), "--out", str(args.out)]  # fmt: skip
-    if args.duration is not None:
-        argv += ["--duration", str(args.duration)]
-    argv += ["--startup-timeout", str(args.startup_timeout)]
-    if args.signal_map is not None:
-        argv += ["--signal-map", str(args.signal_map)]
-    for item in args.start_delay:
-        argv += ["--start-delay", item]
-    if args.force:
-        argv.append("--force")
-    if args.debug:
-        argv.append("--debug")
-    return argv
 
 
 def parse_start_delays(items: list[str]) -> tuple[tuple[str, float], ...]:

@@ -8,15 +8,15 @@ import sys
 from pathlib import Path
 
 from controllers.base import controller_names
+from hil.artefacts.folder import check_writable, write_run
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
-from hil.bus.ranges import check_ranges
+from hil.commands._args import add_out_arguments, prepare_out
+from hil.config.ranges import check_ranges
+from hil.config.scenario import builtin_names, load_scenario
 from hil.errors import ConfigError
-from hil.runs.folder import add_out_arguments, prepare_out
-from hil.runs.progress import Progress
-from hil.runs.runfolder import check_out_dir, write_run
-from hil.scenario import builtin_names, load_scenario
-from hil.runs.sil import run_sil
+from hil.progress import Progress
+from hil.sil.loop import run_sil
 
 HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
             "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip
@@ -42,7 +42,7 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
                    help="the rig's DBC whose scaling quantises every value (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
-                   help="TOML map of the rig's messages onto another DBC (README: signal maps); quantise by that DBC's scaling")  # fmt: skip
+                   help="TOML map of the rig's messages onto another DBC (docs/bus.md: signal maps); quantise by that DBC's scaling")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -55,11 +55,11 @@ def print_headline(metrics: dict, stream=sys.stdout) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.controller not in controller_names():
         raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
-    check_out_dir(args.out)
+    check_writable(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
     check_ranges(codec, scenario)  # SIL saturates where a bus node would stop: name the DBC instead
-    run_id = prepare_out(args, "hil sil " + shlex.join(sys.argv[2:]))
+    run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     # a stop takes v0 / decel (the run may end sooner, off the runway)
     expected = min(scenario.max_time_s, scenario.plant.initial_speed_mps / scenario.target_decel_mps2)
     bar = Progress(expected, f"{scenario.name} / {args.controller}", unit="s simulated")

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--time", "seconds", "a simulated time >= 0", args.time)
     if args.png.suffix.lower() != ".png":
         raise ConfigError("--png", "file", "a .png file", str(args.png))
-    from hil.runs.recording.snapshot import render
+    from hil.recording.render import render
 
     png = render(rrd, args.png, time_s=args.time, size=size)
     print(f"hil snapshot: {rrd} -> {png}")

@@ -8,9 +8,9 @@ import signal
 import sys
 from pathlib import Path
 
-from hil.campaign import load_campaign
-from hil.runs.engine import add_dask_argument
-from hil.runs.folder import add_out_arguments, check_writable
+from hil.artefacts.folder import check_writable
+from hil.commands._args import add_dask_argument, add_out_arguments
+from hil.config.campaign import load_campaign
 
 
 def add_subparser(sub, common) -> None:
@@ -29,13 +29,13 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.campaign import CASES, dominance, open_campaign_folder, run_campaign, write_outputs
-    from hil.runs.engine import parse_dask
+    from hil.campaigns.engine import parse_dask
+    from hil.campaigns.grid import CASES, dominance, open_campaign_folder, run_campaign, write_outputs
 
     parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
     campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs
     out = check_writable(Path(args.out))
-    resumed = open_campaign_folder(out, campaign, force=args.force, command="hil sweep " + shlex.join(sys.argv[2:]))
+    resumed = open_campaign_folder(out, campaign, force=args.force, command=shlex.join(["hil", *args.argv]))
 
     def stop(signum, frame):  # SIGTERM as Ctrl-C: the engine's workers are shut down on the way out
         raise KeyboardInterrupt(signum)

@@ -2,7 +2,7 @@
 
 The recorder starts first and says READY once its bus is open, so it sees every frame of the
 run. Then the brake ECU, the controller and the plant start together (or each after its
-``start_delays`` entry): they meet at the plant's start barrier on the bus (``hil.nodes.plant``),
+``start_delays`` entry): they meet at the plant's start barrier on the bus (``hil.nodes.plant_node``),
 which waits for every peer up to ``startup_timeout_s`` however slow the machine is.
 
 Supervision (``hil.nodes.process``): the plant ends the run (PLANT_STATUS.Phase) and every
@@ -24,16 +24,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.artefacts.folder import read_timeseries
+from hil.artefacts.plot import plot_runs
+from hil.artefacts.timing import run_timing
 from hil.bus.codec import load_codec
+from hil.config.scenario import load_scenario
 from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
-from hil.nodes.base import STARTUP_TIMEOUT_S
+from hil.nodes.node import STARTUP_TIMEOUT_S
 from hil.nodes.process import NodeProcess, StopRequest, stop_in_order
-from hil.runs import folder
-from hil.runs.plot import plot_runs
-from hil.runs.progress import Progress
-from hil.runs.runfolder import read_timeseries
-from hil.runs.timing import run_timing
-from hil.scenario import load_scenario
+from hil.progress import Progress
+from hil.artefacts import folder
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
@@ -67,9 +67,9 @@ class RunPlan:
     duration_s: float | None = None
     startup_timeout_s: float = STARTUP_TIMEOUT_S
     start_delays: tuple[tuple[str, float], ...] = ()  # (node, seconds): rehearse a slow start
-    signal_map: Path | None = None  # the rig's messages on another DBC (hil.bus.signal_map)
+    signal_map: Path | None = None  # the rig's messages on another DBC (hil.config.signal_map)
     run_id: str = ""  # stamps every file of the run; the recording id (default: a new one)
-    lock_fd: int | None = None  # the run folder's lock (hil.runs.folder.lock), held by every node too
+    lock_fd: int | None = None  # the run folder's lock (hil.artefacts.folder.lock), held by every node too
 
 
 @dataclass
@@ -249,7 +249,7 @@ def _silent(n: NodeProcess, t0: float, now: float) -> dict:
 
 
 def _keep_off_plant_cpu(pid: int) -> None:
-    """In real time the plant takes the last CPU for itself (see hil.nodes.plant); everything
+    """In real time the plant takes the last CPU for itself (see hil.nodes.plant_node); everything
     else stays off it, so no kernel work of another process sits between the plant and a deadline."""
     n = os.cpu_count() or 1
     if n >= 2:
@@ -304,7 +304,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
     except (HilError, OSError, RuntimeError) as exc:  # the run's other files stand; say what is missing
         print(f"hil run: no merged recording: {exc}", file=sys.stderr)
     if result["recording"] is not None:
-        from hil.runs.recording.read import verify
+        from hil.recording.read import verify
 
         result["recording_verified"], said = verify(result["recording"])
         if not result["recording_verified"]:
@@ -350,9 +350,9 @@ def _write(losses: Losses, write) -> bool:
 
 def _record(plan: RunPlan, out: Path, recording_id: str, codec=None) -> Path | None:
     """DIR/recording.rrd: the nodes' files, the bus (from bus.log) and the layout, merged."""
-    from hil.runs.recording import layout
-    from hil.runs.recording.bus import log_bus
-    from hil.runs.recording.stream import Recording, merge
+    from hil.recording import layout
+    from hil.recording.bus import log_bus
+    from hil.recording.stream import Recording, merge
 
     parts = out / "recordings"
     codec = codec or load_codec(plan.dbc, plan.signal_map)

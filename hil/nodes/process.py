@@ -5,7 +5,7 @@
 - The kernel sends each node SIGTERM if ``hil run`` itself dies, even by SIGKILL
   (``PR_SET_PDEATHSIG``): no node outlives the launcher, none stays on a real bus.
 - Its stderr goes to DIR/logs/<node>.log; stdout is hil run's channel: READY, PROGRESS t (the
-  plant's simulated time), ALIVE (the heartbeat, ``hil.nodes.base.Heartbeat``), END (the plant's
+  plant's simulated time), ALIVE (the heartbeat, ``hil.nodes.node.Heartbeat``), END (the plant's
   run is over) and ERROR (a node's last word, which reaches hil run even when its log's disk is
   full).
 - A node whose heartbeat stops while its process lives is silent, not dead: ``silence`` says
@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from hil.errors import HilError, PeerLostError
-from hil.nodes.base import HEARTBEAT_ENV
+from hil.nodes.node import HEARTBEAT_ENV
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped by a signal",

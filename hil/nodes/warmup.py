@@ -8,7 +8,7 @@ copy of what the node runs, fed a measurement made the way the node makes one (t
 first sensor frames through the codec), so none of it falls into the run's first period. Start-up
 is the start-up limit's business (``--startup-timeout``); run-time time-outs never see it.
 
-``python -m hil.runs.warm`` calls the same functions for every controller, so that what a node
+``python -m hil.kernels.warm`` calls the same functions for every controller, so that what a node
 compiles here is what the warm-up compiled.
 """
 
@@ -20,9 +20,9 @@ from controllers.base import make_controller
 from controllers.types import Measurement
 from hil.bus.codec import RigCodec
 from hil.bus.signals import command_frames, measurement_from, sensor_frames
-from hil.scenario import Scenario
+from hil.config.scenario import Scenario
 from plant.aircraft import AircraftPlant, PlantInputs
-from plant.brake_ecu import BrakeEcu
+from plant.ecu_model import BrakeEcu
 
 
 def _wire_measurement(scenario: Scenario, codec: RigCodec) -> Measurement:

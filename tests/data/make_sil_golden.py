@@ -1,19 +1,28 @@
-"""Writes tests/data/sil_golden.json: SIL metrics of every controller on the study's runways
-and on three cases the study never ran. Generated once, from commit 83a3dd2 (the pure-Python
-plant and controllers, before the compiled kernels); test_speed_equivalence.py holds later
-code to it within the tolerance it states. Run from the repository root:
-    .venv/bin/python tests/data/make_sil_golden.py
+"""The SIL references of tests/test_speed_equivalence.py: metrics of every controller on the
+study's runways and on three cases the study never ran.
+
+- ``sil_golden.json``, generated once from commit 83a3dd2 (the pure-Python plant and
+  controllers, before the compiled kernels): ``none`` and ``pilot`` are still held to it.
+- ``sil_reference.json``: the laws that changed since (the rig's brakes deliver Mt*, ``lqr``
+  looks 1 s ahead), written by ``--reference`` at the commit it names, so a change that moves
+  ``lqr``, ``mpc-paper`` or ``mpc`` shows as a diff of this file.
+
+Run from the repository root:
+    .venv/bin/python tests/data/make_sil_golden.py              # sil_golden.json (history: do not)
+    .venv/bin/python tests/data/make_sil_golden.py --reference  # sil_reference.json
 """
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 from controllers.base import controller_names
-from hil.campaign import parse_campaign
-from hil.runs.campaign import TIMING_METRICS
-from hil.runs.sil import run_sil
+from hil.campaigns.grid import TIMING_METRICS
+from hil.config.campaign import parse_campaign
+from hil.sil.loop import run_sil
 
 # base scenario + overrides, as a campaign's grid would give them
 CASES = {
@@ -33,15 +42,24 @@ def scenarios():
         yield label, camp.cases[0].scenario
 
 
-def main() -> None:
+REFERENCE_LAWS = ("lqr", "mpc-paper", "mpc")
+
+
+def main(reference: bool) -> None:
     out = {}
     for label, sc in scenarios():
-        for name in controller_names():
+        for name in REFERENCE_LAWS if reference else controller_names():
             m = run_sil(sc, name).metrics
             out[f"{label}/{name}"] = {k: v for k, v in m.items() if k not in TIMING_METRICS}
             print(label, name, m["max_abs_lateral_m"], m["end_reason"], flush=True)
-    Path(__file__).with_name("sil_golden.json").write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    if reference:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        doc = {"written_at": f"{commit} (uncommitted changes on top, if any, are the ones committed with this file)",
+               "metrics": out}  # fmt: skip
+        Path(__file__).with_name("sil_reference.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    else:
+        Path(__file__).with_name("sil_golden.json").write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
 
 
 if __name__ == "__main__":
-    main()
+    main(reference="--reference" in sys.argv[1:])

@@ -177,7 +177,7 @@ mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/d
 # and the guest gets a writable copy (entries name the sources by path and stamp, the same in
 # the guest). Without it the guest compiles for itself, only slower.
 numba_cache="$cache/numba-generic"
-if NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.runs.warm 2>"$cache/numba.log"; then
+if NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.kernels.warm 2>"$cache/numba.log"; then
     cp -r "$numba_cache/." "$out/numba/"
 else
     say "could not compile the kernels ahead (see $cache/numba.log): the guest compiles them"

@@ -23,8 +23,8 @@ from hil.bus.signals import brake_status_frame
 from hil.bus.sockopts import complement_filters
 from hil.bus.transport import CAN_EFF_FLAG, id_filters, kernel_filters, open_bus
 from hil.nodes import base
-from hil.nodes.base import Node
-from plant.brake_ecu import BrakeStatus, EcuFault
+from hil.nodes.node import Node
+from plant.ecu_model import BrakeStatus, EcuFault
 from tests.vcan.peers import CHANNEL, SPEC, cansend, e2e_fields, fault_frames, load_dbc, with_good_crc
 
 pytestmark = pytest.mark.vcan

@@ -1,0 +1,1 @@
+"""What a run leaves: its folder (fresh, locked, written atomically), metrics, timing, plots and tables."""

@@ -1,0 +1,267 @@
+"""Run folders that cannot lie: fresh for each run, written atomically, stamped with the run's id;
+and the files a SIL run leaves in one (``write_run``: metrics.json, timeseries.csv, plot.png,
+recording.rrd).
+
+- ``check_writable``: ``--out`` must be a folder this process can create and write, checked
+  before anything runs (a file as parent, a read-only or immutable folder: one line, exit 2).
+- ``prepare``: a new or empty folder is used as it is; a folder an earlier hil run made (it
+  holds ``MARKER``) has everything that run wrote removed first, so no file of the run before
+  can be read as this run's; any other non-empty folder is refused unless ``force`` (then only
+  the names a run writes are removed; the user's own files stay).
+- ``write_json`` / ``write_text``: a temporary file in the same folder, then a rename: a reader
+  (or a run killed mid-write) sees the old file or the new one, never half of one.
+- Every JSON file a run writes carries ``run_id``; the run's combined files (``timing.json``,
+  ``metrics.json``) take only node files with that id.
+- ``lock``: while a run writes a folder it holds an advisory lock on ``LOCK`` in it (``flock``;
+  ``hil run`` hands the same open file to its nodes, so it is held until the last of them has
+  gone). A second run into the folder is refused at once, naming the run that holds it; the
+  kernel drops the lock with the last process, so a killed run never leaves it behind.
+- A write that fails (a full, read-only or failing disk) raises ``RunIOError`` naming the file.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import shutil
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from hil.errors import ConfigError, RunIOError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from hil.sil.loop import RunResult
+
+MARKER = ".hil-run.json"
+LOCK = ".hil-run.lock"
+RESERVE = ".hil-reserve"  # hil run's room for its last files (hil.nodes.launcher), removed as they are written
+# everything a run (hil run, sil, compare, sweep-m) writes at the top of its folder
+OWNED = frozenset({
+    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png", "recording.rrd", "nodes", "logs",
+    "recordings", "compare.md", "compare.png", "sweep_m.csv", "sweep_m.md", "sweep_m.png", "faults.json", "faults.md",
+    "campaign.json", "cases", "results.parquet", "results.csv", "summary.md", "max_abs_lateral.png", "exit_share.png",
+    "exit_share_by_axis.png",
+})  # fmt: skip
+
+
+def new_run_id() -> str:
+    return uuid.uuid4().hex
+
+
+def check_writable(path: Path, option: str = "--out") -> Path:
+    """Refuse, before any work, a run folder that cannot be created or written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(option, "out", "a folder to write (new or existing)", f"{path} (an existing file)")
+    missing = []  # made for the check and taken away again: a refused run leaves nothing
+    existing = path
+    while not existing.exists():
+        missing.append(existing)
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(option, "out", "a folder path whose parents are folders", f"{path} ({existing} is a file)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".hil-write-check-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(option, "out", "a folder this process can write", f"{path} ({exc.strerror or exc})") from None
+    finally:
+        for d in missing:
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+    _refuse_if_locked(path, option)
+    return path
+
+
+def _refuse_if_locked(path: Path, option: str) -> None:
+    """A folder another run holds is refused before any work (the lock itself is taken by
+    ``prepare``): a shared probe, so that two checks never refuse each other."""
+    try:
+        fd = os.open(Path(path) / LOCK, os.O_RDONLY)
+    except OSError:
+        return  # no lock file: no run has written here
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        if Path(path).resolve() not in _HELD:
+            raise ConfigError(option, "out", "a folder no other run is writing", f"{path} (held by {_holder(fd)})") from None
+    finally:
+        os.close(fd)
+
+
+_HELD: dict[Path, int] = {}  # folder -> the open lock file this process holds on it
+
+
+def lock(path: Path, *, run_id: str, command: str, option: str = "--out") -> int:
+    """Take ``path``'s run lock for this process (see the module docstring); returns its file
+    descriptor (to hand to child processes). ConfigError naming the holder if another run has
+    it. The same process locking the same folder again (commands called one after another
+    from Python) replaces its earlier lock."""
+    key = Path(path).resolve()
+    release(key)
+    lock_file = key / LOCK
+    try:
+        fd = os.open(lock_file, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise RunIOError(lock_file, exc) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        holder = _holder(fd)
+        os.close(fd)
+        if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+            raise RunIOError(lock_file, exc) from None
+        raise ConfigError(option, "out", "a folder no other run is writing", f"{path} (held by {holder})") from None
+    text = json.dumps({"run_id": run_id, "pid": os.getpid(), "command": command, "started_unix_s": time.time()})
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, text.encode() + b"\n", 0)
+    except OSError:
+        pass  # a full disk: the lock holds all the same; a refused run then names no holder
+    _HELD[key] = fd
+    return fd
+
+
+def _holder(fd: int) -> str:
+    try:
+        info = json.loads(os.pread(fd, 4096, 0) or b"{}")
+        return f"run {info['run_id']}, pid {info['pid']}: {info['command']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another run (its lock file says no more)"
+
+
+def held_lock(path: Path) -> int | None:
+    """The descriptor of this process's lock on ``path``, if it holds one."""
+    return _HELD.get(Path(path).resolve())
+
+
+def release(path: Path | None = None) -> None:
+    """Drop this process's lock on ``path`` (None: every folder it holds)."""
+    for key in [Path(path).resolve()] if path is not None else list(_HELD):
+        fd = _HELD.pop(key, None)
+        if fd is not None:
+            os.close(fd)
+
+
+def _remove(entry: Path) -> None:
+    if entry.is_dir() and not entry.is_symlink():
+        shutil.rmtree(entry)
+    else:
+        entry.unlink()
+
+
+def prepare(path: Path, *, run_id: str, command: str, force: bool = False, option: str = "--out") -> Path:
+    """Lock ``path``, make it this run's folder (see the module docstring) and stamp it."""
+    path = check_writable(path, option)
+    path.mkdir(parents=True, exist_ok=True)
+    lock(path, run_id=run_id, command=command, option=option)
+    entries = [e for e in path.iterdir() if not e.name.startswith(".hil-write-check-") and e.name not in (LOCK, RESERVE)]
+    ours = (path / MARKER).exists()
+    if entries and not ours and not force:
+        raise ConfigError(option, "out", "a new or empty folder, or one an earlier hil run wrote (else --force)",
+                          f"{path} ({len(entries)} entries hil did not write)")  # fmt: skip
+    for e in entries:
+        # a run's own names; and subfolders holding a run (hil compare's per-controller folders)
+        if e.name in OWNED or (ours and e.is_dir() and (e / MARKER).exists()):
+            _remove(e)
+    write_json({"run_id": run_id, "command": command, "started_unix_s": time.time()}, path / MARKER)
+    return path
+
+
+def write_text(text: str, path: Path) -> Path:
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+
+    return replace_with(path, write, suffix=".tmp")
+
+
+def write_json(data: dict, path: Path, run_id: str | None = None) -> Path:
+    """``data`` (with ``run_id`` first, if given) as JSON, atomically."""
+    if run_id is not None:
+        data = {"run_id": run_id, **{k: v for k, v in data.items() if k != "run_id"}}
+    return write_text(json.dumps(data, indent=2) + "\n", path)
+
+
+def replace_with(path: Path, write, *, suffix: str | None = None) -> Path:
+    """Atomically replace ``path`` by what ``write(tmp_path)`` writes (a CSV, a PNG...);
+    RunIOError naming ``path`` if the disk refuses (the old file, if any, stays)."""
+    path = Path(path)
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix)
+        os.close(fd)
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except OSError as exc:
+        _discard(tmp)
+        raise RunIOError(path, exc) from None
+    except BaseException:
+        _discard(tmp)
+        raise
+    return path
+
+
+def _discard(tmp: str | None) -> None:
+    if tmp is not None:
+        try:
+            Path(tmp).unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+# ---------------------------------------------------------------------------------- a run's files
+def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
+    import csv
+
+    import numpy as np
+
+    def write(tmp: Path) -> None:
+        names = list(series)
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(names)
+            w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
+
+    return replace_with(path, write)
+
+
+def read_timeseries(path: Path) -> dict[str, np.ndarray]:
+    import numpy as np
+
+    table = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.atleast_1d(table[name]) for name in table.dtype.names}
+
+
+def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = True, record: bool = True) -> dict[str, Path]:
+    """A SIL run's folder (``out_dir`` already prepared)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        "metrics": write_json({**result.metrics, "status": "completed"}, out / "metrics.json", run_id),
+        "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
+    }
+    if record:
+        from hil.recording.runs import write_sil  # rerun loads only where a run records
+
+        files["recording"] = write_sil(result, out, recording_id=run_id)
+    if plot:
+        from hil.artefacts.plot import plot_runs  # matplotlib loads only where a run plots
+
+        files["plot"] = plot_runs(
+            [(result.controller, result.series)],
+            runway_width_m=result.scenario.plant.runway.width_m,
+            title=f"{result.scenario.name}: controller {result.controller}",
+            path=out / "plot.png",
+        )
+    return files

@@ -1,0 +1,109 @@
+"""The command line's shared pieces: the node subcommands' arguments and start-up (plant,
+controller, brake-ecu), and every command's ``--out``/``--force``."""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+from pathlib import Path
+
+from hil.artefacts.folder import new_run_id, prepare
+from hil.bus.codec import RigCodec, load_codec
+from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
+from hil.bus.transport import open_bus, parse_bus_spec
+from hil.config.ranges import check_ranges
+from hil.config.scenario import Scenario
+from hil.errors import ConfigError
+from hil.nodes.node import STARTUP_TIMEOUT_S
+
+MODES = ("lockstep", "realtime")
+
+
+def add_node_arguments(p, *, out_help: str) -> None:
+    p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
+    p.add_argument("--scenario", required=True, help="built-in scenario name or TOML file")
+    p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
+                   help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
+                   help="TOML map of the rig's messages onto another DBC, e.g. a brake ECU supplier's (docs/bus.md: signal maps)")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
+                   help=f"how long to wait at the start barrier for the other nodes (default: {STARTUP_TIMEOUT_S:.0f} s)")  # fmt: skip
+    p.add_argument("--recording", type=Path, default=None, metavar="FILE",
+                   help="write this node's signals to a rerun recording (.rrd); hil run merges the nodes' files")
+    p.add_argument("--run-id", default=None, metavar="ID",
+                   help="the run's id (hil run passes it): stamps every file the node writes, and is the recording id")
+
+
+def recording_arg(args) -> tuple[Path, str] | None:
+    """(file, recording id) for a node that records, else None."""
+    if args.recording is None:
+        return None
+    if args.recording.suffix != ".rrd":
+        raise ConfigError("--recording", "file", "a .rrd file", str(args.recording))
+    from hil.recording.stream import new_recording_id
+
+    args.recording.parent.mkdir(parents=True, exist_ok=True)
+    if args.run_id is None:
+        args.run_id = new_recording_id()
+    return args.recording, args.run_id
+
+
+def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
+    """On a bus one control period is one sensor and command cycle: the plant matches commands
+    to sensors period by period, and the receivers judge age by the DBC's cycle times. And every
+    value the scenario's physics sends must fit the DBC's ranges (``hil.config.ranges``): a brake
+    torque beyond them would stop the controller on its first frame."""
+    cycle = codec.cycle_time_s("WHEEL_SPEEDS")
+    if abs(scenario.control_period_s - cycle) > 1e-9:
+        raise ConfigError(scenario.source, "sim.control_period_s", f"the DBC's sensor cycle, {cycle:g} s, for a bus run", scenario.control_period_s)
+    check_ranges(codec, scenario)
+
+
+def check_startup_timeout(seconds: float, option: str = "--startup-timeout") -> None:
+    if not 0.0 < seconds < math.inf:
+        raise ConfigError(option, "seconds", "a number of seconds > 0", seconds)
+
+
+@contextmanager
+def node_bus(args, scenario: Scenario):
+    """The codec and an open bus, closed however the node ends."""
+    check_startup_timeout(args.startup_timeout)
+    spec = parse_bus_spec(args.bus)
+    codec = load_codec(args.dbc, args.signal_map)
+    check_bus_scenario(scenario, codec)
+    bus = open_bus(spec)
+    try:
+        yield codec, bus
+    finally:
+        bus.shutdown()
+
+def add_out_arguments(p, *, out_help: str = "run folder to write") -> None:
+    p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.add_argument("--force", action="store_true",
+                   help="use --out even if it holds files hil did not write (only the names a run writes are replaced)")
+
+
+def prepare_out(args, command: str) -> str:
+    """Prepare ``args.out`` for a new run (``--force`` as given); returns the run's id."""
+    run_id = new_run_id()
+    prepare(args.out, run_id=run_id, command=command, force=getattr(args, "force", False))
+    return run_id
+
+
+def private_netns(args) -> int | None:
+    """udp_multicast runs in a private network namespace only: None when this process is in one
+    (its loopback multicast set up), else the exit status of this same command, run again in a
+    new one (``args.argv``: what the command line said, ``hil.cli.main``)."""
+    if not in_private_netns():
+        return reexec_in_private_netns(args.argv)
+    setup_loopback_multicast()
+    return None
+
+
+def add_dask_argument(p) -> None:
+    p.add_argument("--dask", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="local:N starts N worker processes here (default: the CPU count); "
+                   "tcp://HOST:PORT uses a running scheduler")  # fmt: skip

@@ -1,0 +1,124 @@
+"""The emulated brake ECU as a bus node: ``hil brake-ecu``.
+
+Lockstep: each BRAKE_TORQUE_CMD advances the ECU one control period and is answered by a
+BRAKE_STATUS with the same counter (the plant holds that torque for the period). Real time: its
+own loop at the DBC rate of BRAKE_STATUS with the latest command whose supervision is VALID.
+The anti-skid reads wheel slip from WHEEL_SPEEDS. It ends when PLANT_STATUS announces the end.
+
+Start-up: in real time its cyclic BRAKE_STATUS is its announcement, as a real ECU's would be; in
+lockstep it announces itself with BRAKE_STATUS every 100 ms until the plant says "go"
+(PLANT_STATUS Phase ROLLING) or the first command comes. Until the plant's first frame only the
+start-up limit applies.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from hil.bus.codec import RigCodec
+from hil.bus.signals import Phase, brake_status_frame
+from hil.config.scenario import Scenario
+from hil.inject.injector import injector_for
+from hil.nodes.node import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
+from hil.nodes.warmup import ecu_first_step
+from plant.ecu_model import BrakeEcu, BrakeStatus, EcuFault
+
+_IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first command
+
+
+class BrakeEcuNode:
+    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
+                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path, str] | None = None):  # fmt: skip
+        self.ecu = BrakeEcu(scenario.plant.aircraft)
+        self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
+        self.node.faults = injector_for(scenario.faults, "BECU", codec)  # the scenario's [faults] in its sending
+        self.realtime = realtime
+        self.out_dir = Path(out_dir)
+        # the plant holds each BRAKE_STATUS for a control period (lockstep), which the bus
+        # checks equals BRAKE_STATUS's cycle; real time runs at that cycle
+        self.period = scenario.control_period_s
+        self.steps = 0
+        self.antiskid_periods = 0
+        self.timeouts = 0
+        self.startup_timeout_s = startup_timeout_s
+        self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
+        self.abort_cause = ""
+        self._log = None
+        self._t0: float | None = None  # real time: the plant's first frame is sim time 0
+        if recording is not None:
+            from hil.recording import log as entities
+            from hil.recording.rows import RowLog
+            from hil.recording.stream import Recording
+
+            self._log = RowLog(Recording(*recording), entities.ecu_batches(realtime))
+        ecu_first_step(scenario)  # before it says it is there
+
+    def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
+        if "WHEEL_SPEEDS" not in self.node.latest or not self.node.valid("WHEEL_SPEEDS", t_s):
+            return None
+        v = self.node.latest["WHEEL_SPEEDS"].values
+        return v["NoseWheelSpeed"], v["LeftMainWheelSpeed"], v["RightMainWheelSpeed"]
+
+    def _step(self, t_s: float, cmd, counter: int | None) -> None:
+        self.node.sim_time_s = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)  # for the faults' schedule
+        st = self.ecu.step(t_s, self.period, cmd, self._wheels(t_s))
+        if self._log is not None:
+            sim_t = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)
+            left, right = cmd if cmd is not None else (math.nan, math.nan)
+            self._log.add((sim_t, left, right, st.left_applied_Nm, st.right_applied_Nm, float(st.antiskid_left),
+                           float(st.antiskid_right), float(st.fault)), time.time())  # fmt: skip
+        self.steps += 1
+        self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
+        self.timeouts += int(st.fault != 0)
+        self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
+
+    def run(self) -> int:
+        node = self.node
+        ended = False
+        start = time.monotonic()
+        next_tick = start + self.period
+        next_announce = start
+        last_frame = start
+        plant_seen = False  # run-time time-outs start with the plant's first frame
+        going = self.realtime  # lockstep: announce until the plant says go
+        while not node.stopping and not ended:
+            dec = node.poll(0.002 if self.realtime else 0.05, None if self.realtime else self.steps * self.period)
+            now = time.monotonic()
+            if dec is not None:
+                last_frame = now
+                if self._t0 is None and dec.name == "WHEEL_SPEEDS":
+                    self._t0 = now
+                plant_seen = plant_seen or dec.name in ("PLANT_STATUS", "WHEEL_SPEEDS")
+                going = going or dec.name == "BRAKE_TORQUE_CMD" or (dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.ROLLING)
+            if not plant_seen and now - start > self.startup_timeout_s:
+                self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
+                log("brake-ecu", self.abort_cause)
+                break
+            if not going and now >= next_announce:
+                node.send("BRAKE_STATUS", brake_status_frame(_IDLE), announce=True)
+                next_announce = now + ANNOUNCE_PERIOD_S
+            if plant_seen and dec is None and not self.realtime and now - last_frame > self.lockstep_timeout_s:
+                self.abort_cause = f"lockstep: no frames for {self.lockstep_timeout_s:g} s; the rig is gone"
+                log("brake-ecu", self.abort_cause)
+                break
+            if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
+                ended = True
+            elif not self.realtime and dec is not None and dec.name == "BRAKE_TORQUE_CMD":
+                t = self.steps * self.period
+                v = dec.values
+                cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]) if node.valid("BRAKE_TORQUE_CMD", t) else None
+                self._step(t, cmd, dec.counter)
+            elif self.realtime and now >= next_tick:
+                next_tick += self.period
+                cmd = None
+                if "BRAKE_TORQUE_CMD" in node.latest and node.valid("BRAKE_TORQUE_CMD", now):
+                    v = node.latest["BRAKE_TORQUE_CMD"].values
+                    cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
+                self._step(now, cmd, None)
+        if self._log is not None:
+            self._log.close()
+        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended, "abort_cause": self.abort_cause})
+        log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
+        return PEER_LOST_EXIT if self.abort_cause else 0
