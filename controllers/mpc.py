@@ -54,37 +54,18 @@ N_DIST = 2  # [yaw moment, side force], as the estimator carries them
 class MpcTuning:
     step_s: float = 0.1
     blocks: tuple[int, ...] = (1, 1, 2, 3, 5, 8)  # prediction steps per input block: 2 s
-    # move penalty, as Bryson sizes of one block-to-block change: without it the plan follows
-    # the estimator's noise (total variation of Mt* 3x, of the rudder 5x on paper-0.9-0.3) for
-    # no gain in lateral deviation
-    rudder_move_rad: float = math.radians(5.0)
+    # Each value's reason, and what was tried before it: docs/model.md, "mpc's tuning".
+    rudder_move_rad: float = math.radians(5.0)  # move penalty: Bryson size of one block-to-block change
     yaw_moment_move_Nm: float = 1.5e5
-    # deceleration given up for direction (the braking function's policy), as the Bryson size
-    # of its cost: the plan trades braking for a yaw moment only as far as direction needs it
-    decel_given_up_mps2: float = 0.3
-    # the command's own rate limit, as a multiple of the servo's. The servo's loop (Fig. 4a)
-    # limits the surface's rate itself; a command held to that rate trails it by the servo's
-    # lag, and on the envelope that lag lost the runway at points where lqr, whose command
-    # steps, kept it. 10: a step of 4 deg a period at most
-    command_rate_factor: float = 10.0
-    # the runway's edges, an option: the predicted CG kept this far inside (half width less
-    # half the main gears' track less the margin), softly, a slack costing edge_cost per metre
-    # over (linear, an exact penalty) and per square metre. Off (0) by default: on the envelope
-    # it kept no point that mpc lost and lqr kept, and from a start already past the band (8 m
-    # off, 3 deg toward the edge, tests/test_mpc.py) its plan ran off the runway
+    decel_given_up_mps2: float = 0.3  # Bryson size of the deceleration given up for direction
+    command_rate_factor: float = 10.0  # the command's rate limit, x the servo's: 4 deg a period at most
+    # the runway's edges (off by default): the predicted CG kept edge_margin_m inside half the
+    # width less half the main gears' track, softly, a slack costing edge_cost per metre and m^2
     edge_margin_m: float = 0.5
     edge_cost: float = 0.0
-    # the main gears' grip: the side force the model asks of them (their cornering stiffness
-    # times the predicted slip angle, k_r (b r - vy) / vx) within what friction leaves after
-    # braking. Each gear's friction is about a circle of radius mu Fz (eq. 11-12); its chord,
-    # F_y <= mu Fz - F_x, lies inside, so summed over the gears |F| <= share S - (need - L),
-    # S their most braking force. Linear in the plan: the programme gives up braking for side
-    # force itself, where otherwise it brakes the only grippy gear at its limit and the linear
-    # model counts on a side force that gear no longer has (envelope point 25/8, docs/results.md). Soft:
-    # a slack in units of the given-up braking's size, costing grip_cost per unit (an exact
-    # penalty) and per unit squared. Kept on even where no braking at all could meet it (the
-    # tyres past their peak, both gears on ice): switched off there (tried), it lost the point
-    # it is for. grip_share 0 switches it off
+    # the main gears' grip: the side force the model asks of them within what friction leaves
+    # after braking, the friction circle's chord F_y <= mu Fz - F_x summed over the gears;
+    # soft, a slack in units of the given-up braking's size costing grip_cost. 0 switches it off
     grip_share: float = 1.0
     grip_cost: float = 1.0
     lane: LaneTuning = LaneTuning()  # the line held on a split (controllers/lane.py)
