@@ -4,20 +4,22 @@
 loop, on flat float64 arrays so numba can compile it (``plant.jit``). The layouts:
 
 - parameters ``p``: ``pack_parameters`` builds them from a ``PlantConfig``, index names ``P_*``;
-- state ``s``: the fields of ``AircraftState`` in their order (``S_*``);
+- state ``s``: the fields of ``AircraftState`` in their order (``S_*``, from ``plant.records``);
 - inputs ``u``: rudder command, brake commands, external flag and applied torques (``U_*``);
-- outputs ``o``: the fields of ``PlantOutputs`` after ``state`` and ``sensors``, in order;
+- outputs ``o``: the fields of ``PlantOutputs`` after ``state`` and ``sensors``, in order (``O_*``);
 - ``patches``: one row (x_start, x_end, mu_left, mu_right) per stretch of runway.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 
 from plant.jit import njit
 from plant.params import PlantConfig
+from plant.records import AircraftState, PlantOutputs
 from plant.tyre import combined, curve_numbers
 
 MIN_WHEEL_SPEED_MPS = 0.5  # slip's denominator floor; runs end at 1 m/s
@@ -29,17 +31,32 @@ MIN_WHEEL_SPEED_MPS = 0.5  # slip's denominator floor; runs end at 1 m/s
 P_LON_N, P_LAT_N, P_LON_M, P_LAT_M = range(35, 51, 4)  # each tyre curve is 4 numbers: B, C, E, mu0
 N_PARAMS = P_LAT_M + 4
 
-(S_X, S_Y, S_PSI, S_VX, S_VY, S_R, S_WN, S_WL, S_WR, S_DR, S_DR_RATE, S_DR_INT, S_TB_L, S_TB_R,
- S_AX, S_AY, S_DIST) = range(17)  # fmt: skip
-N_STATE = 17
+
+def _slots(record, *names: str, skip: int = 0) -> tuple[int, ...]:
+    """The array index of each named field of ``record``: its place among the fields, less
+    ``skip`` leading fields the array does not hold. The record is the one declaration."""
+    order = [f.name for f in fields(record)][skip:]
+    return tuple(order.index(n) for n in names)
+
+
+(S_X, S_Y, S_PSI, S_VX, S_VY, S_R, S_WN, S_WL, S_WR, S_DR, S_DR_RATE, S_DR_INT, S_TB_L, S_TB_R, S_AX, S_AY,
+ S_DIST) = _slots(AircraftState, "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "yaw_rate_radps", "nose_wheel_radps",
+                  "left_wheel_radps", "right_wheel_radps", "rudder_rad", "rudder_rate_radps", "rudder_error_integral_rad_s",
+                  "brake_left_Nm", "brake_right_Nm", "ax_mps2", "ay_mps2", "distance_m")  # fmt: skip
+N_STATE = len(fields(AircraftState))
 
 U_RUDDER, U_CMD_L, U_CMD_R, U_EXTERNAL, U_APPLIED_L, U_APPLIED_R = range(6)
 N_INPUTS = 6
 
-(O_SPEED, O_SIDESLIP, O_SLIP_N, O_SLIP_L, O_SLIP_R, O_FZ_N, O_FZ_L, O_FZ_R, O_M_BRAKE, O_M_RUD,
- O_Y_L, O_Y_R, O_VY_L, O_VY_R, O_Y_N, O_FX_N, O_FY_N, O_FX_L, O_FY_L, O_FX_R, O_FY_R,
- O_ALPHA_N, O_ALPHA_M, O_MU_L, O_MU_R) = range(25)  # fmt: skip
-N_OUTPUTS = 25
+_OUT_SKIP = 3  # PlantOutputs' t_s, state and sensors are not in the array
+(O_SPEED, O_SIDESLIP, O_SLIP_N, O_SLIP_L, O_SLIP_R, O_FZ_N, O_FZ_L, O_FZ_R, O_M_BRAKE, O_M_RUD, O_Y_L, O_Y_R, O_VY_L,
+ O_VY_R, O_Y_N, O_FX_N, O_FY_N, O_FX_L, O_FY_L, O_FX_R, O_FY_R, O_ALPHA_N, O_ALPHA_M, O_MU_L,
+ O_MU_R) = _slots(PlantOutputs, "speed_mps", "sideslip_rad", "slip_nose", "slip_left", "slip_right", "fz_nose_N", "fz_left_N",
+                  "fz_right_N", "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "left_main_y_m", "right_main_y_m",
+                  "left_main_vy_mps", "right_main_vy_mps", "nose_y_m", "fx_nose_N", "fy_nose_N", "fx_left_N", "fy_left_N",
+                  "fx_right_N", "fy_right_N", "alpha_nose_rad", "alpha_main_rad", "mu_left_gear", "mu_right_gear",
+                  skip=_OUT_SKIP)  # fmt: skip
+N_OUTPUTS = len(fields(PlantOutputs)) - _OUT_SKIP
 
 
 def pack_parameters(cfg: PlantConfig) -> np.ndarray:

@@ -15,7 +15,8 @@ from controllers.lqr import finite_horizon_gain
 from controllers.mpc_paper import WeightedMpcProblem, step_weights
 from controllers.refmodel import C_D, DesignModel
 from hil.sil.loop import ideal_measurement
-from plant.aircraft import AircraftPlant, PlantInputs
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs
 from plant.params import PlantConfig, Runway
 from plant.presets import A320
 

@@ -24,7 +24,7 @@ from hil.bus.codec import RigCodec
 from hil.bus.signals import WireQuantiser
 from hil.config.scenario import load_scenario
 from hil.sil.loop import controller_context, run_sil
-from plant.aircraft import Sensors
+from plant.records import Sensors
 from tests.conftest import run_builtin, run_case, run_study
 
 CTX = controller_context(load_scenario("paper-0.9-0.3"))

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from plant.aircraft import AircraftPlant, PlantInputs
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs
 from plant.params import PlantConfig, Runway
 from plant.presets import A320
 from tests.conftest import run_case

@@ -18,7 +18,8 @@ from distributed.diagnostics.plugin import SchedulerPlugin
 
 from hil.config.scenario import Scenario
 from hil.errors import HilError
-from plant.aircraft import AircraftPlant, PlantInputs
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs
 
 DEG = 0.017453292519943295
 CODEC_FRAMES = 500  # per message and operation: about 10 ms of encoding each

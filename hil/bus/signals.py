@@ -11,7 +11,7 @@ import math
 from enum import IntEnum
 
 from controllers.types import Command, Fault, Measurement, Mode
-from plant.aircraft import PlantInputs, Sensors
+from plant.records import PlantInputs, Sensors
 from plant.ecu_model import BrakeStatus
 
 

@@ -43,7 +43,8 @@ from hil.inject.injector import injector_for
 from hil.nodes.node import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.nodes.warmup import plant_first_step
 from hil.sil.loop import COLUMNS, end_reason, row
-from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs, PlantOutputs
 
 SWITCH_INTERVAL_S = 2e-4  # real time with a recording thread: it never holds the interpreter past this
 QUIET_S = 3 * ANNOUNCE_PERIOD_S  # no announcement for three of their periods: every peer heard "go"

@@ -21,7 +21,8 @@ from controllers.types import Measurement
 from hil.bus.codec import RigCodec
 from hil.bus.signals import command_frames, measurement_from, sensor_frames
 from hil.config.scenario import Scenario
-from plant.aircraft import AircraftPlant, PlantInputs
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs
 from plant.ecu_model import BrakeEcu
 
 

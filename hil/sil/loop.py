@@ -21,7 +21,8 @@ from hil.bus.codec import RigCodec
 from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from, plant_inputs,
                              sensor_frames)  # fmt: skip
 from hil.config.scenario import Scenario
-from plant.aircraft import AircraftPlant, PlantInputs, PlantOutputs, Sensors
+from plant.aircraft import AircraftPlant
+from plant.records import PlantInputs, PlantOutputs, Sensors
 from plant.ecu_model import BrakeEcu
 
 COLUMNS = (
