@@ -44,6 +44,7 @@ from controllers.estimator import LateralEstimate
 from controllers.lane import LanePlanner, LaneTuning
 from controllers.lateral import LateralController, Weights
 from controllers.lqr import LqrTuning, finite_horizon_gain
+from controllers.mpc_layout import ProgrammeLayout
 from controllers.refmodel import C_D, MIN_SPEED_MPS, N_INPUTS, N_STATES
 from controllers.types import Diagnostics, Fault
 
@@ -111,6 +112,26 @@ class ConstrainedMpc(LateralController):
         # block's at its end (they change little over a block)
         self._t_mt_bounds = np.concatenate([[0.0], starts[2:] * h])
 
+        self._fit_model()
+        self._cost(weights, tuning)
+        # response of x_{k+1} to [x0 | U | d], all steps: x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]
+        # makes resp_{k+1} = Phi_k resp_k + drive_k, where drive_k holds Gamma_k's input columns
+        # in step k's block and its disturbance columns
+        n_col = N_STATES + nv + N_DIST
+        self._resp = np.zeros((self.n_steps, N_STATES, n_col))
+
+        a_csc = self._constraints(weights, tuning, starts)
+        self._setup_solver(tuning, a_csc, solver_settings)
+        self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
+        # the line held (controllers/lane.py); the study's brakes assume each gear on its own half
+        self.lanes = LanePlanner(ctx.mu_left, ctx.mu_right, ctx.aircraft.half_track_m, ctx.runway_width_m, self.ts,
+                                 tuning.lane if not self.study_brakes else LaneTuning(enabled=False))  # fmt: skip
+        self._ref_integral = 0.0  # of the line held, m s: the integral state is then of y - y_ref
+        self._rudder_most = self.design.rudder_force_N_per_rad_m2s2 * self.design.rudder_arm_m * self.rudder_limit_rad
+        self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
+        self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
+
+    def _fit_model(self) -> None:
         # [Ae | Be | Ee] as a combination of _speed_basis: fitted at four speeds, checked at a
         # fifth, so the model stays DesignModel.continuous however that is written
         fit_v = np.array([5.0, 15.0, 35.0, 60.0])
@@ -121,6 +142,8 @@ class ConstrainedMpc(LateralController):
         self._phi = np.zeros((self.n_steps, N_STATES, N_STATES))
         self._gam = np.zeros((self.n_steps, N_STATES, N_INPUTS + N_DIST))
 
+    def _cost(self, weights: Weights, tuning: MpcTuning) -> None:
+        blocks, nb, nv = tuning.blocks, self.n_blocks, self.n_var
         # cost: Weights on z = [r, y, theta, y_int] each step, on u each step of each block;
         # variables are scaled by the sizes one accepts, so OSQP sees numbers near 1
         assert np.array_equal(C_D, np.eye(N_STATES)[1:]), "z is taken as x[1:]"
@@ -139,55 +162,44 @@ class ConstrainedMpc(LateralController):
         self._move_first = lam[:N_INPUTS]  # q term -lam u_prev on the first block
         self._cost_norm = 1.0 / self.n_steps
 
-        # response of x_{k+1} to [x0 | U | d], all steps: x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]
-        # makes resp_{k+1} = Phi_k resp_k + drive_k, where drive_k holds Gamma_k's input columns
-        # in step k's block and its disturbance columns
-        n_col = N_STATES + nv + N_DIST
-        self._resp = np.zeros((self.n_steps, N_STATES, n_col))
-
+    def _constraints(self, weights: Weights, tuning: MpcTuning, starts: np.ndarray) -> sp.csc_matrix:
+        """A of the programme (``self.layout``), its bounds, and where the rows rebuilt each period sit."""
+        ctx, h, nb, nv = self.ctx, tuning.step_s, self.n_blocks, self.n_var
         # the braking given up per block: slack variables L_j >= 0 after the inputs, with
         # L_j >= need_j - (the most the gears give at block j's Mt): the largest total a force
         # difference d = Mt/c leaves is min(2 F_l,max - d, 2 F_r,max + d) (braking.py)
         self._given_up_scale = self.design.mass_kg * tuning.decel_given_up_mps2  # N, as the cost sizes it
-        n_all = nv + nb + 2  # inputs, given-up braking per block, the edge slack, the grip slack
-        self.n_all = n_all
-        edge, grip = n_all - 2, n_all - 1
-        n_steps = self.n_steps
-        # constraints: each variable boxed; rudder block-to-block moves within rate x step; the
-        # two lines under each block's given-up braking; each predicted CG position within the
-        # edge band, less the slack; two grip lines per block, at its last step (rows rebuilt
-        # each period: they depend on the speed)
-        n_moves = nb - 1
-        n_grip = 2 * nb
-        n_rows = n_all + n_moves + 2 * nb + 2 * n_steps + n_grip
-        a = np.zeros((n_rows, n_all))
+        lay = self.layout = ProgrammeLayout(nb, self.n_steps)
+        self.n_all = n_all = lay.n_vars
+        a = np.zeros((lay.n_rows, n_all))
         a[:n_all, :n_all] = np.eye(n_all)
-        for j in range(n_moves):
-            a[n_all + j, N_INPUTS * (j + 1)] = 1.0
-            a[n_all + j, N_INPUTS * j] = -1.0
+        for j, row in enumerate(range(lay.moves.start, lay.moves.stop)):  # rudder of block j + 1 less block j's
+            a[row, lay.input_of(j + 1, 0)] = 1.0
+            a[row, lay.input_of(j, 0)] = -1.0
         mt_per_l = weights.yaw_moment_Nm / (self.ctx.aircraft.half_track_m * self._given_up_scale)  # (Mt/c) / L, scaled
         for j in range(nb):
-            row = n_all + n_moves + 2 * j
-            a[row, nv + j], a[row, N_INPUTS * j + 1] = 1.0, -mt_per_l  # L - d >= need - 2 F_l,max
-            a[row + 1, nv + j], a[row + 1, N_INPUTS * j + 1] = 1.0, mt_per_l  # L + d >= need - 2 F_r,max
-        self._lost_rows = n_all + n_moves
-        self._edge_rows = self._lost_rows + 2 * nb
-        self._grip_rows = self._edge_rows + 2 * n_steps
-        a[self._edge_rows:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
-        a[self._edge_rows:self._grip_rows, edge] = -1.0
+            row, given_up, mt = lay.lost.start + 2 * j, lay.given_up.start + j, lay.input_of(j, 1)
+            a[row, given_up], a[row, mt] = 1.0, -mt_per_l  # L - d >= need - 2 F_l,max
+            a[row + 1, given_up], a[row + 1, mt] = 1.0, mt_per_l  # L + d >= need - 2 F_r,max
+        self._lost_rows = lay.lost.start
+        self._edge_rows = lay.edge_rows.start
+        self._grip_rows = lay.grip_rows.start
+        a[lay.edge_rows.start:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
+        a[lay.edge_rows, lay.edge] = -1.0
         for j in range(nb):  # +-F - L_j - s
-            row = self._grip_rows + 2 * j
-            a[row:row + 2, nv + j] = -1.0
-            a[row:row + 2, grip] = -1.0
+            row = lay.grip_rows.start + 2 * j
+            a[row:row + 2, lay.given_up.start + j] = -1.0
+            a[row:row + 2, lay.grip] = -1.0
         self._grip_step = starts[1:] - 1  # each block's last step
         width = ctx.runway_width_m
         self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width and tuning.edge_cost > 0 else None
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
         inf = osqp.constant("OSQP_INFTY")
         self._inf = inf
-        self._l = np.concatenate([np.zeros(n_all), np.full(n_moves, -move_lim), np.zeros(2 * nb), np.full(2 * n_steps + n_grip, -inf)])
-        self._u = np.concatenate([np.zeros(nv), np.full(nb + 2, inf), np.full(n_moves, move_lim), np.full(2 * nb, inf),
-                                  np.full(2 * n_steps + n_grip, inf)])  # fmt: skip
+        rebuilt = lay.n_rows - lay.edge_rows.start  # the edge and grip rows: one-sided, bounds set each period
+        self._l = np.concatenate([np.zeros(n_all), np.full(nb - 1, -move_lim), np.zeros(2 * nb), np.full(rebuilt, -inf)])
+        self._u = np.concatenate([np.zeros(nv), np.full(nb + 2, inf), np.full(nb - 1, move_lim), np.full(2 * nb, inf),
+                                  np.full(rebuilt, inf)])  # fmt: skip
         a_csc = sp.csc_matrix(a)
         # where each edge and grip row's input entries sit in the CSC data, row by row (the
         # update order)
@@ -195,11 +207,14 @@ class ConstrainedMpc(LateralController):
         for col in range(nv):
             for i in range(a_csc.indptr[col], a_csc.indptr[col + 1]):
                 pos[(a_csc.indices[i], col)] = i
-        self._rows_idx = np.array([pos[(r, col)] for r in range(self._edge_rows, n_rows) for col in range(nv)], dtype=np.int64)
+        self._rows_idx = np.array([pos[(r, col)] for r in range(lay.edge_rows.start, lay.n_rows) for col in range(nv)], dtype=np.int64)
         self._rows_vals = np.zeros(self._rows_idx.size)
-        self._grip_first_val = 2 * n_steps * nv  # the grip rows' entries follow the edge rows'
+        self._grip_first_val = (lay.edge_rows.stop - lay.edge_rows.start) * nv  # the grip rows' entries follow the edge rows'
         self._rudder_box = self.rudder_limit_rad / weights.rudder_rad
+        return a_csc
 
+    def _setup_solver(self, tuning: MpcTuning, a_csc: sp.csc_matrix, solver_settings: dict) -> None:
+        lay, blocks, nb, nv, n_all = self.layout, tuning.blocks, self.n_blocks, self.n_var, self.n_all
         # P: the inputs' dense block (upper triangle, column by column, built each period), then
         # the given-up braking's fixed diagonal (blocks[j] steps, each (L / size)^2)
         rows, cols = np.triu_indices(nv)
@@ -211,9 +226,9 @@ class ConstrainedMpc(LateralController):
                                    [max(tuning.edge_cost, 1.0), tuning.grip_cost]])  # fmt: skip
         self._q = np.zeros(nv)
         self._q_all = np.zeros(n_all)
-        self._q_all[edge] = tuning.edge_cost
-        self._q_all[grip] = tuning.grip_cost
-        diag = np.arange(nv, n_all)
+        self._q_all[lay.edge] = tuning.edge_cost
+        self._q_all[lay.grip] = tuning.grip_cost
+        diag = np.arange(lay.given_up.start, n_all)  # the given-up braking and the two slacks
         pattern = sp.csc_matrix((np.ones(order.size + nb + 2), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
                                 shape=(n_all, n_all))  # fmt: skip
         self._solver = osqp.OSQP()
@@ -221,18 +236,10 @@ class ConstrainedMpc(LateralController):
             verbose=False, warm_starting=True, polishing=False, eps_abs=tuning.eps, eps_rel=tuning.eps,
             max_iter=tuning.max_iter,
         )  # fmt: skip
-        if ctx.realtime:
+        if self.ctx.realtime:
             settings["time_limit"] = tuning.time_limit_s
         settings.update(solver_settings)
         self._solver.setup(P=pattern, q=self._q_all.copy(), A=a_csc, l=self._l, u=self._u, **settings)
-        self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
-        # the line held (controllers/lane.py); the study's brakes assume each gear on its own half
-        self.lanes = LanePlanner(ctx.mu_left, ctx.mu_right, ctx.aircraft.half_track_m, ctx.runway_width_m, self.ts,
-                                 tuning.lane if not self.study_brakes else LaneTuning(enabled=False))  # fmt: skip
-        self._ref_integral = 0.0  # of the line held, m s: the integral state is then of y - y_ref
-        self._rudder_most = self.design.rudder_force_N_per_rad_m2s2 * self.design.rudder_arm_m * self.rudder_limit_rad
-        self._solution = None  # (x, U, estimate) of the last solve, for the diagnostics
-        self._t_end = (np.arange(self.n_steps) + 1.0) * h  # when each predicted state holds
 
     def _continuous(self, v: float) -> np.ndarray:
         ae, be = self.design.continuous(v)
