@@ -22,7 +22,7 @@ from hil.bus.codec import RigCodec
 from hil.bus.signals import brake_status_frame
 from hil.bus.sockopts import complement_filters
 from hil.bus.transport import CAN_EFF_FLAG, id_filters, kernel_filters, open_bus
-from hil.nodes import base
+from hil.nodes.node import ENOBUFS_RETRIES
 from hil.nodes.node import Node
 from plant.ecu_model import BrakeStatus, EcuFault
 from tests.vcan.peers import CHANNEL, SPEC, cansend, e2e_fields, fault_frames, load_dbc, with_good_crc
@@ -144,7 +144,7 @@ def test_enobufs_is_retried_counted_and_never_raised(qdisc):
     sent, dropped = st["sent"].get("BRAKE_STATUS", 0), st["tx_dropped"].get("BRAKE_STATUS", 0)
     assert st["tx_retries"] > 0, f"{n} sends through a 20 kbit/s bucket never met ENOBUFS: {st}"
     assert sent + dropped == n and sent == len(heard), f"sent {sent}, dropped {dropped}, heard {len(heard)} of {n}"
-    assert dropped == 0, f"{dropped} frames given up after {base.ENOBUFS_RETRIES} retries although the bucket refills"
+    assert dropped == 0, f"{dropped} frames given up after {ENOBUFS_RETRIES} retries although the bucket refills"
 
     # a queue that takes nothing: every frame is retried, then given up, counted, not raised
     qdisc("pfifo", "limit", "0")
@@ -154,5 +154,5 @@ def test_enobufs_is_retried_counted_and_never_raised(qdisc):
             node.send("BRAKE_STATUS", brake_status_frame(IDLE))
         st = node.stats()
         heard = drain(listener, 0.5)
-    assert st["tx_dropped"] == {"BRAKE_STATUS": 5} and st["tx_retries"] == 5 * base.ENOBUFS_RETRIES, st
+    assert st["tx_dropped"] == {"BRAKE_STATUS": 5} and st["tx_retries"] == 5 * ENOBUFS_RETRIES, st
     assert not st["sent"] and not heard, (st["sent"], len(heard))
