@@ -1,14 +1,32 @@
-"""Shared helpers: scenarios built from dicts, and SIL runs cached per session (each whole
-closed loop costs a fraction of a second, and several tests read the same one)."""
+"""Shared helpers: ``hil`` as a user runs it, scenarios built from dicts, and SIL runs cached
+per session (each whole closed loop costs a fraction of a second, and several tests read the
+same one)."""
 
 from __future__ import annotations
 
 import functools
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from hil.config.scenario import Scenario, load_scenario, parse_scenario
 from hil.sil.loop import RunResult, run_sil
+
+
+def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``hil ARGV`` in a child process, as a user runs it (this interpreter, ``-m hil.cli``).
+    ``ok``: a non-zero exit fails the test with the command, its output and, where ARGV names
+    ``--out``, the tail of each node's log there."""
+    p = subprocess.run([sys.executable, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    if ok and p.returncode != 0:
+        logs = ""
+        if "--out" in argv:
+            out = Path(argv[argv.index("--out") + 1])
+            logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-2000:]}" for f in sorted(out.glob("logs/*.log")))
+        pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{logs}")
+    return p
 
 
 def scenario_from(mu_left: float, mu_right: float, **tables) -> Scenario:

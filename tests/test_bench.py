@@ -5,19 +5,15 @@ measures on whatever machine it runs, not a property a unit test can hold."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
+from tests.conftest import hil
 
 pytestmark = [pytest.mark.slow, pytest.mark.bus]  # the table's rig run is a real hil run on the bus
 
 TOP_KEYS = ("sil_rtf_none", "sil_rtf_mpc", "jsbsim_rtf", "sweep_cases_per_min_1", "sweep_cases_per_min_2")
 
 
-def hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "hil.cli", *args]
-    return subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from tests.conftest import hil
 
 REQUIRED_KEYS = {
     "scenario", "controller", "left_runway", "exit_distance_m", "max_abs_lateral_m", "rms_lateral_m",
@@ -16,8 +14,6 @@ REQUIRED_KEYS = {
 }  # fmt: skip
 
 
-def hil(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hil.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
 @pytest.mark.slow

@@ -8,7 +8,6 @@ import csv
 import json
 import math
 import subprocess
-import sys
 import uuid
 
 import pytest
@@ -19,6 +18,7 @@ from hil.config.fault_plan import check_mode, parse_faults
 from hil.config.scenario import parse_scenario
 from hil.errors import ConfigError
 from hil.inject.injector import FaultInjector, injector_for
+from tests.conftest import hil
 from hil.nodes.node import Node
 
 CODEC = RigCodec()
@@ -229,9 +229,8 @@ sensor_loss_probability = 0.02
 
 
 def _hil_run(out, scenario) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--scenario", str(scenario), "--controller", "lqr",
-           "--brakes", "ecu", "--mode", "lockstep", "--out", str(out)]  # fmt: skip
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    return hil("run", "--bus", "udp_multicast", "--scenario", str(scenario), "--controller", "lqr", "--brakes", "ecu",
+               "--mode", "lockstep", "--out", str(out))  # fmt: skip
 
 
 @pytest.mark.bus

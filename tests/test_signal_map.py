@@ -7,6 +7,7 @@ close to plain ``hil sil`` and equals a lockstep ``hil run --signal-map`` exactl
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import subprocess
@@ -30,6 +31,9 @@ SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 
 from tests.test_codec import crc8_j1850_bitwise  # noqa: E402 - the independent CRC the codec is checked by
 from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
+from tests.conftest import hil as _hil
+
+hil = functools.partial(_hil, timeout=900, ok=True)  # a failed run shows its nodes' logs
 
 
 @pytest.fixture(scope="module")
@@ -221,13 +225,6 @@ def test_quantisation_follows_the_supplier_scaling(codec):
 # --- the rig on the supplier DBC ----------------------------------------------------------
 
 
-def hil(*argv: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=timeout)
-    if p.returncode != 0:
-        out = Path(argv[argv.index("--out") + 1])
-        logs = "\n".join(f"--- {f.name}\n{f.read_text()[-2000:]}" for f in sorted(out.glob("logs/*.log")))
-        pytest.fail(f"hil {' '.join(argv)} failed ({p.returncode}):\n{p.stdout}\n{p.stderr}\n{logs}")
-    return p
 
 
 @pytest.mark.slow

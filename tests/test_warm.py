@@ -19,14 +19,11 @@ import pytest
 
 import plant.jit  # noqa: F401 - sets numba's cache folder, as every process of the rig does
 from controllers.base import controller_names
+from tests.conftest import hil
 
 pytestmark = [pytest.mark.slow, pytest.mark.bus]
 
 
-def _hil(*argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=timeout)
-    assert p.returncode == 0, f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
-    return p
 
 
 def _index_files() -> dict[str, str]:
@@ -51,7 +48,7 @@ def test_after_the_warm_up_no_run_compiles_anything(tmp_path):
     runs.append(("run", "--mode", "lockstep", "--duration", "1", "--brakes", "internal", "--controller", "lqr", "--out", str(tmp_path / "int-lqr")))
     changed = []
     for argv in runs:
-        _hil(*argv)
+        hil(*argv, timeout=300, ok=True)
         after = _index_files()
         if after != before:
             changed.append((" ".join(argv[:5]), sorted(k for k in after.keys() | before.keys() if after.get(k) != before.get(k))))
