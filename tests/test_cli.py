@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from tests.conftest import hil
@@ -51,9 +52,24 @@ def test_debug_shows_the_traceback(tmp_path):
     assert p.returncode != 0 and "Traceback" in p.stderr
 
 
-def test_help_lists_the_subcommands():
+def test_help_lists_every_subcommand_and_each_has_a_module_and_a_help_of_its_own():
+    import argparse
+
+    from hil.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    names = sorted(sub.choices)
     p = hil("--help")
-    assert p.returncode == 0 and "sil" in p.stdout and "bench" in p.stdout
+    assert p.returncode == 0, p.stderr
+    listed = [n for n in names if f"    {n} " in p.stdout or f"    {n}\n" in p.stdout]
+    assert listed == names, f"hil --help does not list {sorted(set(names) - set(listed))}:\n{p.stdout}"
+    commands = Path(__file__).resolve().parents[1] / "hil" / "commands"
+    for name in names:
+        assert (commands / f"{name.replace('-', '_')}.py").is_file(), f"hil {name}: no module hil/commands/{name.replace('-', '_')}.py"
+        text = sub.choices[name].format_help()
+        assert text.startswith(f"usage: hil {name}") and "--debug" in text, text
+        description = sub.choices[name].description or ""
+        assert len(description.split()) >= 8, f"hil {name} --help says too little to a newcomer: {description!r}"
 
 
 @pytest.mark.slow
