@@ -59,11 +59,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``hil`` command. After a disk failed, exit handlers and threads that still want to
-    write (rerun's flush of a recording, buffered logs) could hold the process for ever: it
-    ends at once, its results already reported."""
+    """The ``hil`` command. After a disk failed, or any recording's writer gave up, exit
+    handlers and threads that still want to write (rerun's flush of a recording, buffered logs)
+    could hold the process for ever: it ends at once, its results already reported."""
     code = main()
-    if _disk_failed:
+    stream = sys.modules.get("hil.recording.stream")  # loaded only where a run recorded
+    if _disk_failed or (stream is not None and stream.writer_failed()):
         _flush_quietly()
         os._exit(code)
     sys.exit(code)

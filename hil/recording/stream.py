@@ -172,13 +172,26 @@ class Recording:
         except RuntimeError as exc:  # rerun: "File-writer thread shut down prematurely", a time-out
             from hil.errors import RunIOError
 
+            _DEAD.append(self.stream)
             raise RunIOError(self.path, f"rerun's file writer stopped ({exc})") from None
 
     def close(self) -> None:
         # a writer that gave up (the flush raised) is left alone: rerun's disconnect then waits
-        # on it for ever (seen on a full disk); the process ends without it (hil.cli.entry)
+        # on it for ever (seen on a full disk); the process ends without it (hil.cli.entry, _DEAD)
         self.flush()
         self.stream.disconnect()
+
+
+# Streams whose file writer gave up (a full disk). rerun's RecordingStream.__del__ flushes and
+# waits on the dead writer for ever, so a collected stream would hang its process wherever the
+# garbage collector happened to drop it: they are kept here until the process ends without
+# them (hil.cli.entry, os._exit once a writer failed).
+_DEAD: list = []
+
+
+def writer_failed() -> bool:
+    """True once any recording's writer in this process gave up."""
+    return bool(_DEAD)
 
 
 class _ArrowTime:
