@@ -62,7 +62,12 @@ def entry() -> None:
     """The ``hil`` command. After a disk failed, or any recording's writer gave up, exit
     handlers and threads that still want to write (rerun's flush of a recording, buffered logs)
     could hold the process for ever: it ends at once, its results already reported."""
-    code = main()
+    end_process(main())
+
+
+def end_process(code: int) -> None:
+    """Exit with ``code``; at once (``os._exit``) where a disk failed or a recording's writer
+    gave up, whose streams must never reach rerun's ``__del__`` (hil.recording.stream)."""
     stream = sys.modules.get("hil.recording.stream")  # loaded only where a run recorded
     if _disk_failed or (stream is not None and stream.writer_failed()):
         _flush_quietly()

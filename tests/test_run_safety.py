@@ -207,3 +207,52 @@ def test_the_plant_names_the_silent_sender_not_only_the_messages():
         node = PlantNode(load_scenario("paper-0.9-0.3"), bus, codec, brakes="ecu", out_dir=Path("/nonexistent"))
         said = node._silent_senders({"RUDDER_CMD", "BRAKE_TORQUE_CMD", "BRAKE_STATUS"})
     assert said == "nothing from BECU (BRAKE_STATUS), nor from CTRL (BRAKE_TORQUE_CMD, RUDDER_CMD)", said
+
+
+# ---- a recording whose writer died ----------------------------------------------------------
+
+# 96 MB to a 32 MiB tmpfs, flushed with a time-out far shorter than the write: the flush times
+# out while rerun's writer still writes, then the writer dies on ENOSPC. rerun's __del__ on such
+# a stream waits for ever (4 runs in 4 hung here before hil.recording.stream kept them).
+_DEAD_WRITER = r"""
+import gc, sys, time
+import numpy as np
+from hil.cli import end_process
+from hil.errors import RunIOError
+from hil.recording import stream
+rec = None
+t = np.arange(6_000_000) * 1e-3
+try:
+    rec = stream.Recording(sys.argv[1], stream.new_recording_id())
+    rec.scalars("fill", t, t)
+    rec.flush(timeout_s=1e-4)
+    print("flushed")  # the writer kept up: nothing was tested
+except RunIOError as exc:
+    print("failed:", exc, flush=True)
+rec = None
+gc.collect()
+print(f"collected; writer_failed={stream.writer_failed()}", flush=True)
+end_process(0)
+"""
+
+
+@pytest.mark.parametrize("full_at_open", [False, True])
+def test_a_recording_whose_writer_died_can_be_dropped_and_its_process_ends(tmp_path, full_at_open):
+    """The hang seen 1 run in several as hil run stuck in _gather on a full disk, made certain."""
+    if os.geteuid() != 0 or not shutil.which("unshare"):
+        pytest.skip("needs root and unshare for a private mount namespace")
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    fill = f'cat /dev/zero > "{mnt}/fill" 2>/dev/null; ' if full_at_open else ""
+    script = f'mount -t tmpfs -o size=32m tmpfs "{mnt}" || exit 99; {fill}exec "$@"'
+    child = [sys.executable, "-c", _DEAD_WRITER, str(mnt / "x.rrd")]
+    try:
+        p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *child], capture_output=True, text=True, timeout=90)
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"the process hung once its recording failed\n{exc.stdout}\n{exc.stderr}")
+    if p.returncode == 99:
+        pytest.skip(f"cannot mount a tmpfs here: {p.stderr.strip()}")
+    assert p.returncode == 0, _shown(p)
+    if full_at_open:  # the disk was full before the recording opened: the error names the file and why
+        assert "No space left on device" in p.stdout, _shown(p)
+    assert f"failed: cannot write {mnt}/x.rrd" in p.stdout and "collected; writer_failed=True" in p.stdout, _shown(p)

@@ -46,7 +46,13 @@ class Recording:
         self.path = Path(path)
         self.prefix = prefix.strip("/")
         self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
-        self.stream.save(str(self.path))
+        try:
+            self.stream.save(str(self.path))
+        except RuntimeError as exc:  # rerun: "Failed to encode LogMsg: Failed to write: No space left on device"
+            from hil.errors import RunIOError
+
+            _DEAD.append(self.stream)
+            raise RunIOError(self.path, str(exc).rsplit(": ", 1)[-1]) from None
 
     def with_prefix(self, prefix: str) -> "Recording":
         """The same stream (and file), its entities under ``prefix/``."""
