@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.braking import (B_COUNT, B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R,
-                                 gear_most_N, yaw_moment_bounds)  # fmt: skip
+from controllers.braking_kernel import (B_COUNT, B_GEAR_FMAX_L, B_GEAR_FMAX_R, B_GEAR_FZ_L, B_GEAR_FZ_R, B_GEAR_MU_L, B_GEAR_MU_R,
+                                        gear_most_N, yaw_moment_bounds)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ while the heading it makes pays off in lateral position only after about a secon
 of rudder to the left (yawing away) and asked the brakes to turn it back; when those did not
 deliver the moment (the old brakes assumed each gear on its own half) it drifted off, and on a
 uniform runway it took the whole run to come back from 4 m. From 1 s on the rudder's sign is
-right at every speed (tests/test_envelope.py starts it off-centre on one surface); 2 s and
+right at every speed (tests/campaigns/test_envelope.py starts it off-centre on one surface); 2 s and
 more, with the speed frozen, over-steer and leave the runway on the hard splits.
 """
 

@@ -169,7 +169,9 @@ class ConstrainedMpc(LateralController):
         # L_j >= need_j - (the most the gears give at block j's Mt): the largest total a force
         # difference d = Mt/c leaves is min(2 F_l,max - d, 2 F_r,max + d) (braking.py)
         self._given_up_scale = self.design.mass_kg * tuning.decel_given_up_mps2  # N, as the cost sizes it
-        lay = self.layout = ProgrammeLayout(nb, self.n_steps)
+        width = ctx.runway_width_m
+        self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width and tuning.edge_cost > 0 else None
+        lay = self.layout = ProgrammeLayout(nb, self.n_steps, edges=self._edge_y is not None)
         self.n_all = n_all = lay.n_vars
         a = np.zeros((lay.n_rows, n_all))
         a[:n_all, :n_all] = np.eye(n_all)
@@ -185,20 +187,19 @@ class ConstrainedMpc(LateralController):
         self._edge_rows = lay.edge_rows.start
         self._grip_rows = lay.grip_rows.start
         a[lay.edge_rows.start:, :nv] = 1.0  # placeholders: the pattern is dense in the inputs
-        a[lay.edge_rows, lay.edge] = -1.0
+        if lay.edges:
+            a[lay.edge_rows, lay.edge] = -1.0
         for j in range(nb):  # +-F - L_j - s
             row = lay.grip_rows.start + 2 * j
             a[row:row + 2, lay.given_up.start + j] = -1.0
             a[row:row + 2, lay.grip] = -1.0
         self._grip_step = starts[1:] - 1  # each block's last step
-        width = ctx.runway_width_m
-        self._edge_y = (0.5 * width - ctx.aircraft.half_track_m - tuning.edge_margin_m) if width and tuning.edge_cost > 0 else None
         move_lim = self.rudder_rate_radps * h / weights.rudder_rad
         inf = osqp.constant("OSQP_INFTY")
         self._inf = inf
         rebuilt = lay.n_rows - lay.edge_rows.start  # the edge and grip rows: one-sided, bounds set each period
         self._l = np.concatenate([np.zeros(n_all), np.full(nb - 1, -move_lim), np.zeros(2 * nb), np.full(rebuilt, -inf)])
-        self._u = np.concatenate([np.zeros(nv), np.full(nb + 2, inf), np.full(nb - 1, move_lim), np.full(2 * nb, inf),
+        self._u = np.concatenate([np.zeros(nv), np.full(n_all - nv, inf), np.full(nb - 1, move_lim), np.full(2 * nb, inf),
                                   np.full(rebuilt, inf)])  # fmt: skip
         a_csc = sp.csc_matrix(a)
         # where each edge and grip row's input entries sit in the CSC data, row by row (the
@@ -221,15 +222,13 @@ class ConstrainedMpc(LateralController):
         order = np.lexsort((rows, cols))  # CSC of the upper triangle: column by column
         self._triu = (rows[order].astype(np.int64), cols[order].astype(np.int64))
         self._px_inputs = np.zeros(order.size)
-        # the edge slack: at least a unit weight, so that with the edges off it rests at 0
-        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm,
-                                   [max(tuning.edge_cost, 1.0), tuning.grip_cost]])  # fmt: skip
+        slack_weights = [tuning.edge_cost] * lay.edges + [tuning.grip_cost]
+        self._px = np.concatenate([self._px_inputs, np.asarray(blocks, dtype=float) * self._cost_norm, slack_weights])
         self._q = np.zeros(nv)
         self._q_all = np.zeros(n_all)
-        self._q_all[lay.edge] = tuning.edge_cost
-        self._q_all[lay.grip] = tuning.grip_cost
-        diag = np.arange(lay.given_up.start, n_all)  # the given-up braking and the two slacks
-        pattern = sp.csc_matrix((np.ones(order.size + nb + 2), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
+        self._q_all[lay.slacks] = slack_weights
+        diag = np.arange(lay.given_up.start, n_all)  # the given-up braking and the slacks
+        pattern = sp.csc_matrix((np.ones(order.size + diag.size), (np.concatenate([rows[order], diag]), np.concatenate([cols[order], diag]))),
                                 shape=(n_all, n_all))  # fmt: skip
         self._solver = osqp.OSQP()
         settings = dict(
@@ -290,9 +289,9 @@ class ConstrainedMpc(LateralController):
                       self.tuning.command_rate_factor * self.rudder_rate_radps * self.ts, u_prev, self._scale, lo, hi)  # fmt: skip
         mpc_qp.given_up_bounds(self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds, self._given_up_scale,
                                self._lost_rows, lo)  # fmt: skip
-        y_max = self._edge_y if self._edge_y is not None else self._inf / 2
-        mpc_qp.edge_rows(self._resp, x if x_true is None else np.asarray(x_true, dtype=float), d, self._scale, y_max,
-                         self._edge_rows, self._rows_vals, hi)  # fmt: skip
+        if self.layout.edges:
+            mpc_qp.edge_rows(self._resp, x if x_true is None else np.asarray(x_true, dtype=float), d, self._scale,
+                             self._edge_y, self._edge_rows, self._rows_vals, hi)  # fmt: skip
         mpc_qp.grip_rows(self._resp, x, d, self._scale, self.braking.numbers, vx_mps, self.decel, self._t_mt_bounds,
                          v_steps, self._grip_step, self.design.kr_N_per_rad, self.design.b_m, tn.grip_share,
                          self._given_up_scale, self._inf, self._grip_rows, self._grip_first_val, self._rows_vals, hi)  # fmt: skip

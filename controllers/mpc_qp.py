@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.braking import B_GEAR_FMAX_L, B_GEAR_FMAX_R, needed_force, yaw_moment_bounds
+from controllers.braking_kernel import B_GEAR_FMAX_L, B_GEAR_FMAX_R, needed_force, yaw_moment_bounds
 from plant.jit import njit
 
 N_STATES, N_INPUTS, N_DIST = 5, 2, 2

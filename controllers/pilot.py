@@ -28,7 +28,7 @@ Decisions, and why:
   study's text prints 1/8 for the quadratic term (the ratio of two Taylor series of e^(-s tau/2));
   both have unit gain and a group delay tau at low frequency; 1/12 follows e^(-s tau) further.
 
-What this rig shows against the study (tests/test_pilot.py): on 0.9/0.7 the pilot stays on,
+What this rig shows against the study (tests/controllers/test_pilot.py): on 0.9/0.7 the pilot stays on,
 as in the study. On 0.9/0.3 it stays on too (3.4 m at most), where the study has it leave after
 about 1100 m; heading grows after about 20 s and the rudder saturates near the end, as in the
 study's figures, but too late to reach the edge. The plant's mu-split is milder than the

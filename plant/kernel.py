@@ -3,7 +3,7 @@
 ``plant.aircraft`` holds the model's documentation and its dataclasses; this module is its hot
 loop, on flat float64 arrays so numba can compile it (``plant.jit``). The layouts:
 
-- parameters ``p``: ``pack_parameters`` builds them from a ``PlantConfig``, index names ``P_*``;
+- parameters ``p``: the fields of ``KernelParameters`` (``P_*``), from a ``PlantConfig`` by ``pack_parameters``;
 - state ``s``: the fields of ``AircraftState`` in their order (``S_*``, from ``plant.records``);
 - inputs ``u``: rudder command, brake commands, external flag and applied torques (``U_*``);
 - outputs ``o``: the fields of ``PlantOutputs`` after ``state`` and ``sensors``, in order (``O_*``);
@@ -13,10 +13,11 @@ loop, on flat float64 arrays so numba can compile it (``plant.jit``). The layout
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from plant.flat import flatten, size, slots, wide
 from plant.jit import njit
 from plant.params import PlantConfig
 from plant.records import AircraftState, PlantOutputs
@@ -24,26 +25,62 @@ from plant.tyre import combined, curve_numbers
 
 MIN_WHEEL_SPEED_MPS = 0.5  # slip's denominator floor; runs end at 1 m/s
 
-(P_DT, P_M, P_IZ, P_A, P_B, P_C, P_H, P_G, P_RN, P_RM, P_JN, P_JM, P_FN, P_FM,
- P_DRAG, P_RUD, P_RUD_ARM, P_FIN_Y, P_FIN_N, P_WIND, P_MU_L, P_MU_R,
- P_D_LIM, P_KP, P_KI, P_KD, P_T_LIM, P_RATE_LIM, P_HINGE, P_J_SURF,
- P_T_MAX, P_B_TAU, P_B_RATE, P_K_N, P_K_M) = range(35)  # fmt: skip
-P_LON_N, P_LAT_N, P_LON_M, P_LAT_M = range(35, 51, 4)  # each tyre curve is 4 numbers: B, C, E, mu0
-N_PARAMS = P_LAT_M + 4
+@dataclass(frozen=True)
+class KernelParameters:
+    """What the compiled step reads of a ``PlantConfig`` (``pack_parameters``), air loads and the
+    wheel step's Jacobian folded in once. The field order is the array's (``plant.flat``)."""
+
+    dt_s: float
+    mass_kg: float
+    yaw_inertia_kgm2: float
+    nose_to_cg_m: float  # a
+    main_to_cg_m: float  # b
+    half_track_m: float  # c
+    cg_height_m: float  # h
+    gravity_mps2: float
+    nose_radius_m: float
+    main_radius_m: float
+    nose_spin_inertia_kgm2: float
+    main_spin_inertia_kgm2: float
+    nose_rolling_resistance: float
+    main_rolling_resistance: float
+    drag_N_per_mps2: float  # 1/2 rho Cd S
+    rudder_N_per_rad_mps2: float  # 1/2 rho C_Y,delta S_r
+    rudder_arm_m: float
+    fin_sideforce_N_per_rad_mps2: float  # 0 without the weathercock model
+    fin_yaw_Nm_per_rad_mps2: float
+    crosswind_mps: float
+    mu_left: float
+    mu_right: float
+    rudder_limit_rad: float
+    rudder_kp_Nm_per_rad: float
+    rudder_ki_Nm_per_rad_s: float
+    rudder_kd_Nms_per_rad: float
+    rudder_torque_limit_Nm: float
+    rudder_rate_limit_radps: float
+    rudder_hinge_damping_Nms: float
+    rudder_surface_inertia_kgm2: float
+    max_brake_torque_Nm: float
+    brake_time_constant_s: float
+    brake_rate_limit_Nmps: float
+    nose_jacobian_per_load_speed: float  # the implicit wheel step's Jacobian per (Fz / v)
+    main_jacobian_per_load_speed: float
+    nose_longitudinal: tuple = wide(4)  # each tyre curve: B, C, E, mu0 (plant.tyre.curve_numbers)
+    nose_lateral: tuple = wide(4)
+    main_longitudinal: tuple = wide(4)
+    main_lateral: tuple = wide(4)
 
 
-def _slots(record, *names: str, skip: int = 0) -> tuple[int, ...]:
-    """The array index of each named field of ``record``: its place among the fields, less
-    ``skip`` leading fields the array does not hold. The record is the one declaration."""
-    order = [f.name for f in fields(record)][skip:]
-    return tuple(order.index(n) for n in names)
-
+(P_DT, P_M, P_IZ, P_A, P_B, P_C, P_H, P_G, P_RN, P_RM, P_JN, P_JM, P_FN, P_FM, P_DRAG, P_RUD, P_RUD_ARM, P_FIN_Y, P_FIN_N,
+ P_WIND, P_MU_L, P_MU_R, P_D_LIM, P_KP, P_KI, P_KD, P_T_LIM, P_RATE_LIM, P_HINGE, P_J_SURF, P_T_MAX, P_B_TAU, P_B_RATE,
+ P_K_N, P_K_M, P_LON_N, P_LAT_N, P_LON_M, P_LAT_M) = slots(KernelParameters, *(f.name for f in fields(KernelParameters)))  # fmt: skip
+N_PARAMS = size(KernelParameters)
 
 (S_X, S_Y, S_PSI, S_VX, S_VY, S_R, S_WN, S_WL, S_WR, S_DR, S_DR_RATE, S_DR_INT, S_TB_L, S_TB_R, S_AX, S_AY,
- S_DIST) = _slots(AircraftState, "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "yaw_rate_radps", "nose_wheel_radps",
-                  "left_wheel_radps", "right_wheel_radps", "rudder_rad", "rudder_rate_radps", "rudder_error_integral_rad_s",
-                  "brake_left_Nm", "brake_right_Nm", "ax_mps2", "ay_mps2", "distance_m")  # fmt: skip
-N_STATE = len(fields(AircraftState))
+ S_DIST) = slots(AircraftState, "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "yaw_rate_radps", "nose_wheel_radps",
+                 "left_wheel_radps", "right_wheel_radps", "rudder_rad", "rudder_rate_radps", "rudder_error_integral_rad_s",
+                 "brake_left_Nm", "brake_right_Nm", "ax_mps2", "ay_mps2", "distance_m")  # fmt: skip
+N_STATE = size(AircraftState)
 
 U_RUDDER, U_CMD_L, U_CMD_R, U_EXTERNAL, U_APPLIED_L, U_APPLIED_R = range(6)
 N_INPUTS = 6
@@ -51,40 +88,40 @@ N_INPUTS = 6
 _OUT_SKIP = 3  # PlantOutputs' t_s, state and sensors are not in the array
 (O_SPEED, O_SIDESLIP, O_SLIP_N, O_SLIP_L, O_SLIP_R, O_FZ_N, O_FZ_L, O_FZ_R, O_M_BRAKE, O_M_RUD, O_Y_L, O_Y_R, O_VY_L,
  O_VY_R, O_Y_N, O_FX_N, O_FY_N, O_FX_L, O_FY_L, O_FX_R, O_FY_R, O_ALPHA_N, O_ALPHA_M, O_MU_L,
- O_MU_R) = _slots(PlantOutputs, "speed_mps", "sideslip_rad", "slip_nose", "slip_left", "slip_right", "fz_nose_N", "fz_left_N",
-                  "fz_right_N", "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "left_main_y_m", "right_main_y_m",
-                  "left_main_vy_mps", "right_main_vy_mps", "nose_y_m", "fx_nose_N", "fy_nose_N", "fx_left_N", "fy_left_N",
-                  "fx_right_N", "fy_right_N", "alpha_nose_rad", "alpha_main_rad", "mu_left_gear", "mu_right_gear",
-                  skip=_OUT_SKIP)  # fmt: skip
-N_OUTPUTS = len(fields(PlantOutputs)) - _OUT_SKIP
+ O_MU_R) = slots(PlantOutputs, "speed_mps", "sideslip_rad", "slip_nose", "slip_left", "slip_right", "fz_nose_N", "fz_left_N",
+                 "fz_right_N", "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "left_main_y_m", "right_main_y_m",
+                 "left_main_vy_mps", "right_main_vy_mps", "nose_y_m", "fx_nose_N", "fy_nose_N", "fx_left_N", "fy_left_N",
+                 "fx_right_N", "fy_right_N", "alpha_nose_rad", "alpha_main_rad", "mu_left_gear", "mu_right_gear",
+                 skip=_OUT_SKIP)  # fmt: skip
+N_OUTPUTS = size(PlantOutputs, skip=_OUT_SKIP)
 
 
 def pack_parameters(cfg: PlantConfig) -> np.ndarray:
-    """The config as the kernel reads it; derived constants (air loads) folded in once."""
+    """The config as the kernel reads it (``KernelParameters``, flattened)."""
     ac, rw = cfg.aircraft, cfg.runway
     ng, mg, rs, br = ac.nose_gear, ac.main_gear, ac.rudder, ac.brakes
     half_rho = 0.5 * ac.air_density_kgpm3
-    p = np.zeros(N_PARAMS)
-    p[P_DT], p[P_M], p[P_IZ], p[P_G] = cfg.physics_dt_s, ac.mass_kg, ac.yaw_inertia_kgm2, ac.gravity_mps2
-    p[P_A], p[P_B], p[P_C], p[P_H] = ac.nose_to_cg_m, ac.main_to_cg_m, ac.half_track_m, ac.cg_height_m
-    p[P_RN], p[P_RM] = ng.rolling_radius_m, mg.rolling_radius_m
-    p[P_JN], p[P_JM] = ng.spin_inertia_kgm2, mg.spin_inertia_kgm2
-    p[P_FN], p[P_FM] = ng.rolling_resistance, mg.rolling_resistance
-    p[P_DRAG] = half_rho * ac.drag_coefficient * ac.wing_area_m2
-    p[P_RUD] = half_rho * ac.rudder_coefficient_per_rad * ac.rudder_area_m2
-    p[P_RUD_ARM] = ac.rudder_arm_m
-    p[P_FIN_Y] = half_rho * ac.wing_area_m2 * ac.fin_sideforce_per_rad if cfg.weathercock else 0.0
-    p[P_FIN_N] = half_rho * ac.wing_area_m2 * ac.wingspan_m * ac.weathercock_cn_per_rad if cfg.weathercock else 0.0
-    p[P_WIND], p[P_MU_L], p[P_MU_R] = cfg.crosswind_mps, rw.mu_left, rw.mu_right
-    p[P_D_LIM], p[P_KP], p[P_KI], p[P_KD] = rs.angle_limit_rad, rs.kp_Nm_per_rad, rs.ki_Nm_per_rad_s, rs.kd_Nms_per_rad
-    p[P_T_LIM], p[P_RATE_LIM], p[P_HINGE], p[P_J_SURF] = rs.torque_limit_Nm, rs.rate_limit_radps, rs.hinge_damping_Nms, rs.surface_inertia_kgm2
-    p[P_T_MAX], p[P_B_TAU], p[P_B_RATE] = mg.max_brake_torque_Nm, br.time_constant_s, br.rate_limit_Nmps
-    # the implicit wheel step's Jacobian per (Fz / v)
-    p[P_K_N] = ng.rolling_radius_m * ng.rolling_radius_m * ng.longitudinal.stiffness_per_load / ng.spin_inertia_kgm2
-    p[P_K_M] = mg.rolling_radius_m * mg.rolling_radius_m * mg.longitudinal.stiffness_per_load / mg.spin_inertia_kgm2
-    for at, curve in ((P_LON_N, ng.longitudinal), (P_LAT_N, ng.lateral), (P_LON_M, mg.longitudinal), (P_LAT_M, mg.lateral)):
-        p[at:at + 4] = curve_numbers(curve)
-    return p
+    return flatten(KernelParameters(
+        dt_s=cfg.physics_dt_s, mass_kg=ac.mass_kg, yaw_inertia_kgm2=ac.yaw_inertia_kgm2,
+        nose_to_cg_m=ac.nose_to_cg_m, main_to_cg_m=ac.main_to_cg_m, half_track_m=ac.half_track_m, cg_height_m=ac.cg_height_m,
+        gravity_mps2=ac.gravity_mps2, nose_radius_m=ng.rolling_radius_m, main_radius_m=mg.rolling_radius_m,
+        nose_spin_inertia_kgm2=ng.spin_inertia_kgm2, main_spin_inertia_kgm2=mg.spin_inertia_kgm2,
+        nose_rolling_resistance=ng.rolling_resistance, main_rolling_resistance=mg.rolling_resistance,
+        drag_N_per_mps2=half_rho * ac.drag_coefficient * ac.wing_area_m2,
+        rudder_N_per_rad_mps2=half_rho * ac.rudder_coefficient_per_rad * ac.rudder_area_m2, rudder_arm_m=ac.rudder_arm_m,
+        fin_sideforce_N_per_rad_mps2=half_rho * ac.wing_area_m2 * ac.fin_sideforce_per_rad if cfg.weathercock else 0.0,
+        fin_yaw_Nm_per_rad_mps2=half_rho * ac.wing_area_m2 * ac.wingspan_m * ac.weathercock_cn_per_rad if cfg.weathercock else 0.0,
+        crosswind_mps=cfg.crosswind_mps, mu_left=rw.mu_left, mu_right=rw.mu_right,
+        rudder_limit_rad=rs.angle_limit_rad, rudder_kp_Nm_per_rad=rs.kp_Nm_per_rad, rudder_ki_Nm_per_rad_s=rs.ki_Nm_per_rad_s,
+        rudder_kd_Nms_per_rad=rs.kd_Nms_per_rad, rudder_torque_limit_Nm=rs.torque_limit_Nm,
+        rudder_rate_limit_radps=rs.rate_limit_radps, rudder_hinge_damping_Nms=rs.hinge_damping_Nms,
+        rudder_surface_inertia_kgm2=rs.surface_inertia_kgm2, max_brake_torque_Nm=mg.max_brake_torque_Nm,
+        brake_time_constant_s=br.time_constant_s, brake_rate_limit_Nmps=br.rate_limit_Nmps,
+        nose_jacobian_per_load_speed=ng.rolling_radius_m * ng.rolling_radius_m * ng.longitudinal.stiffness_per_load / ng.spin_inertia_kgm2,
+        main_jacobian_per_load_speed=mg.rolling_radius_m * mg.rolling_radius_m * mg.longitudinal.stiffness_per_load / mg.spin_inertia_kgm2,
+        nose_longitudinal=curve_numbers(ng.longitudinal), nose_lateral=curve_numbers(ng.lateral),
+        main_longitudinal=curve_numbers(mg.longitudinal), main_lateral=curve_numbers(mg.lateral),
+    ))  # fmt: skip
 
 
 def pack_patches(cfg: PlantConfig) -> np.ndarray:

@@ -1,39 +1,128 @@
-"""Shared helpers: ``hil`` as a user runs it, scenarios built from dicts, and SIL runs cached
+"""Shared helpers: ``hil`` as a user runs it, scenarios varied one way, and SIL runs cached
 per session (each whole closed loop costs a fraction of a second, and several tests read the
 same one)."""
 
 from __future__ import annotations
 
 import functools
+import json
+import os
 import subprocess
 import sys
+import time
+import tomllib
 from pathlib import Path
 
 import pytest
 
+from hil.config.reader import read_source
 from hil.config.scenario import Scenario, load_scenario, parse_scenario
 from hil.sil.loop import RunResult, run_sil
 
 
+REPO = Path(__file__).resolve().parents[1]  # the checkout: tests/ sits at its top
+
+
+HIL = [sys.executable, "-m", "hil.cli"]  # hil as a user runs it, with this interpreter
+
+
 def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """``hil ARGV`` in a child process, as a user runs it (this interpreter, ``-m hil.cli``).
-    ``ok``: a non-zero exit fails the test with the command, its output and, where ARGV names
-    ``--out``, the tail of each node's log there."""
-    p = subprocess.run([sys.executable, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    """``hil ARGV`` in a child process, run to its end. ``ok``: a non-zero exit fails the test
+    with the command, its output and, where ARGV names ``--out``, the tail of each node's log."""
+    p = subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd)
     if ok and p.returncode != 0:
-        logs = ""
-        if "--out" in argv:
-            out = Path(argv[argv.index("--out") + 1])
-            logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-2000:]}" for f in sorted(out.glob("logs/*.log")))
-        pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{logs}")
+        pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{node_logs(argv)}")
     return p
 
 
-def scenario_from(mu_left: float, mu_right: float, **tables) -> Scenario:
-    data = {"surface": {"mu_left": mu_left, "mu_right": mu_right}}
-    for table, values in tables.items():
-        data.setdefault(table, {}).update(values)
-    return parse_scenario(data, source=f"test:{mu_left}/{mu_right}")
+def hil_start(*argv: str, **popen) -> subprocess.Popen:
+    """``hil ARGV`` started in the background (text; stdout and stderr piped unless ``popen``
+    says otherwise): for the tests that act on a run while it runs."""
+    popen.setdefault("stdout", subprocess.PIPE)
+    popen.setdefault("stderr", subprocess.PIPE)
+    return subprocess.Popen([*HIL, *argv], text=True, **popen)
+
+
+def node_logs(argv) -> str:
+    """The tail of each node's log in the run folder ARGV's ``--out`` names (for a failure's message)."""
+    if "--out" not in argv:
+        return ""
+    out = Path(argv[list(argv).index("--out") + 1])
+    return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-2000:]}" for f in sorted(out.glob("logs/*.log")))
+
+
+def processes_naming(marker) -> dict[int, str]:
+    """Every ``hil`` process but this one whose command line names ``marker`` (a run's folder):
+    a launcher and its nodes."""
+    found = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                line = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if "hil.cli" in line and str(marker) in line:
+                found[int(d.name)] = line
+    return found
+
+
+def pid_of(out, role: str, timeout_s: float = 120.0) -> int:
+    """The process of node ``role`` (``controller``, ``plant``...) of the run into ``out``, once it is there."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for pid, line in processes_naming(out).items():
+            if f"hil.cli {role} " in line:
+                return pid
+        time.sleep(0.1)
+    raise AssertionError(f"no {role} process of {out} within {timeout_s} s")
+
+
+def scenario_data(base: str | None = "paper-0.9-0.3", **dotted) -> dict:
+    """The one way the tests vary a scenario: a builtin's tables (``base``; None: only what
+    ``dotted`` sets, the rest the rig's defaults) with dotted keys set, as a campaign's ``set``
+    names them (``"sim.max_time_s": 3.0``, ``"faults.seed": 1``, ``name``)."""
+    data = tomllib.loads(read_source(base, "scenarios", "scenario")[1]) if base else {}
+    for key, value in dotted.items():
+        *tables, field = key.split(".")
+        table = data
+        for name in tables:
+            table = table.setdefault(name, {})
+        table[field] = value
+    return data
+
+
+def scenario(base: str | None = "paper-0.9-0.3", **dotted) -> Scenario:
+    """``scenario_data`` as a Scenario, through the rig's own validation."""
+    return parse_scenario(scenario_data(base, **dotted), source=f"test:{base}:{dotted}")
+
+
+def scenario_file(folder: Path, base: str | None = "paper-0.9-0.3", **dotted) -> Path:
+    """``scenario_data`` as a TOML file in ``folder`` (for ``hil --scenario FILE``), named after
+    its ``name`` key ("short" unless set)."""
+    data = scenario_data(base, **{"name": "short", **dotted})
+    path = Path(folder) / f"{data['name'].replace(' ', '-')}.toml"
+    path.write_text(_toml(data))
+    return path
+
+
+def short_scenario(folder: Path, seconds: float, **dotted) -> Path:
+    """The study's 0.9/0.3 runway cut to ``seconds`` of simulated time, as a file."""
+    return scenario_file(folder, name=f"short{seconds:g}", **{"sim.max_time_s": seconds, **dotted})
+
+
+def _toml(data: dict, prefix: str = "") -> str:
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return json.dumps(v) if isinstance(v, str) else repr(v)
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{prefix}{k}]\n{_toml(v, f'{prefix}{k}.')}".rstrip("\n"))
+    return "\n".join(lines) + "\n"
 
 
 @functools.lru_cache(maxsize=None)
@@ -44,10 +133,8 @@ def _cached(key: tuple) -> RunResult:
     if kind == "study":  # a lateral controller on the study's eq. (20) brakes
         return run_sil(load_scenario(rest[0]), controller, controller_options={"study_brakes": True})
     mu_l, mu_r, frozen = rest
-    tables: dict = {}
-    for table, k, v in frozen:
-        tables.setdefault(table, {})[k] = v
-    return run_sil(scenario_from(mu_l, mu_r, **tables), controller)
+    dotted = {f"{table}.{k}": v for table, k, v in frozen}
+    return run_sil(scenario(None, **{"surface.mu_left": mu_l, "surface.mu_right": mu_r}, **dotted), controller)
 
 
 def run_builtin(name: str, controller: str = "none") -> RunResult:

@@ -30,7 +30,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import REPO as ROOT
+from tests.conftest import hil
 README = ROOT / "README.md"
 DOCS = sorted((ROOT / "docs").glob("*.md"))
 PAGES = [README, *DOCS]
@@ -253,7 +254,7 @@ def test_repo_path_recognises_paths_and_skips_the_rest():
     assert repo_path("hil/nodes/launcher.py") == "hil/nodes/launcher.py"
     assert repo_path("./rig") == "rig"
     assert repo_path("hil/config/scenarios/") == "hil/config/scenarios/"
-    assert repo_path("tests/test_check.py::test_x") == "tests/test_check.py"
+    assert repo_path("tests/bus/test_check.py::test_x") == "tests/bus/test_check.py"
     for not_a_path in ("plant/phase", "plant/state/{x_m,y_m}", "plant/inputs/*", "runs/main/", "DIR/cases/<id>.json",
                        "hil run --out DIR", "controller/plan/line_y_m", "bench/supplier.toml", "recording.rrd"):  # fmt: skip
         assert repo_path(not_a_path) is None, not_a_path
@@ -429,26 +430,15 @@ def test_results_page_names_a_missing_input(artefacts, tmp_path):
         results_page()
 
 
-def _hil_results(monkeypatch, argv):
-    """``hil results ARGV`` through the command line's own error handling (hil.cli.main), with
-    only this subcommand loaded."""
-    from hil import cli
-    from hil.commands import results
-
-    monkeypatch.setattr(cli, "_commands", lambda: [results])
-    return cli.main(["results", *argv])
-
-
-def test_hil_results_errors_are_one_line_naming_the_file(artefacts, tmp_path, monkeypatch, capsys):
+def test_hil_results_errors_are_one_line_naming_the_file(artefacts, tmp_path):
     compare, _, _ = artefacts
     missing = tmp_path / "nowhere"
-    assert _hil_results(monkeypatch, ["--compare", str(compare), "--compare", str(missing)]) == 2
-    err = capsys.readouterr().err.splitlines()
-    assert err == [f"hil results: error: {missing / 'compare.md'}: file: expected a hil compare folder's compare.md, "
-                   "got no such file"], err  # fmt: skip
-    assert _hil_results(monkeypatch, ["--out", str(tmp_path / "page.md")]) == 2
-    err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and "--compare, --envelope, --bench" in err[0] and "at least one" in err[0], err
+    p = hil("results", "--compare", str(compare), "--compare", str(missing), timeout=120)
+    assert p.returncode == 2 and p.stderr.splitlines() == [
+        f"hil results: error: {missing / 'compare.md'}: file: expected a hil compare folder's compare.md, got no such file"], p.stderr
+    p = hil("results", "--out", str(tmp_path / "page.md"), timeout=120)
+    err = p.stderr.splitlines()
+    assert p.returncode == 2 and len(err) == 1 and "--compare, --envelope, --bench" in err[0] and "at least one" in err[0], err
     assert not (tmp_path / "page.md").exists()
 
 
@@ -461,24 +451,16 @@ def test_results_stamp_commit_is_this_checkout_or_unknown(tmp_path):
     assert here == "unknown" or re.fullmatch(r"[0-9a-f]{4,40}", here), here
 
 
-def test_hil_results_writes_the_page_and_its_figures(artefacts, tmp_path, capsys):
-    import argparse
-
-    from hil.commands import results
-
-    parser = argparse.ArgumentParser()
-    results.add_subparser(parser.add_subparsers(dest="command"), argparse.ArgumentParser(add_help=False))
+def test_hil_results_writes_the_page_and_its_figures(artefacts, tmp_path):
     compare, envelope, bench = artefacts
     docs = tmp_path / "docs"
     docs.mkdir()
-    args = parser.parse_args(["results", "--compare", str(compare), "--envelope", str(envelope), "--bench", str(bench),
-                              "--out", str(docs / "measured.md")])  # fmt: skip
-    assert args.func(args) == 0
+    p = hil("results", "--compare", str(compare), "--envelope", str(envelope), "--bench", str(bench),
+            "--out", str(docs / "measured.md"), timeout=120, ok=True)  # fmt: skip
     page = (docs / "measured.md").read_text()
     assert page.startswith("# Measured") and (docs / "envelope-exit-share.png").read_bytes() == b"\x89PNG fake"
     assert f"--out {docs / 'measured.md'}\n" in page
-    assert "page: " in capsys.readouterr().out
+    assert "page: " in p.stdout
     # a compare alone: the page, and no figure to copy
-    args = parser.parse_args(["results", "--compare", str(compare), "--out", str(tmp_path / "alone.md")])
-    assert args.func(args) == 0
-    assert "figure:" not in capsys.readouterr().out and "| mpc | False | 0.020 |" in (tmp_path / "alone.md").read_text()
+    p = hil("results", "--compare", str(compare), "--out", str(tmp_path / "alone.md"), timeout=120, ok=True)
+    assert "figure:" not in p.stdout and "| mpc | False | 0.020 |" in (tmp_path / "alone.md").read_text()

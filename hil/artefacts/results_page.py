@@ -37,6 +37,7 @@ import textwrap
 from pathlib import Path
 
 from hil.artefacts.folder import MARKER
+from hil.artefacts.tables import markdown_table
 from hil.errors import ConfigError, Said
 
 COMPARE_FILE = "compare.md"
@@ -141,58 +142,66 @@ def bench_section(report: dict) -> str:
                       Said(f"keys {', '.join(sorted(report)) or 'none'}"))  # fmt: skip
 
 
+BENCH_HEAD = ("", "real-time factor (range)", "x JSBSim", "RTF recorded", "in loop", "in all", "file", "plant per physics step",
+              "ctrl step p50 / p99")  # fmt: skip
+
+
 def _bench_full(rep: dict) -> str:
     host = rep.get("host") or {}
-    lines = [f"`hil bench --repeat {rep.get('repeat', '?')}` on `{rep.get('scenario', '?')}`, started "
-             f"{rep.get('started', '?')}, {host.get('cpus', '?')} CPUs (Python {host.get('python', '?')}); "
-             "medians of the repeats, the range in brackets:", "",
-             "| | real-time factor (range) | x JSBSim | RTF recorded | in loop | in all | file | plant per physics step | ctrl step p50 / p99 |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for name, r in rep["controllers"].items():
-        lines.append(
-            f"| SIL `{name}` | {_f(r.get('realtime_factor_median'), '.0f')} ({_f(r.get('realtime_factor_min'), '.0f')}-"
-            f"{_f(r.get('realtime_factor_max'), '.0f')}) | {_f(r.get('vs_jsbsim'), '.2f')} | "
-            f"{_f(r.get('realtime_factor_recorded_median'), '.0f')} | {_f(r.get('recording_loop_cost_pct'), '.1f')} % | "
-            f"{_f(r.get('recording_cost_pct'), '.0f')} % | {_f(r.get('recording_file_ms_median'), '.1f')} ms | "
-            f"{_f(r.get('plant_us_per_physics_step_median'), '.2f')} us | "
-            f"{_pair(r.get('controller_solve_p50_us_median'), r.get('controller_solve_p99_us_median'), '.0f', ' us')} |")
+    intro = (f"`hil bench --repeat {rep.get('repeat', '?')}` on `{rep.get('scenario', '?')}`, started {rep.get('started', '?')}, "
+             f"{host.get('cpus', '?')} CPUs (Python {host.get('python', '?')}); medians of the repeats, the range in brackets:")
+    return "\n".join([intro, "", markdown_table(BENCH_HEAD, _loop_rows(rep)), markdown_table(("figure", "median"), _figure_rows(rep))]).rstrip("\n")
+
+
+def _rtf(r: dict) -> str:
+    return f"{_f(r.get('realtime_factor_median'), '.0f')} ({_f(r.get('realtime_factor_min'), '.0f')}-{_f(r.get('realtime_factor_max'), '.0f')})"
+
+
+def _loop_rows(rep: dict) -> list[list[str]]:
+    rows = [[f"SIL `{name}`", _rtf(r), _f(r.get("vs_jsbsim"), ".2f"), _f(r.get("realtime_factor_recorded_median"), ".0f"),
+             f"{_f(r.get('recording_loop_cost_pct'), '.1f')} %", f"{_f(r.get('recording_cost_pct'), '.0f')} %",
+             f"{_f(r.get('recording_file_ms_median'), '.1f')} ms", f"{_f(r.get('plant_us_per_physics_step_median'), '.2f')} us",
+             _pair(r.get("controller_solve_p50_us_median"), r.get("controller_solve_p99_us_median"), ".0f", " us")]
+            for name, r in rep["controllers"].items()]  # fmt: skip
     j = rep.get("jsbsim")
+    blank = [""] * (len(BENCH_HEAD) - 3)
     if j:
-        lines.append(f"| JSBSim {j.get('version', '')} `{j.get('model', '')}`, dt {_f((j.get('dt_s') or 0) * 1e3, '.2f')} ms | "
-                     f"{_f(j.get('realtime_factor_median'), '.0f')} ({_f(j.get('realtime_factor_min'), '.0f')}-"
-                     f"{_f(j.get('realtime_factor_max'), '.0f')}) | 1 | | | | | | |")  # fmt: skip
+        rows.append([f"JSBSim {j.get('version', '')} `{j.get('model', '')}`, dt {_f((j.get('dt_s') or 0) * 1e3, '.2f')} ms",
+                     _rtf(j), "1", *blank])  # fmt: skip
     else:
-        lines.append("| JSBSim `737` | not installed (`pip install '.[bench]'`) | | | | | | | |")
-    lines += ["", "| figure | median |", "|---|---|"]
+        rows.append(["JSBSim `737`", "not installed (`pip install '.[bench]'`)", "", *blank])
+    return rows
+
+
+def _figure_rows(rep: dict) -> list[tuple[str, str]]:
+    rows = []
     c = rep.get("codec") or {}
     if c:
-        lines.append(f"| codec per frame: encode / decode / quantise | {_f(c.get('encode_us_per_frame'), '.1f')} / "
-                     f"{_f(c.get('decode_us_per_frame'), '.1f')} / {_f(c.get('quantise_us_per_frame'), '.1f')} us |")  # fmt: skip
+        rows.append(("codec per frame: encode / decode / quantise", f"{_f(c.get('encode_us_per_frame'), '.1f')} / "
+                     f"{_f(c.get('decode_us_per_frame'), '.1f')} / {_f(c.get('quantise_us_per_frame'), '.1f')} us"))  # fmt: skip
     r = rep.get("rig")
     if r is None:
-        lines.append("| rig in real time | not run (`--rig-duration 0`) |")
+        rows.append(("rig in real time", "not run (`--rig-duration 0`)"))
     elif "error" in r:
-        lines.append(f"| rig in real time | failed: {r['error']} |")
+        rows.append(("rig in real time", f"failed: {r['error']}"))
     else:
-        d = r.get("duration_s")
         worst = r.get("jitter_worst_message")
-        lines.append(f"| rig in real time, {_f(d, 'g')} s: period jitter WHEEL_SPEEDS p50 / p99 | "
-                     f"{_pair(r.get('jitter_p50_ms'), r.get('jitter_p99_ms'), '.3f', ' ms')}"
-                     + (f" (worst p99: {worst}, {_f(r.get('jitter_worst_p99_ms'), '.1f')} ms)" if worst else "") + " |")
-        lines.append(f"| rig in real time: sensor-to-command latency p50 / p99 / max | {_f(r.get('latency_p50_ms'), '.2f')} / "
-                     f"{_f(r.get('latency_p99_ms'), '.2f')} / {_f(r.get('latency_max_ms'), '.1f')} ms; "
-                     f"{_f(r.get('deadline_misses'), '.0f')} deadline misses |")  # fmt: skip
+        rows.append((f"rig in real time, {_f(r.get('duration_s'), 'g')} s: period jitter WHEEL_SPEEDS p50 / p99",
+                     _pair(r.get("jitter_p50_ms"), r.get("jitter_p99_ms"), ".3f", " ms")
+                     + (f" (worst p99: {worst}, {_f(r.get('jitter_worst_p99_ms'), '.1f')} ms)" if worst else "")))  # fmt: skip
+        rows.append(("rig in real time: sensor-to-command latency p50 / p99 / max",
+                     f"{_f(r.get('latency_p50_ms'), '.2f')} / {_f(r.get('latency_p99_ms'), '.2f')} / "
+                     f"{_f(r.get('latency_max_ms'), '.1f')} ms; {_f(r.get('deadline_misses'), '.0f')} deadline misses"))  # fmt: skip
     s = rep.get("sweep")
     if s is None:
-        lines.append("| campaign throughput | not run (`--sweep-repeat 0`) |")
+        rows.append(("campaign throughput", "not run (`--sweep-repeat 0`)"))
     else:
         m, st = s.get("cases_per_min_median") or {}, s.get("cluster_startup_s") or {}
-        lines.append(f"| campaign, {s.get('cases', '?')} cases: 1 worker / 2 workers | "
-                     f"{_pair(m.get('1'), m.get('2'), '.0f')} cases per minute |")
-        lines.append(f"| campaign: 2 workers / 1 worker | {_f(s.get('speedup_2_vs_1'), '.2f')} (the machine's second CPU "
-                     f"meanwhile: {_f(s.get('cpu_parallel_speedup_median'), '.2f')}) |")  # fmt: skip
-        lines.append(f"| cluster start-up (not in the figures): 1 / 2 workers | {_pair(st.get('1'), st.get('2'), '.1f', ' s')} |")
-    return "\n".join(lines)
+        rows.append((f"campaign, {s.get('cases', '?')} cases: 1 worker / 2 workers", f"{_pair(m.get('1'), m.get('2'), '.0f')} cases per minute"))
+        rows.append(("campaign: 2 workers / 1 worker", f"{_f(s.get('speedup_2_vs_1'), '.2f')} (the machine's second CPU "
+                     f"meanwhile: {_f(s.get('cpu_parallel_speedup_median'), '.2f')})"))  # fmt: skip
+        rows.append(("cluster start-up (not in the figures): 1 / 2 workers", _pair(st.get("1"), st.get("2"), ".1f", " s")))
+    return rows
 
 
 RIG_ROWS = (
@@ -211,17 +220,16 @@ RIG_ROWS = (
 
 def _bench_rig(rep: dict) -> str:
     runs = rep.get("runs") or []
-    lines = [f"`hil bench --rig`: {_f(rep.get('duration_s'), 'g')} s of `{rep.get('scenario', '?')}`, `mpc`, brake ECU, "
-             f"{rep.get('bus') or 'the default bus'}; {rep.get('repeat', len(runs))} runs.", "",
-             "| figure | median | range |", "|---|---|---|"]  # fmt: skip
-    med = rep["median"]
+    intro = (f"`hil bench --rig`: {_f(rep.get('duration_s'), 'g')} s of `{rep.get('scenario', '?')}`, `mpc`, brake ECU, "
+             f"{rep.get('bus') or 'the default bus'}; {rep.get('repeat', len(runs))} runs.")
+    med, rows = rep["median"], []
     for key, label, fmt in RIG_ROWS:
         if key not in med:
             continue
         vals = [r[key] for r in runs if r.get(key) is not None]
         rng = f"{fmt.format(min(vals))} - {fmt.format(max(vals))}" if vals else "-"
-        lines.append(f"| {label} | {fmt.format(med[key]) if med[key] is not None else '-'} | {rng} |")
-    return "\n".join(lines)
+        rows.append((label, fmt.format(med[key]) if med[key] is not None else "-", rng))
+    return "\n".join([intro, "", markdown_table(("figure", "median", "range"), rows)]).rstrip("\n")
 
 
 def _paths(compare) -> list[Path]:

@@ -5,16 +5,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-from hil.bus.codec import RigCodec, load_codec
+from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError, RunIOError
 from hil.nodes.node import Heartbeat
 from hil.nodes.process import StopRequest
-from hil.nodes.recorder import READY, RunEnded, check_out, log_channel, open_writer, record
+from hil.nodes.recorder import READY, check_out, end_condition, log_channel, open_writer, record
 
 
 def add_subparser(sub, common) -> None:
@@ -39,21 +38,10 @@ def add_subparser(sub, common) -> None:
     p.set_defaults(func=run)
 
 
-def parse_until(until: str | None, until_id: str | None, codec_of: Callable[[], RigCodec]) -> RunEnded | None:
-    """The end condition; ``codec_of`` is called only when one is needed."""
-    if until_id is not None:
-        if until_id.strip().lower() != "none":
-            raise ConfigError("--until-id", "id", "none (the end of a run is a PLANT_STATUS decoded through the codec: --until run-end)", until_id)
-        if until == "run-end":
-            raise ConfigError("--until-id", "id", "no --until-id with --until run-end", until_id)
-        until = "never"
-    return None if until == "never" else RunEnded(codec_of())
-
-
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "seconds", "a number > 0", args.duration)
-    until = parse_until(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
+    until = end_condition(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
     check_out(args.out)  # before the bus opens; the file only once it has
     with StopRequest() as stop:

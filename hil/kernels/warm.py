@@ -19,7 +19,7 @@ def warm() -> float:
 
     The SIL loop of every controller, with the diagnostics a recorded run logs;
     the rig's brakes and the study's, and the ECU; and each node's own first step (``hil.nodes.warmup``) in lockstep and real
-    time, on the wire's values: after this, no run adds to the cache (tests/test_warm.py).
+    time, on the wire's values: after this, no run adds to the cache (tests/kernels/test_warm.py).
     """
     from controllers.base import controller_names
     from hil.bus.codec import load_codec

@@ -153,3 +153,15 @@ def record(
             reason = "run ended"
             break
     return RecordResult(frames, bad, reason, time.monotonic() - start)
+
+
+def end_condition(until: str | None, until_id: str | None, codec_of: Callable[[], RigCodec]) -> RunEnded | None:
+    """The end condition of ``hil record --until/--until-id``; ``codec_of`` is called only
+    when one is needed."""
+    if until_id is not None:
+        if until_id.strip().lower() != "none":
+            raise ConfigError("--until-id", "id", "none (the end of a run is a PLANT_STATUS decoded through the codec: --until run-end)", until_id)
+        if until == "run-end":
+            raise ConfigError("--until-id", "id", "no --until-id with --until run-end", until_id)
+        until = "never"
+    return None if until == "never" else RunEnded(codec_of())

@@ -1,4 +1,4 @@
-"""The SIL references of tests/test_speed_equivalence.py: metrics of every controller on the
+"""The SIL references of tests/sil/test_speed_equivalence.py: metrics of every controller on the
 study's runways and on three cases the study never ran.
 
 - ``sil_golden.json``, generated once from commit 83a3dd2 (the pure-Python plant and

@@ -12,7 +12,7 @@ import pytest
 
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
-from tests.test_rig import NOT_COMPARED
+from tests.nodes.test_rig import NOT_COMPARED
 from tests.vcan.peers import (BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
                               read_log, without_injected)  # fmt: skip
 

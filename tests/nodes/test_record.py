@@ -6,7 +6,6 @@ Run as a script, this file is also the program the namespace test runs (roles at
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import subprocess
@@ -22,7 +21,6 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import shipped
 from hil.bus.netns import run_in_private_netns
 from hil.bus.transport import open_bus, parse_bus_spec
-from hil.commands import record as rec_cli
 from hil.errors import BusError, ConfigError
 from hil.nodes import recorder as rec
 
@@ -78,16 +76,16 @@ def test_run_ended_follows_a_signal_map():
 def test_until_options_parse_and_reject_junk():
     made = []
     codec_of = lambda: made.append(1) or CODEC  # noqa: E731
-    assert isinstance(rec_cli.parse_until(None, None, codec_of), rec.RunEnded) and made == [1]
-    assert isinstance(rec_cli.parse_until("run-end", None, codec_of), rec.RunEnded)
-    assert rec_cli.parse_until("never", None, codec_of) is None
-    assert rec_cli.parse_until(None, "none", codec_of) is None and rec_cli.parse_until(None, " NONE ", codec_of) is None
+    assert isinstance(rec.end_condition(None, None, codec_of), rec.RunEnded) and made == [1]
+    assert isinstance(rec.end_condition("run-end", None, codec_of), rec.RunEnded)
+    assert rec.end_condition("never", None, codec_of) is None
+    assert rec.end_condition(None, "none", codec_of) is None and rec.end_condition(None, " NONE ", codec_of) is None
     assert len(made) == 2, "no codec is loaded for --until never"
     for bad_id in ("140", "0x140", "zz", ""):
         with pytest.raises(ConfigError, match="^--until-id: "):
-            rec_cli.parse_until(None, bad_id, codec_of)
+            rec.end_condition(None, bad_id, codec_of)
     with pytest.raises(ConfigError, match="^--until-id: "):
-        rec_cli.parse_until("run-end", "none", codec_of)
+        rec.end_condition("run-end", "none", codec_of)
 
 
 def assorted_frames(n: int = 300) -> list[can.Message]:
@@ -198,14 +196,6 @@ def test_a_dead_bus_is_a_bus_error_not_a_spin():
             rec.record(bus, PickyWriter())
 
 
-def parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--debug", action="store_true")
-    p = argparse.ArgumentParser(prog="hil", parents=[common])
-    rec_cli.add_subparser(p.add_subparsers(dest="command", required=True), common)
-    return p
-
-
 @pytest.mark.parametrize("argv, where", [
     (["--out", "bus.pcap"], "--out"),
     (["--out", "bus.log", "--bus", "can0"], "--bus"),
@@ -213,16 +203,17 @@ def parser() -> argparse.ArgumentParser:
     (["--out", "bus.log", "--until-id", "140"], "--until-id"),
     (["--out", "bus.log", "--signal-map", "nope.toml"], "nope.toml"),
 ])  # fmt: skip
-def test_bad_options_are_config_errors_and_write_nothing(tmp_path, argv, where):
-    args = parser().parse_args(["record", *[str(tmp_path / a) if a.startswith("bus.") else a for a in argv]])
-    with pytest.raises(ConfigError, match=f"^{where}: "):
-        args.func(args)
+def test_bad_options_are_one_line_and_write_nothing(tmp_path, argv, where):
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "record", *[str(tmp_path / a) if a.startswith("bus.") else a for a in argv]],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)  # fmt: skip
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"hil record: error: {where}: "), p.stderr
     assert list(tmp_path.iterdir()) == []
 
 
 def _hil_record(*argv: str) -> list[str]:
-    # The recorder as its own process; argv as hil's command line would take it.
-    return [sys.executable, __file__, "cli", "record", *argv]
+    # run as this file's role too, inside the namespace, where tests.conftest is not on the path
+    return [sys.executable, "-m", "hil.cli", "record", *argv]
 
 
 @pytest.mark.bus
@@ -239,7 +230,7 @@ def test_recorder_process_on_udp_multicast_stops_cleanly(tmp_path, stop):
     same_frames(list(can.LogReader(out)), expected, channel="udp0")
 
 
-# ---- roles for the processes started inside the namespace (python tests/test_record.py ROLE) ----
+# ---- roles for the processes started inside the namespace (python tests/nodes/test_record.py ROLE) ----
 
 SENT = 500
 
@@ -267,7 +258,4 @@ def _drive(stop: str, out: str) -> dict:
 
 
 if __name__ == "__main__":
-    if sys.argv[1] == "cli":
-        args = parser().parse_args(sys.argv[2:])
-        sys.exit(args.func(args))
     print(json.dumps(_drive(sys.argv[1], sys.argv[2])), flush=True)

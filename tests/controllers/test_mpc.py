@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import braking as B
+from controllers import braking_kernel as B
 from controllers.base import make_controller
 from controllers.estimator import LateralEstimate
 from controllers.lateral import Weights
@@ -280,6 +280,30 @@ def test_the_grip_rows_are_the_main_gears_side_force_within_what_braking_leaves(
                 row = 2 * j + r
                 got = mpc._rows_vals[first + row * nv : first + (row + 1) * nv] @ u + caps[j] / gs - hi[mpc._grip_rows + row]
                 assert got == pytest.approx(sign * f[j] / gs, rel=1e-6, abs=1e-9), f"block {j}, sign {sign}: {got * gs:.1f} N vs {sign * f[j]:.1f} N"
+
+
+def test_the_edge_rows_exist_only_when_on_and_are_the_predicted_cg_within_the_band():
+    """Off by default, not built (the programme is 2 rows per prediction step and one slack
+    smaller); on, each row pair is +-y_{k+1} of the plan against the band, y simulated
+    independently (matrix exponential, step by step)."""
+    off, on = ConstrainedMpc(CTX), ConstrainedMpc(CTX, tuning=MpcTuning(edge_cost=10.0))
+    assert not off.layout.edges and on.layout.edges and off.layout.edge is None
+    assert (on.layout.n_rows - off.layout.n_rows, on.n_all - off.n_all) == (2 * on.n_steps + 1, 1), (on.layout, off.layout)
+    x, vx, d = np.array([0.3, 0.01, 4.0, 0.02, 0.5]), 60.0, np.array([1e5, -5e3])
+    _, _, _, hi = on.qp(x, vx, LateralEstimate(*x[:4], *d))
+    tn, nv = on.tuning, on.n_var
+    blk = np.repeat(np.arange(len(tn.blocks)), tn.blocks)
+    u = np.random.default_rng(5).uniform(-1.0, 1.0, nv)
+    f, ys = x.copy(), []
+    for step, v in enumerate(_step_speeds(on, vx)):
+        p, gu, gd = _zoh(on, v, tn.step_s)
+        f = p @ f + gu @ (u * on._scale).reshape(-1, 2)[blk[step]] + gd @ d
+        ys.append(f[2])
+    for k, y in enumerate(ys):
+        for r, sign in enumerate((1.0, -1.0)):
+            row = 2 * k + r
+            got = on._rows_vals[row * nv : (row + 1) * nv] @ u - hi[on._edge_rows + row] + on._edge_y
+            assert got == pytest.approx(sign * y, rel=1e-6, abs=1e-9), f"step {k}, sign {sign}: {got:.4f} m vs {sign * y:.4f} m"
 
 
 def test_the_plan_gives_up_braking_for_the_side_force_it_asks_of_the_gears():

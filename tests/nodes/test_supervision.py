@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -15,47 +14,13 @@ import can
 import pytest
 
 from hil.bus.signals import Phase
+from tests.conftest import hil, hil_start, pid_of, processes_naming, short_scenario
 from tests.rig_events import RunEvents, run_events_of, watch_bus_log
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
-SHORT = 'name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = {t}\n'
-
-
-def _short(tmp_path: Path, seconds: float) -> str:
-    path = tmp_path / f"short{seconds:g}.toml"
-    path.write_text(SHORT.format(t=seconds))
-    return str(path)
-
-
 def _start(out: Path, *args: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--out", str(out), *args]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _processes_of(out: Path) -> dict[int, str]:
-    """Every process whose command line names this run's folder: the launcher and its nodes."""
-    found = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit() and int(d.name) != os.getpid():
-            try:
-                argv = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            line = b" ".join(argv)
-            if b"hil.cli" in line and str(out).encode() in line:
-                found[int(d.name)] = line.decode(errors="replace")
-    return found
-
-
-def _pid(out: Path, role: str, timeout_s: float = 120.0) -> int:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for pid, line in _processes_of(out).items():
-            if f"hil.cli {role} " in line:
-                return pid
-        time.sleep(0.1)
-    raise AssertionError(f"no {role} of {out} within {timeout_s} s")
+    return hil_start("run", "--bus", "udp_multicast", "--out", str(out), *args)
 
 
 def _wait_running(out: Path, p: subprocess.Popen, simulated_s: float = 1.0, timeout_s: float = 300.0) -> RunEvents:
@@ -91,13 +56,13 @@ def test_a_signal_to_hil_run_stops_every_node_in_order_and_leaves_none(tmp_path,
     out = tmp_path / "run"
     p = _start(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr", "--mode", "realtime", "--duration", "30")
     _wait_running(out, p)
-    assert len(_processes_of(out)) >= 5, _processes_of(out)  # hil run (twice: netns) and four nodes
+    assert len(processes_naming(out)) >= 5, processes_naming(out)  # hil run (twice: netns) and four nodes
     t0, sent = time.monotonic(), time.time()
     p.send_signal(sig)
     _, stderr = p.communicate(timeout=120)
     took = time.monotonic() - t0
     assert p.returncode == code, (p.returncode, stderr[-800:])
-    left = _processes_of(out)
+    left = processes_naming(out)
     assert not left, f"processes outlived hil run: {left}"
     metrics = _complete(out, "interrupted")
     assert signal.Signals(sig).name in metrics["status_reason"]
@@ -117,21 +82,21 @@ def test_sigkill_to_hil_run_takes_its_nodes_with_it(tmp_path):
     out = tmp_path / "run"
     p = _start(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr", "--mode", "realtime", "--duration", "30")
     _wait_running(out, p)
-    inner = [pid for pid, line in _processes_of(out).items() if "hil.cli run" in line]
+    inner = [pid for pid, line in processes_naming(out).items() if "hil.cli run" in line]
     for pid in inner:  # the outer hil run and the one in the private namespace
         os.kill(pid, signal.SIGKILL)
     deadline = time.monotonic() + 30
-    while _processes_of(out) and time.monotonic() < deadline:
+    while processes_naming(out) and time.monotonic() < deadline:
         time.sleep(0.2)
     p.communicate(timeout=30)
-    assert not _processes_of(out), f"nodes outlived a SIGKILLed hil run: {_processes_of(out)}"
+    assert not processes_naming(out), f"nodes outlived a SIGKILLed hil run: {processes_naming(out)}"
 
 
 def test_a_dead_controller_is_named_and_the_plant_aborts_in_lockstep(tmp_path):
     out = tmp_path / "run"
     p = _start(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr")
     _wait_running(out, p, simulated_s=2.0)
-    pid = _pid(out, "controller")
+    pid = pid_of(out, "controller")
     t0, killed = time.monotonic(), time.time()
     os.kill(pid, signal.SIGKILL)
     _, stderr = p.communicate(timeout=120)
@@ -150,14 +115,14 @@ def test_a_dead_controller_is_named_and_the_plant_aborts_in_lockstep(tmp_path):
     assert ev.end_s - killed < 5.0, f"the plant ended the run {ev.end_s - killed:.2f} s after the controller died"
     # and hil run exits once the folder is written (seconds, ten or so on a loaded machine)
     assert took < 60.0, f"hil run took {took:.1f} s to exit after the controller died"
-    assert "controller" in metrics["status_reason"] and not _processes_of(out)
+    assert "controller" in metrics["status_reason"] and not processes_naming(out)
 
 
 def test_a_dead_brake_ecu_leaves_the_rudder_to_the_controller_in_real_time(tmp_path):
     out = tmp_path / "run"
-    p = _start(out, "--scenario", _short(tmp_path, 8.0), "--controller", "lqr", "--mode", "realtime")
+    p = _start(out, "--scenario", str(short_scenario(tmp_path, 8.0)), "--controller", "lqr", "--mode", "realtime")
     _wait_running(out, p, simulated_s=2.0)
-    os.kill(_pid(out, "brake-ecu"), signal.SIGKILL)
+    os.kill(pid_of(out, "brake-ecu"), signal.SIGKILL)
     _, stderr = p.communicate(timeout=120)
     assert p.returncode == 1 and "node brake-ecu ended before the run did (killed by SIGKILL)" in stderr, stderr[-800:]
     metrics = _complete(out, "node_lost")
@@ -182,7 +147,7 @@ def test_a_dead_brake_ecu_leaves_the_rudder_to_the_controller_in_real_time(tmp_p
 
 def test_a_second_run_into_the_same_folder_reports_only_its_own_nodes(tmp_path):
     out = tmp_path / "reused"
-    short = _short(tmp_path, 1.0)
+    short = str(short_scenario(tmp_path, 1.0))
     for brakes in ("ecu", "internal"):
         p = _start(out, "--scenario", short, "--controller", "lqr", "--brakes", brakes)
         _, stderr = p.communicate(timeout=300)
@@ -197,10 +162,10 @@ def test_a_folder_hil_did_not_write_is_refused_unless_forced(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("my notes")
-    cmd = [sys.executable, "-m", "hil.cli", "sil", "--scenario", _short(tmp_path, 0.5), "--out", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    cmd = ["sil", "--scenario", str(short_scenario(tmp_path, 0.5)), "--out", str(out)]
+    p = hil(*cmd, timeout=120)
     assert p.returncode == 2 and "--force" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
-    p = subprocess.run([*cmd, "--force"], capture_output=True, text=True, timeout=120)
+    p = hil(*cmd, "--force", timeout=120)
     assert p.returncode == 0, p.stderr
     assert (out / "notes.txt").read_text() == "my notes" and (out / "metrics.json").exists()
 
@@ -211,7 +176,7 @@ def test_a_folder_hil_did_not_write_is_refused_unless_forced(tmp_path):
 ])  # fmt: skip
 def test_absurd_run_options_are_refused_before_anything_runs(tmp_path, extra, key):
     out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--out", str(out), *extra], capture_output=True, text=True, timeout=60)
+    p = hil("run", "--out", str(out), *extra, timeout=60)
     assert p.returncode == 2 and key in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not out.exists()
 
@@ -220,10 +185,9 @@ def test_an_unwritable_out_is_one_line_and_loses_nothing(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     for out in (blocker / "run", Path("/proc/hil-run")):
-        p = subprocess.run([sys.executable, "-m", "hil.cli", "sil", "--scenario", "paper-0.9-0.3", "--out", str(out)],
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
+        p = hil("sil", "--scenario", "paper-0.9-0.3", "--out", str(out), timeout=60)
         assert p.returncode == 2 and "--out" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     for cmd in (["compare", "--dask", "local:0"], ["sweep-m", "--dask", "local:0"]):
-        p = subprocess.run([sys.executable, "-m", "hil.cli", *cmd, "--out", str(tmp_path / "w")], capture_output=True, text=True, timeout=60)
+        p = hil(*cmd, "--out", str(tmp_path / "w"), timeout=60)
         assert p.returncode == 2 and "--dask" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert not (tmp_path / "w").exists()

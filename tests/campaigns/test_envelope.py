@@ -16,10 +16,7 @@ from hil.campaigns.grid import dominance, run_campaign
 from hil.config.campaign import parse_campaign
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
-
-
-def scenario(base: str = "paper-0.9-0.3", **overrides):
-    return parse_campaign({"base": base, "controllers": ["none"], "set": overrides}, "tests").cases[0].scenario
+from tests.conftest import scenario
 
 
 HARD_SPLIT = {"surface.mu_left": 0.6, "surface.mu_right": 0.08, "initial.speed_mps": 68.0,

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +15,7 @@ from hil.bus.dbc import DEFAULT_DBC
 from hil.config.ranges import check_ranges
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
+from tests.conftest import hil_start
 
 AOG = DEFAULT_DBC.read_text()
 SCENARIO = "paper-0.9-0.3"
@@ -96,9 +96,8 @@ def broken(tmp_path: Path, case: str) -> Path:
 
 
 def hil_both(*variants: list[str]) -> list[subprocess.CompletedProcess]:
-    """Each command line as ``python -m hil.cli ...``, the processes side by side (2 cores)."""
-    procs = [subprocess.Popen([sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for argv in variants]  # fmt: skip
+    """Each command line as ``hil ...``, the processes side by side (2 cores)."""
+    procs = [hil_start(*argv) for argv in variants]
     out = []
     for argv, p in zip(variants, procs):
         stdout, stderr = p.communicate(timeout=120)

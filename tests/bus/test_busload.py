@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 
 import can
 import pytest
 
 from hil.bus.codec import RigCodec
 from hil.bus.dbc import load_database
-from hil.commands import busload
 from hil.bus.load import frame_bits, measured_load, worst_case_load
 from hil.errors import ConfigError
+from tests.conftest import hil
 
 
 @pytest.fixture(scope="module")
@@ -89,19 +88,11 @@ def test_errors_are_config_errors(db, tmp_path):
         measured_load(one, db, 500_000)
 
 
-def _run(argv):
-    parser = argparse.ArgumentParser(prog="hil")
-    busload.add_subparser(parser.add_subparsers(dest="command"), argparse.ArgumentParser(add_help=False))
-    args = parser.parse_args(["busload", *argv])
-    return args.func(args)
-
-
-def test_command_prints_the_figures(tmp_path, capsys):
+def test_command_prints_the_figures(tmp_path):
     path = tmp_path / "bus.log"
     write_log(path, seconds=1.0)
-    assert _run(["--log", str(path)]) == 0
-    out = capsys.readouterr().out
+    out = hil("busload", "--log", str(path), ok=True, timeout=120).stdout
     assert "WHEEL_SPEEDS" in out and "16.74 %" in out and "8.37 %" in out
     assert "measured, 620 frames" in out
-    with pytest.raises(ConfigError, match="nope.dbc: file"):
-        _run(["--dbc", str(tmp_path / "nope.dbc")])
+    p = hil("busload", "--dbc", str(tmp_path / "nope.dbc"), timeout=120)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "nope.dbc: file" in p.stderr, p.stderr

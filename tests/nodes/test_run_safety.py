@@ -21,10 +21,11 @@ import pytest
 from hil.bus.codec import load_codec
 from hil.config.scenario import load_scenario
 from hil.nodes.plant_node import PlantNode
+from tests.conftest import HIL, hil, hil_start, pid_of, processes_naming
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
-HIL = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast"]
+RUN = [*HIL, "run", "--bus", "udp_multicast"]
 
 
 def _shown(p) -> str:
@@ -34,16 +35,7 @@ def _shown(p) -> str:
 
 def _leftovers(marker: str) -> list[str]:
     """Processes still running whose command line names ``marker`` (the run's folder)."""
-    found = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit() and int(d.name) != os.getpid():
-            try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                continue
-            if marker in cmd and "hil.cli" in cmd:
-                found.append(f"{d.name}: {cmd}")
-    return found
+    return [f"{pid}: {line}" for pid, line in processes_naming(marker).items()]
 
 
 def _wait_for(predicate, timeout_s: float, what: str):
@@ -62,14 +54,6 @@ def _rolling(out: Path) -> bool:
     return log.exists() and "start barrier:" in log.read_text(errors="replace")
 
 
-def _node_pid(out: Path, node: str) -> int | None:
-    for line in _leftovers(str(out)):
-        pid, cmd = line.split(": ", 1)
-        if f"hil.cli {node} " in cmd:
-            return int(pid)
-    return None
-
-
 # ---- a disk that fills ----------------------------------------------------------------------
 
 
@@ -83,7 +67,7 @@ def test_a_full_disk_ends_the_run_with_io_error_and_every_process_gone(tmp_path)
     # and goes with them
     script = f'mount -t tmpfs -o size=2m tmpfs "{mnt}" || exit 99; exec "$@"'
     t0 = time.monotonic()
-    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *HIL, "--controller", "mpc", "--out", str(out)],
+    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *RUN, "--controller", "mpc", "--out", str(out)],
                        capture_output=True, text=True, timeout=400)  # fmt: skip
     wall = time.monotonic() - t0
     if p.returncode == 99:
@@ -112,7 +96,7 @@ def test_metrics_json_says_io_error_where_the_disk_fills_during_the_run(tmp_path
     # copy what the tmpfs held out of the namespace before it goes
     script = (f'mount -t tmpfs -o size=3m tmpfs "{mnt}" || exit 99; "$@"; rc=$?; '
               f'cp "{out}/metrics.json" "{keep}.metrics.json" 2>/dev/null; exit $rc')  # fmt: skip
-    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *HIL, "--controller", "lqr", "--out", str(out)],
+    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *RUN, "--controller", "lqr", "--out", str(out)],
                        capture_output=True, text=True, timeout=400)  # fmt: skip
     if p.returncode == 99:
         pytest.skip(f"cannot mount a tmpfs here: {p.stderr.strip()}")
@@ -129,14 +113,12 @@ def test_metrics_json_says_io_error_where_the_disk_fills_during_the_run(tmp_path
 
 def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_loses_nothing(tmp_path):
     out = tmp_path / "shared"
-    first = subprocess.Popen([*HIL, "--controller", "lqr", "--duration", "8", "--out", str(out)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    first = hil_start("run", "--bus", "udp_multicast", "--controller", "lqr", "--duration", "8", "--out", str(out))
     try:
         _wait_for(lambda: (out / ".hil-run.json").exists(), 120, "the first run's folder")
         marker = json.loads((out / ".hil-run.json").read_text())
         t0 = time.monotonic()
-        second = subprocess.run([*HIL, "--controller", "mpc", "--duration", "8", "--out", str(out)],
-                                capture_output=True, text=True, timeout=120)  # fmt: skip
+        second = hil("run", "--bus", "udp_multicast", "--controller", "mpc", "--duration", "8", "--out", str(out), timeout=120)
         refused_in = time.monotonic() - t0
         first_out = first.communicate(timeout=300)
     finally:
@@ -153,9 +135,7 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_loses_nothin
     assert timing["run_id"] == marker["run_id"], timing["run_id"]
     assert not (out / "recordings" / "launcher.rrd").exists() or (out / "recording.rrd").exists()
     # the folder is free again once the run is over: a third run may use it
-    third = subprocess.run([*HIL, "--controller", "none", "--duration", "1", "--out", str(out)],
-                           capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert third.returncode == 0, _shown(third)
+    hil("run", "--bus", "udp_multicast", "--controller", "none", "--duration", "1", "--out", str(out), timeout=300, ok=True)
 
 
 # ---- a node alive but silent ----------------------------------------------------------------
@@ -164,13 +144,11 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_loses_nothin
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_a_stopped_controller_is_named_as_silent_not_as_dead(tmp_path, mode):
     out = tmp_path / mode
-    run = subprocess.Popen([*HIL, "--mode", mode, "--controller", "lqr", "--duration", "10", "--out", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    run = hil_start("run", "--bus", "udp_multicast", "--mode", mode, "--controller", "lqr", "--duration", "10", "--out", str(out))
     try:
         _wait_for(lambda: _rolling(out), 120, "the plant's start barrier")
         time.sleep(1.5)  # inside the run: every node has answered for a while
-        pid = _node_pid(out, "controller")
-        assert pid is not None, _leftovers(str(out))
+        pid = pid_of(out, "controller", timeout_s=5)
         os.kill(pid, signal.SIGSTOP)
         stopped_at = time.monotonic()
         said = run.communicate(timeout=120)

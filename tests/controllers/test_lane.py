@@ -19,7 +19,7 @@ from controllers.lane import LanePlanner, LaneTuning, worst_brake_moment_Nm
 from controllers.mpc import MpcTuning
 from controllers.types import Measurement
 from hil.sil.loop import controller_context, run_sil
-from tests.test_envelope import scenario
+from tests.conftest import scenario
 
 
 @pytest.mark.parametrize("d, r", [(4e5, 3.5e5), (4e5, 1.5e5), (-2e5, 1e6), (1e5, 1e4), (0.0, 2e5)])
@@ -75,7 +75,7 @@ def test_slip_is_read_against_the_ground_speed_not_a_spun_down_nose_wheel():
 
 
 def _force(b: BrakingFunction, slip: float, side: str) -> float:
-    from controllers import braking as B
+    from controllers import braking_kernel as B
 
     k = b.numbers
     fz, mu = (k[B.B_GEAR_FZ_L], k[B.B_GEAR_MU_L]) if side == "L" else (k[B.B_GEAR_FZ_R], k[B.B_GEAR_MU_R])

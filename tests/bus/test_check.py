@@ -26,12 +26,12 @@ from hil.bus.netns import run_in_private_netns
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.errors import ConfigError
 
-try:
-    from tests.rig_events import RunEvents
-except ImportError:  # run as a script (python tests/test_check.py ROLE): this folder is on the path
-    from rig_events import RunEvents
+if __name__ == "__main__":  # run as a script (python tests/bus/test_check.py ROLE): the checkout on the path for tests.*
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from tests.conftest import HIL, REPO, hil, hil_start  # noqa: E402
+from tests.rig_events import RunEvents  # noqa: E402
 
-MAP = Path(__file__).resolve().parents[1] / "dbc" / "examples" / "supplier_ecu.toml"
+MAP = REPO / "dbc" / "examples" / "supplier_ecu.toml"
 
 
 def neutral_values(codec, name: str) -> dict:
@@ -120,7 +120,7 @@ def test_bad_config_names_the_option():
     (["--dbc", "/nonexistent/x.dbc"], "/nonexistent/x.dbc"),
 ])  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(argv, where):
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "check", *argv], capture_output=True, text=True, timeout=60)
+    p = hil("check", *argv, timeout=60)
     assert p.returncode == 2 and where in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
@@ -238,7 +238,7 @@ def test_check_passes_on_a_supplier_bus_through_the_signal_map(tmp_path):
     assert "BSCU_STAT" in res["stdout"] and "FCC_STAT" in res["stdout"]
 
 
-# ---- roles for the processes started inside the namespace (python tests/test_check.py ROLE) ----
+# ---- roles for the processes started inside the namespace (python tests/bus/test_check.py ROLE) ----
 
 CHECK_S = 2.0
 # The rig's run, simulated seconds (= wall seconds in real time) from ROLLING: hil check's
@@ -252,7 +252,7 @@ STARTUP_S = 300.0  # the rig's own start-up limit (--startup-timeout's default)
 
 def _check_cmd(out: Path, *extra: str) -> tuple[list[str], Path]:
     js = out / "check.json"
-    return [sys.executable, "-m", "hil.cli", "check", "--bus", "udp_multicast", "--duration", str(CHECK_S),
+    return [*HIL, "check", "--bus", "udp_multicast", "--duration", str(CHECK_S),
             "--json", str(js), *extra], js  # fmt: skip
 
 
@@ -330,9 +330,8 @@ def _drive_rig(out: Path) -> dict:
     with open_bus(parse_bus_spec("udp_multicast")) as bus, open(rig_log, "w") as log_fh:
         # hil run already in a private namespace starts its nodes right here, beside hil check;
         # this bus is open first, so the rig's first frame is heard
-        rig = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--mode", "realtime",
-                                "--duration", str(RIG_S), "--controller", "lqr", "--brakes", "ecu", "--out", str(out / "rig")],
-                               stdout=log_fh, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        rig = hil_start("run", "--bus", "udp_multicast", "--mode", "realtime", "--duration", str(RIG_S), "--controller", "lqr",
+                        "--brakes", "ecu", "--out", str(out / "rig"), stdout=log_fh, stderr=subprocess.STDOUT)  # fmt: skip
         deadline = time.monotonic() + STARTUP_S + 60
         while not events.rolling and rig.poll() is None and time.monotonic() < deadline:
             msg = bus.recv(0.5)

@@ -25,7 +25,7 @@ def _meas(y_m: float = 0.0, heading_rad: float = 0.0, ax: float = -2.0, ay: floa
 
 
 def _gear_max(bf: BrakingFunction) -> tuple[float, float]:
-    from controllers.braking import B_GEAR_FMAX_L, B_GEAR_FMAX_R
+    from controllers.braking_kernel import B_GEAR_FMAX_L, B_GEAR_FMAX_R
 
     return bf.numbers[B_GEAR_FMAX_L], bf.numbers[B_GEAR_FMAX_R]
 
@@ -106,7 +106,7 @@ def test_the_loads_follow_the_measured_lateral_acceleration():
 
 
 def _usable(bf) -> float:
-    from controllers.braking import B_USABLE
+    from controllers.braking_kernel import B_USABLE
 
     return bf.numbers[B_USABLE]
 

@@ -214,7 +214,7 @@ def test_reexec_refuses_to_loop(monkeypatch):
         reexec_in_private_netns(["--help"])
 
 
-# ---- roles for the processes started inside the namespace (python tests/test_bus.py ROLE) ----
+# ---- roles for the processes started inside the namespace (python tests/bus/test_bus.py ROLE) ----
 
 
 def _frame(seq: int, arbitration_id: int = DATA_ID) -> can.Message:

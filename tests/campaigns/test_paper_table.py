@@ -1,6 +1,6 @@
 """The study's comparison (Sections 3.3, 4.5, 5.1, 6.1) on the built-in runways, as the study
 ran it: on its eq. (20) brakes, whose split yaws the aircraft at Mt* = 0 (the rig's brakes
-deliver Mt* and leave the controllers little to reject: tests/test_envelope.py)."""
+deliver Mt* and leave the controllers little to reject: tests/campaigns/test_envelope.py)."""
 
 from __future__ import annotations
 

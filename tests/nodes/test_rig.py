@@ -17,6 +17,7 @@ from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.signals import Phase
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
+from tests.conftest import hil, short_scenario
 from tests.rig_events import run_events_of
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
@@ -30,12 +31,7 @@ NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_ti
 
 
 def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--out", str(out), *args]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    if p.returncode != 0:
-        logs = "\n".join(f"--- {f.name}\n{f.read_text()[-2000:]}" for f in sorted(out.glob("logs/*.log")))
-        pytest.fail(f"hil run failed ({p.returncode}):\n{p.stdout}\n{p.stderr}\n{logs}")
-    return p
+    return hil("run", "--bus", "udp_multicast", "--out", str(out), *args, timeout=timeout, ok=True)
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +88,7 @@ def test_the_rig_with_the_brake_ecu_keeps_the_runway_and_loses_nothing(ecu_run):
 
 
 def test_busload_measures_the_recorded_log(ecu_run):
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "busload", "--log", str(ecu_run / "bus.log")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = hil("busload", "--log", str(ecu_run / "bus.log"), timeout=120, ok=True)
     assert "500" in p.stdout and "WHEEL_SPEEDS" in p.stdout, p.stdout
 
 
@@ -144,11 +139,9 @@ def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
 def test_bad_input_fails_before_any_process_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[surface]\nmu_left = 2.5\nmu_right = 0.3\n")
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--scenario", str(bad), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    p = hil("run", "--scenario", str(bad), "--out", str(tmp_path / "o"), timeout=60)
     assert p.returncode == 2 and "surface.mu_left" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", "virtual:x", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    p = hil("run", "--bus", "virtual:x", "--out", str(tmp_path / "o"), timeout=60)
     assert p.returncode == 2 and "virtual" in p.stderr, p.stderr
     assert not (tmp_path / "o").exists()
 
@@ -167,8 +160,7 @@ def test_a_controller_that_starts_a_minute_late_still_gets_the_whole_run(tmp_pat
     """The start barrier: nothing times out while a node is still starting (a slow CI runner,
     or the micro-VM where a node takes 40-60 s to import). The trajectory is the one SIL gives,
     so the late start changed nothing."""
-    short = tmp_path / "short.toml"
-    short.write_text('name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = 1.0\n')
+    short = short_scenario(tmp_path, 1.0)
     out = tmp_path / "late"
     hil_run(out, "--scenario", str(short), "--controller", "lqr", "--brakes", "internal", "--start-delay", "controller=60")
     plant = json.loads((out / "nodes" / "plant.json").read_text())

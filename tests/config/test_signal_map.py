@@ -10,8 +10,6 @@ from __future__ import annotations
 import functools
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import can
@@ -24,30 +22,25 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC, shipped
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SMState
 from hil.errors import ConfigError
+from tests.bus.test_codec import crc8_j1850_bitwise  # the independent CRC the codec is checked by
+from tests.conftest import hil as _hil
+from tests.nodes.test_rig import NOT_COMPARED  # what differs between runs by design
 
 EXAMPLES = shipped("examples")  # through the package, as an installed rig finds them
 MAP = EXAMPLES / "supplier_ecu.toml"
 SUPPLIER_DBC = EXAMPLES / "supplier_ecu.dbc"
 
-from tests.test_codec import crc8_j1850_bitwise  # noqa: E402 - the independent CRC the codec is checked by
-from tests.test_rig import NOT_COMPARED  # noqa: E402 - what differs between runs by design
-from tests.conftest import hil as _hil
-
 hil = functools.partial(_hil, timeout=900, ok=True)  # a failed run shows its nodes' logs
-
 
 @pytest.fixture(scope="module")
 def codec() -> RigCodec:
     return load_codec(None, MAP)
 
-
 @pytest.fixture(scope="module")
 def supplier():
     return cantools.database.load_file(SUPPLIER_DBC, strict=True)
 
-
 # --- the map as read ---------------------------------------------------------------------
-
 
 def test_the_example_map_puts_every_rig_message_but_plant_status_on_the_supplier_dbc(codec, supplier):
     rig = RigCodec()
@@ -66,9 +59,7 @@ def test_the_example_map_puts_every_rig_message_but_plant_status_on_the_supplier
     assert codec.e2e("CTRL_STATUS").counter_signal is None and codec.e2e("CTRL_STATUS").crc_signal is None
     assert codec.e2e("BRAKE_STATUS").data_id == 17056  # from the DBC's E2EDataId, the map gives none
 
-
 # --- bad maps ------------------------------------------------------------------------------
-
 
 def variant(tmp_path: Path, map_edits=(), dbc_edits=()) -> Path:
     text, dbc = MAP.read_text(), SUPPLIER_DBC.read_text()
@@ -82,7 +73,6 @@ def variant(tmp_path: Path, map_edits=(), dbc_edits=()) -> Path:
     path = tmp_path / "map.toml"
     path.write_text(text)
     return path
-
 
 BAD_MAPS = {  # case: (map edits, DBC edits, key named, value named)
     "unknown rig message": ([("[messages.WHEEL_SPEEDS", "[messages.WHEEL_SPEED")], [], "messages.WHEEL_SPEED", "'WHEEL_SPEED'"),
@@ -115,7 +105,6 @@ BAD_MAPS = {  # case: (map edits, DBC edits, key named, value named)
     "toml": ([], [], "toml", ""),  # made below: a syntax error
 }  # fmt: skip
 
-
 @pytest.mark.parametrize("case", list(BAD_MAPS))
 def test_a_bad_map_is_one_line_naming_file_key_and_value(tmp_path, case):
     map_edits, dbc_edits, key, value = BAD_MAPS[case]
@@ -128,7 +117,6 @@ def test_a_bad_map_is_one_line_naming_file_key_and_value(tmp_path, case):
     assert text.startswith(f"{path}: {key}") and ": expected " in text and "\n" not in text, f"{case}: {text}"
     assert value in text, f"{case}: {value!r} not in {text}"
 
-
 def test_the_map_names_a_dbc_that_must_exist_and_parse(tmp_path):
     path = variant(tmp_path, [('dbc = "supplier_ecu.dbc"', 'dbc = "nope.dbc"')])
     with pytest.raises(ConfigError, match=r"nope\.dbc: file: expected an existing DBC file"):
@@ -136,24 +124,19 @@ def test_the_map_names_a_dbc_that_must_exist_and_parse(tmp_path):
     with pytest.raises(ConfigError, match=r"missing\.toml: file: expected an existing signal map"):
         load_codec(None, tmp_path / "missing.toml")
 
-
 def test_hil_sil_with_a_bad_map_exits_2_with_one_line(tmp_path):
     path = variant(tmp_path, [("NoseWheelSpeed =", "NoseWheelSped =")])
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "sil", "--scenario", "paper-0.9-0.3", "--signal-map", str(path),
-                        "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)  # fmt: skip
+    p = _hil("sil", "--scenario", "paper-0.9-0.3", "--signal-map", str(path), "--out", str(tmp_path / "o"), timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "messages.WHEEL_SPEEDS.signals.NoseWheelSped" in p.stderr and str(path) in p.stderr, p.stderr
 
-
 # --- frames through the map ---------------------------------------------------------------
-
 
 def _in_range(sig):
     lo, hi = sig.minimum, sig.maximum
     if sig.scale == 1 and sig.offset == 0:
         return st.integers(int(lo), int(hi))
     return st.floats(lo, hi, allow_nan=False)
-
 
 @pytest.mark.parametrize("name", RigCodec().message_names())
 @settings(max_examples=150, deadline=None)
@@ -167,7 +150,7 @@ def test_round_trip_through_the_map_is_the_supplier_frame(codec, supplier, name,
     assert d.reason is None and d.counter == (None if name == "CTRL_STATUS" else counter), d
     assert d.values == codec.quantise(name, values)  # bit for bit
     if name == "PLANT_STATUS":
-        return  # kept from the rig's DBC: tests/test_codec.py holds its bytes
+        return  # kept from the rig's DBC: tests/bus/test_codec.py holds its bytes
     # the supplier's DBC alone, by its own names, reads what the rig meant
     phys = supplier.get_message_by_name(codec.physical_name(name))
     assert frame.arbitration_id == phys.frame_id
@@ -183,7 +166,6 @@ def test_round_trip_through_the_map_is_the_supplier_frame(codec, supplier, name,
     if e2e.counter_signal is not None:
         assert raw[e2e.counter_signal] % 16 == counter
 
-
 def test_a_modulo_256_counter_counts_to_255_on_the_wire(codec, supplier):
     phys = supplier.get_message_by_name("BSCU_STAT")
     values = {"LeftBrakeTorqueApplied": 4000.0, "RightBrakeTorqueApplied": 8000.0, "AntiskidActiveLeft": 0, "AntiskidActiveRight": 1, "Fault": 0}
@@ -194,13 +176,11 @@ def test_a_modulo_256_counter_counts_to_255_on_the_wire(codec, supplier):
     statuses = {sup.receive(c.decode(c.encode("BRAKE_STATUS", values, k & 0xF)).counter, True, True, k * 0.01) for k in range(600)}
     assert statuses == {E2EStatus.OK} and sup.valid
 
-
 def test_a_corrupt_supplier_frame_is_a_crc_reject(codec):
     frame = codec.encode("WHEEL_SPEEDS", {"NoseWheelSpeed": 50.0, "LeftMainWheelSpeed": 49.0, "RightMainWheelSpeed": 48.0}, 3)
     frame.data[4] ^= 0x01
     d = codec.decode(frame)
     assert (d.reason, d.crc_ok, d.counter) == ("crc", False, 3)
-
 
 def test_a_message_without_e2e_is_supervised_by_age_alone(codec):
     values = {"Mode": 1, "FaultFlags": 0, "SolveTimeUs": 300, "YawMomentCmd": -4000.0}
@@ -212,7 +192,6 @@ def test_a_message_without_e2e_is_supervised_by_age_alone(codec):
     assert sup.check(2.0 + 0.35) is E2EStatus.NO_NEW_DATA  # but it still goes stale
     assert sup.counts["repeated"] == 0
 
-
 def test_quantisation_follows_the_supplier_scaling(codec):
     rig = RigCodec()
     v = {"YawRate": 0.12345, "LongitudinalAccel": -1.2345, "LateralAccel": 0.3333}
@@ -221,11 +200,7 @@ def test_quantisation_follows_the_supplier_scaling(codec):
     assert codec.quantise("INERTIAL", v)["LongitudinalAccel"] == pytest.approx(-1.234, abs=1e-12)  # 0.002 steps
     assert rig.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.333) and codec.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.334)
 
-
 # --- the rig on the supplier DBC ----------------------------------------------------------
-
-
-
 
 @pytest.mark.slow
 def test_sil_through_the_map_is_close_to_the_rig_dbc(tmp_path):
@@ -247,7 +222,6 @@ def test_sil_through_the_map_is_close_to_the_rig_dbc(tmp_path):
         allowed = max(rel * abs(va), floor)
         assert abs(vb - va) <= allowed, f"{key}: rig DBC {a[key]}, supplier DBC {b[key]} (allowed {allowed:g})"
     assert a["end_reason"] == b["end_reason"] == "stopped" and not b["left_runway"]
-
 
 @pytest.mark.bus
 @pytest.mark.slow
@@ -277,11 +251,9 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
     lat = timing["sensor_to_command_latency"]
     assert lat["n"] > 1000 and lat["unanswered"] == 0, lat  # counters found where the map puts them
 
-
 def test_the_rig_dbc_itself_is_unchanged_by_the_example():
     # the example must not leak into the default: no map, the rig's ICD
     assert load_codec().frame_id("WHEEL_SPEEDS") == 0x110 and load_codec(DEFAULT_DBC).signal_map is None
-
 
 def test_examples_are_self_contained(tmp_path):
     # a bench copies the two files anywhere: the map finds its DBC beside it

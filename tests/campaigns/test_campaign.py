@@ -24,8 +24,8 @@ from hil.config.campaign import load_campaign, parse_campaign
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
 from hil.sil.loop import run_sil
+from tests.conftest import HIL
 
-HIL = [sys.executable, "-m", "hil.cli"]
 DASK = str(Path(sys.executable).parent / "dask")
 
 ENVELOPE = {

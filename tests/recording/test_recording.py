@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -25,16 +24,8 @@ from hil.recording.read import entity_rows, stores, verify
 from hil.recording.render import software_vulkan
 from hil.recording.runs import write_compare, write_sil
 from hil.sil.loop import run_sil
+from tests.conftest import hil, hil_start, pid_of, short_scenario
 from tests.rig_events import run_events_of, watch_bus_log
-
-SHORT = 'name = "short"\n[surface]\nmu_left = 0.9\nmu_right = 0.3\n[sim]\nmax_time_s = {t}\n'
-
-
-def _short(tmp_path: Path, seconds: float) -> Path:
-    path = tmp_path / f"short{seconds:g}.toml"
-    path.write_text(SHORT.format(t=seconds))
-    return path
-
 
 def _check_file(path: Path) -> dict[str, int]:
     ok, said = verify(path)
@@ -51,7 +42,7 @@ def _check_file(path: Path) -> dict[str, int]:
 def sil_mpc(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "mpc"
     out.mkdir()
-    result = run_sil(load_scenario(str(_short(out, 6.0))), "mpc", diagnostics=True)
+    result = run_sil(load_scenario(str(short_scenario(out, 6.0))), "mpc", diagnostics=True)
     return result, write_sil(result, out)
 
 
@@ -95,7 +86,7 @@ def test_the_recorded_values_are_the_runs_own(sil_mpc):
 
 
 def test_compare_puts_each_controller_under_its_own_prefix(tmp_path):
-    sc = load_scenario(str(_short(tmp_path, 2.0)))
+    sc = load_scenario(str(short_scenario(tmp_path, 2.0)))
     results = [run_sil(sc, c, diagnostics=True) for c in ("none", "lqr")]
     rows = _check_file(write_compare(results, tmp_path))
     n = len(results[0].series["t_s"])
@@ -104,16 +95,15 @@ def test_compare_puts_each_controller_under_its_own_prefix(tmp_path):
     assert "plant/state/y_m" not in rows, "nothing outside a controller's prefix"
 
 
-def _hil_run(out: Path, *args: str, **popen) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "hil.cli", "run", "--bus", "udp_multicast", "--out", str(out), *args]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+def _hil_run(out: Path, *args: str) -> subprocess.Popen:
+    return hil_start("run", "--bus", "udp_multicast", "--out", str(out), *args)
 
 
 @pytest.mark.bus
 @pytest.mark.slow
 def test_a_bus_run_records_every_dbc_signal_and_every_plant_state(tmp_path):
     out = tmp_path / "bus"
-    p = _hil_run(out, "--scenario", str(_short(tmp_path, 3.0)), "--controller", "mpc", "--brakes", "ecu")
+    p = _hil_run(out, "--scenario", str(short_scenario(tmp_path, 3.0)), "--controller", "mpc", "--brakes", "ecu")
     stdout, stderr = p.communicate(timeout=600)
     assert p.returncode == 0, stderr
     assert str(out / "recording.rrd") in stdout, "hil run prints the recording's path"
@@ -141,28 +131,12 @@ def test_a_bus_run_records_every_dbc_signal_and_every_plant_state(tmp_path):
     assert rows["bus/frames"] == len(decoded) and rows["bus/timing/latency_ms/sensor_to_command"] > 0.9 * periods
 
 
-def _pid_of(role: str, out: Path, timeout_s: float = 120.0) -> int:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for d in Path("/proc").iterdir():
-            if not d.name.isdigit():
-                continue
-            try:
-                argv = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if b"hil.cli" in argv and role.encode() in argv and str(out).encode() in b" ".join(argv):
-                return int(d.name)
-        time.sleep(0.1)
-    raise AssertionError(f"no {role} process of {out} within {timeout_s} s")
-
-
 @pytest.mark.bus
 @pytest.mark.slow
 def test_a_bus_run_that_loses_its_controller_still_leaves_a_verified_merged_recording(tmp_path):
     out = tmp_path / "killed"
     p = _hil_run(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr", "--mode", "realtime", "--duration", "8")
-    pid = _pid_of("controller", out)
+    pid = pid_of(out, "controller")
     # half-way, as the rig reports it: the plant at SimTime 3 s and the controller's answers on
     # the bus (bus.log, the recorder's), not a file's size and a sleep
     ev = watch_bus_log(out, p, lambda ev: ev.sim_time_s >= 3.0 and ev.after_rolling["RUDDER_CMD"] >= 100,
@@ -186,9 +160,7 @@ def test_a_bus_run_that_loses_its_controller_still_leaves_a_verified_merged_reco
 def test_snapshot_renders_the_default_layout_to_a_png(sil_mpc, tmp_path):
     _, path = sil_mpc
     png = tmp_path / "snap.png"
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "snapshot", str(path.parent), "--png", str(png), "--time", "3",
-                        "--size", "1200x800"], capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert p.returncode == 0, p.stderr[-2000:]
+    hil("snapshot", str(path.parent), "--png", str(png), "--time", "3", "--size", "1200x800", timeout=300, ok=True)
     import matplotlib.image
 
     img = matplotlib.image.imread(png)

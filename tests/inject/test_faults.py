@@ -18,7 +18,7 @@ from hil.config.fault_plan import check_mode, parse_faults
 from hil.config.scenario import parse_scenario
 from hil.errors import ConfigError
 from hil.inject.injector import FaultInjector, injector_for
-from tests.conftest import hil
+from tests.conftest import hil, scenario_file
 from hil.nodes.node import Node
 
 CODEC = RigCodec()
@@ -215,17 +215,8 @@ def test_bias_and_stuck_values_show_in_the_decoded_frames(pair):
 
 
 # ---------------------------------------------------------------------------------- a lockstep bus run
-SHORT = """name = "short faults"
-[surface]
-mu_left = 0.9
-mu_right = 0.3
-[sim]
-max_time_s = 7.0
-[faults]
-seed = 1
-corrupt_frames = 200
-sensor_loss_probability = 0.02
-"""
+FAULTS = {"name": "short faults", "sim.max_time_s": 7.0, "faults.seed": 1, "faults.corrupt_frames": 200,
+          "faults.sensor_loss_probability": 0.02}  # fmt: skip
 
 
 def _hil_run(out, scenario) -> subprocess.CompletedProcess:
@@ -236,8 +227,7 @@ def _hil_run(out, scenario) -> subprocess.CompletedProcess:
 @pytest.mark.bus
 @pytest.mark.slow
 def test_a_lockstep_run_with_faults_completes_counts_match_and_repeats_exactly(tmp_path):
-    scenario = tmp_path / "short.toml"
-    scenario.write_text(SHORT)
+    scenario = scenario_file(tmp_path, **FAULTS)
     runs = []
     for name in ("a", "b"):
         p = _hil_run(tmp_path / name, scenario)

@@ -25,16 +25,16 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hil.sil.loop import run_sil
+from tests.conftest import REPO
 from tests.data.make_sil_golden import scenarios
 
-GOLDEN = json.loads((Path(__file__).parent / "data" / "sil_golden.json").read_text())
-REFERENCE = json.loads((Path(__file__).parent / "data" / "sil_reference.json").read_text())
+GOLDEN = json.loads((REPO / "tests" / "data" / "sil_golden.json").read_text())
+REFERENCE = json.loads((REPO / "tests" / "data" / "sil_reference.json").read_text())
 # The kernels sum some small matrix products in another order than numpy's BLAS did; over a
 # run of thousands of periods that moves a metric by parts in 1e6 at most (measured: 6 mm of
 # a 1308 m stop, the worst). REL and ABS leave room above that, far below any physical effect.
@@ -108,7 +108,7 @@ import numpy as np
 from hil.sil.loop import controller_context
 from hil.config.scenario import load_scenario
 from controllers.base import make_controller
-from controllers import braking as B, mpc_qp
+from controllers import braking_kernel as B, mpc_qp
 from controllers.estimator import LateralEstimate
 rng = np.random.default_rng(11)
 mpc = make_controller("mpc", controller_context(load_scenario("paper-0.9-0.3")))
@@ -136,7 +136,7 @@ print(json.dumps(out))
 def _run(code: str, disable_jit: bool, *args: str):
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if disable_jit else "0"}
     p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=600,
-                       cwd=Path(__file__).parent.parent)  # fmt: skip
+                       cwd=REPO)  # fmt: skip
     assert p.returncode == 0, p.stderr[-2000:]
     return json.loads(p.stdout)
 

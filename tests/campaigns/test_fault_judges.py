@@ -3,7 +3,7 @@ passes the run that met its expectation and fails, naming the numbers, a run tha
 
 The folders hold what a run writes (nodes/*.json, metrics.json, bus.log through python-can's
 candump writer, frames encoded by the rig's codec); ``hil faults`` itself runs these judges on
-real runs (tests/test_faults.py, tests/vcan/)."""
+real runs (tests/inject/test_faults.py, tests/vcan/)."""
 
 from __future__ import annotations
 

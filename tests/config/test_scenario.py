@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -14,6 +13,7 @@ from hil.config.scenario import AIRCRAFT_BOUNDS, BOUNDS, Scenario, builtin_names
 from hil.errors import ConfigError
 from plant.params import SurfacePatch, overridable_fields
 from plant.presets import PRESETS
+from tests.conftest import REPO
 
 SRC = "scenarios/x.toml"
 BUILTINS = ["paper-0.9-0.3", "paper-0.9-0.7"]
@@ -472,7 +472,7 @@ def test_what_the_model_cannot_mean_is_rejected_naming_file_key_and_value(tmp_pa
 
 
 def test_the_docs_list_every_bound():
-    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    page = (REPO / "docs" / "scenarios.md").read_text()
     table = page[page.index("## Scenario bounds"):]
     table = table[: table.index("\n\n", table.index("|"))].replace("\\|", "|")  # a bar escaped in a cell
     for key, interval in BOUNDS.items():
