@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -53,6 +54,31 @@ def controller_class(name: str) -> Callable[..., Controller]:
     return getattr(importlib.import_module(module), cls)
 
 
-def make_controller(name: str, ctx: ControllerContext, **options) -> Controller:
-    """A controller by name; ``options`` go to its constructor (e.g. ``tuning=``)."""
-    return controller_class(name)(ctx, **options)
+def make_controller(name_or_class, ctx: ControllerContext, **options) -> Controller:
+    """A controller by its registered name, or from its class (a plugin, ``hil.plugins``);
+    ``options`` go to its constructor (e.g. ``tuning=``)."""
+    cls = controller_class(name_or_class) if isinstance(name_or_class, str) else name_or_class
+    return cls(ctx, **options)
+
+
+def contract_problem(cls) -> str | None:
+    """What keeps ``cls`` from being a controller, in a few words; None if nothing does: a class
+    built from a ``ControllerContext`` alone, with ``step(t_s, meas)``."""
+    if not isinstance(cls, type):
+        return f"not a class (a {type(cls).__name__})"
+    step = getattr(cls, "step", None)
+    if not callable(step):
+        return "not a controller: no step(t_s, meas) method"
+    try:
+        inspect.signature(cls).bind(None)
+    except TypeError as exc:
+        return f"its constructor cannot be called as {cls.__name__}(ctx): {exc}"
+    except ValueError:
+        pass  # no signature to read (a builtin base): it is tried when the run builds it
+    try:
+        inspect.signature(step).bind(None, 0.0, None)
+    except TypeError as exc:
+        return f"step cannot be called as step(t_s, meas): {exc}"
+    except ValueError:
+        pass
+    return None

@@ -215,7 +215,7 @@ class ConstrainedMpc(LateralController):
         return a_csc
 
     def _setup_solver(self, tuning: MpcTuning, a_csc: sp.csc_matrix, solver_settings: dict) -> None:
-        lay, blocks, nb, nv, n_all = self.layout, tuning.blocks, self.n_blocks, self.n_var, self.n_all
+        lay, blocks, nv, n_all = self.layout, tuning.blocks, self.n_var, self.n_all
         # P: the inputs' dense block (upper triangle, column by column, built each period), then
         # the given-up braking's fixed diagonal (blocks[j] steps, each (L / size)^2)
         rows, cols = np.triu_indices(nv)

@@ -24,6 +24,7 @@ class Fault(IntFlag):
     SENSOR_INVALID = 2
     SOLVER_FALLBACK = 4  # the optimiser missed its answer; a fallback law gave this command
     BRAKE_STATUS_LOST = 8
+    CONTROLLER_ERROR = 16  # the controller raised or gave a command that is not one (controllers/guard.py): SAFE to the end
 
 
 # not frozen, as PlantInputs (plant/aircraft.py): built every control period

@@ -169,3 +169,29 @@ def test_busload_and_check_help_run_from_the_wheel(fresh, tmp_path):
     assert "BRAKE_TORQUE_CMD" in p.stdout and opened_dbcs(p.stderr) == {str(site / "dbc" / "aog.dbc")}, shown(p)
     p = run([bindir / "hil", "check", "--help"], cwd=work, env=env)
     assert p.returncode == 0 and "shipped with the package" in " ".join(p.stdout.split()), shown(p)
+
+
+def test_a_plugin_package_installs_beside_the_wheel_and_runs_by_its_name(fresh, tmp_path):
+    """examples/controller-template as a user installs it: its entry point names it template-pd
+    for every command; the same law by its file's path gives the same metrics, to the bit."""
+    bindir, site, env = fresh
+    template = tmp_path / "template"
+    shutil.copytree(REPO / "examples" / "controller-template", template)
+    p = run([sys.executable, "-m", "pip", "--python", bindir / "python", "install", "--no-deps", "--no-build-isolation",
+             "--no-index", template])  # fmt: skip
+    assert p.returncode == 0, shown(p)
+    work = empty_folder(tmp_path)
+    p = run([bindir / "hil", "sil", "--scenario", "paper-0.9-0.3", "--controller", "template-pd", "--out", "named"], cwd=work, env=env)
+    assert p.returncode == 0, shown(p)
+    law = template / "src" / "template_pd" / "law.py"
+    p = run([bindir / "hil", "sil", "--scenario", "paper-0.9-0.3", "--controller", f"{law}:PdLaw", "--out", "by-path"],
+            cwd=work, env=env)  # fmt: skip
+    assert p.returncode == 0, shown(p)
+    named, by_path = (json.loads((work / d / "metrics.json").read_text()) for d in ("named", "by-path"))
+    timing = {"run_id", "wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"}
+    differ = {k: (named[k], by_path.get(k)) for k in named if k not in timing and named[k] != by_path.get(k)}
+    assert named["controller"] == "template-pd" and named["status"] == "completed" and not differ, differ
+    p = run([bindir / "hil", "compare", "--controllers", "lqr,template-pd", "--dask", "local:1", "--out", "cmp"], cwd=work, env=env)
+    assert p.returncode == 0, shown(p)
+    table = (work / "cmp" / "compare.md").read_text()
+    assert "| template-pd |" in table and "| lqr |" in table, table

@@ -248,7 +248,7 @@ def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = Tru
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {
-        "metrics": write_json({**result.metrics, "status": "completed"}, out / "metrics.json", run_id),
+        "metrics": write_json({"status": "completed", **result.metrics}, out / "metrics.json", run_id),
         "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
     }
     if record:

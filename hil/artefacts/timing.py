@@ -143,5 +143,6 @@ def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str 
     timing["plant_command_timeouts"] = plant.get("command_timeouts")
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
-                                                     "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us")}  # fmt: skip
+                                                     "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
+                                                     "steps_over_period", "controller_error", "controller_failed_at_s")}  # fmt: skip
     return timing

@@ -16,8 +16,35 @@ from hil.config.ranges import check_ranges
 from hil.config.scenario import Scenario
 from hil.errors import ConfigError
 from hil.nodes.node import STARTUP_TIMEOUT_S
+from hil.plugins import ControllerSpec, registered, resolve
 
 MODES = ("lockstep", "realtime")
+CONTROLLER_FORMS = "a built-in or installed name, module:Class, or path/to/file.py:Class (docs/controllers.md)"
+
+
+def add_controller_argument(p, default: str) -> None:
+    names = ", ".join(registered())
+    p.add_argument("--controller", default=default, metavar="CONTROLLER",
+                   help=f"{CONTROLLER_FORMS}; here: {names} (default: {default})")  # fmt: skip
+
+
+def controller_arg(args) -> ControllerSpec:
+    """``--controller``, resolved (one line and exit 2 if it names no controller); ``args.controller``
+    becomes the form another process resolves the same way (a file's absolute path)."""
+    found = resolve(args.controller)
+    args.controller = found.spec
+    return found
+
+
+def controller_list(text: str, option: str = "--controllers") -> list[ControllerSpec]:
+    """A comma-separated list of controllers, each resolved, none twice."""
+    specs = [resolve(c.strip(), option) for c in text.split(",") if c.strip()]
+    if not specs:
+        raise ConfigError(option, "controllers", f"at least one controller: {CONTROLLER_FORMS}", text)
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ConfigError(option, "controllers", "each controller once", text)
+    return specs
 
 
 def add_node_arguments(p, *, out_help: str) -> None:

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from controllers.base import controller_names
-from hil.commands.compare import parse_controllers
+from hil.commands._args import controller_list
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
 
@@ -35,7 +35,7 @@ def add_subparser(sub, common) -> None:
         "latency); campaign throughput on 1 and 2 local dask workers and the ratio. Progress on stderr.",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="scenario name or file (default: paper-0.9-0.3)")
-    p.add_argument("--controllers", default="all", help="comma-separated controller names, or all (default: all)")
+    p.add_argument("--controllers", default="all", help="comma-separated controllers (names, module:Class or file.py:Class), or all (default: all: the built-ins)")
     p.add_argument("--repeat", type=int, default=None, help="runs per figure (default: 5), or rig runs with --rig (default: 3)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write every figure as JSON to FILE ('-': to stdout, instead of the table)")
     p.add_argument("--rig-duration", type=float, default=RIG_DURATION_S, metavar="S",
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     _whole("--repeat", args.repeat, 1)
     if args.rig:
         return run_rig(args)
-    names = controller_names() if args.controllers == "all" else parse_controllers(args.controllers)
+    names = controller_names() if args.controllers == "all" else [c.spec for c in controller_list(args.controllers)]
     sweep_repeat = min(args.repeat, 3) if args.sweep_repeat is None else args.sweep_repeat
     _whole("--sweep-repeat", sweep_repeat, 0)
     _whole("--sweep-cases", args.sweep_cases, 2)

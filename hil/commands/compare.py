@@ -6,14 +6,12 @@ import argparse
 import shlex
 from pathlib import Path
 
-from controllers.base import controller_names
 from hil.artefacts.folder import check_writable, prepare, write_json, write_run, write_text
 from hil.artefacts.plot import plot_runs
 from hil.artefacts.tables import metrics_table
 from hil.campaigns.engine import SilCase, parse_dask, run_sil_cases
-from hil.commands._args import add_dask_argument, add_out_arguments, prepare_out
+from hil.commands._args import CONTROLLER_FORMS, add_dask_argument, add_out_arguments, controller_list, prepare_out
 from hil.config.scenario import load_scenario
-from hil.errors import ConfigError
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
 
@@ -29,7 +27,7 @@ def add_subparser(sub, common) -> None:
         "and DIR/<controller>/ run folders.",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in name or TOML file (default: paper-0.9-0.3)")
-    p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated (default: {DEFAULT})")
+    p.add_argument("--controllers", default=DEFAULT, help=f"comma-separated, each {CONTROLLER_FORMS} (default: {DEFAULT})")
     p.add_argument("--study-brakes", action="store_true",
                    help="every controller on the study's eq. (20) brakes, as the study compared them (default: "
                         "none and pilot on them, lqr, mpc-paper and mpc on the rig's, which deliver Mt*)")  # fmt: skip
@@ -38,26 +36,15 @@ def add_subparser(sub, common) -> None:
     p.set_defaults(func=run)
 
 
-def parse_controllers(text: str, option: str = "--controllers") -> list[str]:
-    names = [c.strip() for c in text.split(",") if c.strip()]
-    known = controller_names()
-    for n in names:
-        if n not in known:
-            raise ConfigError(option, "controller", f"names from {', '.join(known)}", n)
-    if not names:
-        raise ConfigError(option, "controllers", "at least one controller name", text)
-    return names
-
-
 def run(args: argparse.Namespace) -> int:
-    names = parse_controllers(args.controllers)
+    specs = controller_list(args.controllers)
     parse_dask(args.dask)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     study = {"study_brakes": True} if args.study_brakes else {}
-    results = run_sil_cases([SilCase(n, scenario, n, study if n not in ("none", "pilot") else {}, diagnostics=True)
-                             for n in names], dask=args.dask)  # fmt: skip
+    results = run_sil_cases([SilCase(s.name, scenario, s.spec, study if s.spec not in ("none", "pilot") and s.builtin else {},
+                                     diagnostics=True) for s in specs], dask=args.dask)  # fmt: skip
     out = Path(args.out)
     for name, res in results.items():
         sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")
@@ -71,10 +58,10 @@ def run(args: argparse.Namespace) -> int:
     plot_runs(
         [(n, r.series) for n, r in results.items()],
         runway_width_m=scenario.plant.runway.width_m,
-        title=f"{scenario.name}: {', '.join(names)}",
+        title=f"{scenario.name}: {', '.join(s.name for s in specs)}",
         path=out / "compare.png",
     )
-    print(f"{scenario.name}: {len(names)} controllers -> {out}")
+    print(f"{scenario.name}: {len(specs)} controllers -> {out}")
     print(table, end="")
     print(f"figure: {out / 'compare.png'}\ntable:  {out / 'compare.md'}\nrecording: {recording}")
     return 0

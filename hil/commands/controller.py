@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-from controllers.base import controller_names
-from hil.commands._args import add_node_arguments, node_bus, recording_arg
+from hil.commands._args import add_controller_argument, add_node_arguments, controller_arg, node_bus, recording_arg
 from hil.config.scenario import load_scenario
-from hil.errors import ConfigError
 from hil.nodes.controller_node import ControllerNode
 
 
@@ -20,13 +18,12 @@ def add_subparser(sub, common) -> None:
         "the aircraft design model, target deceleration and the runway's adhesion.",
     )
     add_node_arguments(p, out_help="folder for nodes/ctrl.json (frame counts, solve times)")
-    p.add_argument("--controller", default="mpc", help=f"one of: {', '.join(controller_names())} (default: mpc)")
+    add_controller_argument(p, "mpc")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    if args.controller not in controller_names():
-        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    controller_arg(args)
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = ControllerNode(scenario, args.controller, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,

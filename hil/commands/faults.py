@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from hil.campaigns.faultcases import case_names, markdown, run_fault_campaign
-from hil.commands._args import private_netns
+from hil.commands._args import add_controller_argument, controller_arg, private_netns
 from hil.errors import ConfigError
 
 
@@ -24,7 +24,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="campaign folder to write")
     p.add_argument("--cases", default="all", help=f"comma-separated case names, or all: {', '.join(case_names())}")
-    p.add_argument("--controller", default="mpc", help="controller of every case (default: mpc)")
+    add_controller_argument(p, "mpc")
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario the cases start from (default: paper-0.9-0.3)")
     p.set_defaults(func=run)
 
@@ -39,6 +39,7 @@ def run(args) -> int:
 
     if args.scenario not in builtin_names():
         raise ConfigError("--scenario", "scenario", f"a built-in scenario ({', '.join(builtin_names())})", args.scenario)
+    controller_arg(args)
     if (code := private_netns(args)) is not None:
         return code
     t0 = time.monotonic()

@@ -6,12 +6,12 @@ import math
 import shlex
 from pathlib import Path
 
-from controllers.base import controller_names
 from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import parse_bus_spec
-from hil.commands._args import MODES, add_out_arguments, check_bus_scenario, check_startup_timeout, private_netns
+from hil.commands._args import (MODES, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
+                               controller_arg, private_netns)  # fmt: skip
 from hil.commands.sil import print_headline
 from hil.config.fault_plan import check_mode
 from hil.config.scenario import load_scenario
@@ -33,7 +33,7 @@ def add_subparser(sub, common) -> None:
         "private network namespace with only loopback (made with unshare -n; needs root).",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario name or TOML file (default: paper-0.9-0.3)")
-    p.add_argument("--controller", default="mpc", help=f"one of: {', '.join(controller_names())} (default: mpc)")
+    add_controller_argument(p, "mpc")
     p.add_argument("--bus", default="auto", help="auto, socketcan:CHANNEL, udp_multicast[:GROUP] (default: auto: vcan0 if up, else udp_multicast)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
@@ -56,8 +56,7 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args) -> int:
-    if args.controller not in controller_names():
-        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    controller_arg(args)
     # a bad scenario, DBC or run folder fails here, before any process starts
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)

@@ -7,16 +7,15 @@ import shlex
 import sys
 from pathlib import Path
 
-from controllers.base import controller_names
 from hil.artefacts.folder import check_writable, write_run
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
-from hil.commands._args import add_out_arguments, prepare_out
+from hil.commands._args import add_controller_argument, add_out_arguments, controller_arg, prepare_out
 from hil.config.ranges import check_ranges
 from hil.config.scenario import builtin_names, load_scenario
-from hil.errors import ConfigError
 from hil.progress import Progress
-from hil.sil.loop import run_sil
+from hil.plugins import build_controller
+from hil.sil.loop import controller_context, run_sil
 
 HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
             "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip
@@ -33,7 +32,7 @@ def add_subparser(sub, common) -> None:
         epilog=f"built-in scenarios: {', '.join(builtin_names())}",
     )
     p.add_argument("--scenario", required=True, help="a built-in scenario name or a TOML file")
-    p.add_argument("--controller", default="none", help=f"one of: {', '.join(controller_names())} (default: none)")
+    add_controller_argument(p, "none")
     add_out_arguments(p, out_help="run folder to write (created if missing)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png (faster)")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="internal",
@@ -53,23 +52,27 @@ def print_headline(metrics: dict, stream=sys.stdout) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.controller not in controller_names():
-        raise ConfigError("--controller", "controller", f"one of {', '.join(controller_names())}", args.controller)
+    ctrl = controller_arg(args)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
+    if not ctrl.builtin:
+        build_controller(ctrl.spec, controller_context(scenario))  # a plugin that cannot be built: before the folder
     check_ranges(codec, scenario)  # SIL saturates where a bus node would stop: name the DBC instead
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     # a stop takes v0 / decel (the run may end sooner, off the runway)
     expected = min(scenario.max_time_s, scenario.plant.initial_speed_mps / scenario.target_decel_mps2)
-    bar = Progress(expected, f"{scenario.name} / {args.controller}", unit="s simulated")
+    bar = Progress(expected, f"{scenario.name} / {ctrl.name}", unit="s simulated")
     try:
         result = run_sil(scenario, args.controller, codec=codec, brakes=args.brakes, diagnostics=True, progress=bar.update)
     finally:
         bar.close()
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
-    print(f"{scenario.name} / {args.controller}: {result.end_reason} -> {args.out}")
+    print(f"{scenario.name} / {ctrl.name}: {result.end_reason} -> {args.out}")
     print_headline(result.metrics)
     for kind, path in files.items():
         print(f"  {kind:22s} {path}")
+    if result.metrics["status"] != "completed":
+        print(f"hil sil: {result.metrics['status']}: {result.metrics['status_reason']}", file=sys.stderr)
+        return 1
     return 0

@@ -45,10 +45,10 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import controller_names
 from hil.config.reader import BUILTIN_PREFIX, Reader, builtins, parse_toml, read_source
 from hil.config.scenario import Scenario, builtin_names, parse_scenario
 from hil.errors import ConfigError, Said
+from hil.plugins import resolve
 
 _TOP_KEYS = ("base", "controllers", "set", "grid", "montecarlo", "name")
 _MC_KEYS = ("samples", "seed")
@@ -141,9 +141,12 @@ def parse_campaign(data: dict, source: str) -> Campaign:
     ctrls = data.get("controllers")
     if not isinstance(ctrls, list) or not ctrls or not all(isinstance(c, str) for c in ctrls):
         fail("controllers", "a non-empty array of controller names", ctrls)
-    for c in ctrls:
-        if c not in controller_names():
-            fail("controllers", f"names from {', '.join(controller_names())}", c)
+    ctrls = list(ctrls)
+    for i, c in enumerate(ctrls):
+        try:
+            ctrls[i] = resolve(c, f"{source}: controllers").spec  # a plugin too (hil.plugins), as the workers resolve it
+        except ConfigError as exc:
+            raise ConfigError(source, "controllers", exc.expected, exc.got) from None
     if len(set(ctrls)) != len(ctrls):
         fail("controllers", "each controller once", ctrls)
 

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import make_controller
 from controllers.types import Command, Fault, Mode
 from hil.artefacts.metrics import percentile
 from hil.bus.codec import RigCodec
@@ -36,6 +35,7 @@ from hil.inject.injector import injector_for
 from hil.nodes.node import (ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s,
                             try_realtime_priority)  # fmt: skip
 from hil.nodes.warmup import controller_first_step
+from hil.plugins import build_controller
 from hil.sil.loop import controller_context
 
 
@@ -46,7 +46,7 @@ class ControllerNode:
         self.scenario = scenario
         self.controller_name = controller
         ctx = dataclasses.replace(controller_context(scenario), realtime=realtime)
-        self.ctrl = make_controller(controller, ctx)
+        self.ctrl = build_controller(controller, ctx)  # behind the guard: a failing plugin sends the safe state
         self.node = Node("CTRL", bus, codec, sends=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS"),
                          receives=(*SENSOR_MESSAGES, "PLANT_STATUS"))  # fmt: skip
         self.node.faults = injector_for(scenario.faults, "CTRL", codec)  # the scenario's [faults] in its sending
@@ -60,6 +60,8 @@ class ControllerNode:
         self.status_every = round(codec.cycle_time_s("CTRL_STATUS") / self.period)
         self.solve_us: list[float] = []
         self.safe_periods = 0
+        self.steps_over_period = 0  # steps whose compute took longer than the control period
+        self._failure_logged = False
         self.periods = 0
         self._k: int | None = None
         self._last_counter = 0
@@ -75,7 +77,7 @@ class ControllerNode:
 
             self._entities = entities
             self._log = RowLog(Recording(*recording), entities.controller_batches(self.period, realtime))
-            self._diagnose = getattr(self.ctrl, "diagnostics", None)
+            self._diagnose = self.ctrl.diagnostics if getattr(self.ctrl.inner, "diagnostics", None) else None
         controller_first_step(scenario, controller, ctx, codec, diagnostics=recording is not None)  # before it says it is there
 
     def run(self) -> int:
@@ -151,6 +153,12 @@ class ControllerNode:
         self.node.sim_time_s = self._t()  # the faults' schedule runs on simulated time
         cmd = self.ctrl.step(self._t(), meas)
         solve_us = (time.perf_counter() - t0) * 1e6
+        if solve_us > self.period * 1e6:
+            self.steps_over_period += 1  # in real time the command came after the next sensors
+        if self.ctrl.failure is not None and not self._failure_logged:
+            log("controller", f"{self.ctrl.name} failed at t = {self.ctrl.failure.t_s:.2f} s: {self.ctrl.failure.reason}; "
+                              "the safe state from now on (CONTROLLER_ERROR)")  # fmt: skip
+            self._failure_logged = True
         if stale:
             cmd = dataclasses.replace(cmd, mode=Mode.SAFE, faults=cmd.faults | Fault.SENSOR_STALE)
             self.safe_periods += 1
@@ -205,7 +213,9 @@ class ControllerNode:
                 "controller": self.controller_name,
                 "periods": self.periods,
                 "safe_periods": self.safe_periods,
-                "solver_fallbacks": getattr(self.ctrl, "fallbacks", 0),
+                "solver_fallbacks": getattr(self.ctrl.inner, "fallbacks", 0),
+                "steps_over_period": self.steps_over_period,
+                **self.ctrl.report(),
                 "solve_time_p50_us": percentile(solve, 50),
                 "solve_time_p99_us": percentile(solve, 99),
                 "solve_time_max_us": float(solve.max()),

@@ -289,6 +289,10 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
             metrics.update(status=st, status_reason=why)
         return st, why
 
+    failed = timing["controller"].get("controller_error")
+    if failed and status == "completed":  # the plant ran on, in the safe state the guard put the controller in
+        status, reason = "controller_error", failed
+        metrics["controller_failed_at_s"] = timing["controller"].get("controller_failed_at_s")
     written = write_metrics()
     if (out / "timeseries.csv").exists():
         scenario = load_scenario(plan.scenario)

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 
-from controllers.base import make_controller
 from controllers.types import Measurement
 from hil.bus.codec import RigCodec
 from hil.bus.signals import command_frames, measurement_from, sensor_frames
 from hil.config.scenario import Scenario
+from hil.plugins import build_controller
 from plant.aircraft import AircraftPlant
 from plant.records import PlantInputs
 from plant.ecu_model import BrakeEcu
@@ -38,12 +38,12 @@ def _wire_measurement(scenario: Scenario, codec: RigCodec) -> Measurement:
 def controller_first_step(scenario: Scenario, name: str, ctx, codec: RigCodec, *, diagnostics: bool) -> None:
     """Step a throwaway ``name`` controller as the node would: a valid period, its diagnostics
     when the run records them, then an invalid one (the safe-state path a stale sensor takes)."""
-    ctrl = make_controller(name, ctx)
+    ctrl = build_controller(name, ctx)
     meas = _wire_measurement(scenario, codec)
     period = scenario.control_period_s
     for k, m in enumerate((meas, meas, dataclasses.replace(meas, valid=False))):
         cmd = ctrl.step(k * period, m)
-        if diagnostics and getattr(ctrl, "diagnostics", None) is not None:
+        if diagnostics:
             ctrl.diagnostics()
         for msg, values in command_frames(cmd).items():
             codec.encode(msg, values, k)

@@ -14,13 +14,14 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.base import ControllerContext, make_controller
+from controllers.base import ControllerContext
 from controllers.types import Command, Measurement
 from hil.artefacts.metrics import compute_metrics, trade_metrics
 from hil.bus.codec import RigCodec
 from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from, plant_inputs,
                              sensor_frames)  # fmt: skip
 from hil.config.scenario import Scenario
+from hil.plugins import build_controller
 from plant.aircraft import AircraftPlant
 from plant.records import PlantInputs, PlantOutputs, Sensors
 from plant.ecu_model import BrakeEcu
@@ -151,7 +152,7 @@ def run_sil(
     cfg = scenario.plant
     steps = round(scenario.control_period_s / cfg.physics_dt_s)
     plant = AircraftPlant(cfg, steps_per_call=steps)
-    ctrl = make_controller(controller, controller_context(scenario), **(controller_options or {}))
+    ctrl = build_controller(controller, controller_context(scenario), **(controller_options or {}))
     if wire:
         quantiser = WireQuantiser(codec or RigCodec())
         measure, actuate = quantiser.measure, quantiser.actuate
@@ -162,8 +163,8 @@ def run_sil(
     clock = time.perf_counter
     rows: list[tuple] = []
     # for the recording (a few us a step); a controller without an estimator has nothing to say
-    diagnose = getattr(ctrl, "diagnostics", None)
-    diags: list | None = [] if diagnostics and diagnose is not None else None
+    diagnose = ctrl.diagnostics
+    diags: list | None = [] if diagnostics and getattr(ctrl.inner, "diagnostics", None) is not None else None
     out = plant.outputs(0.0)
     period = scenario.control_period_s
     k = 0
@@ -199,9 +200,12 @@ def run_sil(
     table = np.array(rows, dtype=float)
     series = {name: table[:, i] for i, name in enumerate(COLUMNS)}
     metrics = compute_metrics(
-        series, scenario=scenario.name, controller=controller, runway_width_m=cfg.runway.width_m, wall_time_s=wall
+        series, scenario=scenario.name, controller=ctrl.name, runway_width_m=cfg.runway.width_m, wall_time_s=wall
     )
     metrics.update(trade_metrics(metrics, series, target_decel_mps2=scenario.target_decel_mps2, mass_kg=cfg.aircraft.mass_kg))
     metrics["end_reason"] = reason
-    return RunResult(scenario=scenario, controller=controller, series=series, metrics=metrics, end_reason=reason,
+    failed = ctrl.report()
+    metrics.update(status="controller_error" if failed["controller_error"] else "completed", status_reason=failed["controller_error"],
+                   controller_failed_at_s=failed["controller_failed_at_s"])  # fmt: skip
+    return RunResult(scenario=scenario, controller=ctrl.name, series=series, metrics=metrics, end_reason=reason,
                      diagnostics=diags)  # fmt: skip

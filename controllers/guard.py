@@ -1,0 +1,104 @@
+"""Every controller behind one guard: a step that raises, or a command that is not a number or
+lies outside what the aircraft can do, puts the aircraft in the safe state for the rest of the
+run, and the guard says when and why.
+
+The rig runs controllers it did not write (plugins, ``controllers.base``); whatever they do, the
+loop around them (SIL, the controller node) must go on and end the run with the failure named,
+not die with it. The safe command is the one the nodes already use when their inputs go stale:
+rudder neutral, both brakes at the mean of the last good torques (no yaw moment, braking kept),
+Mt* = 0, Mode SAFE.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.types import Command, Diagnostics, Fault, Measurement, Mode
+
+# a command this far past a limit is out of range (a controller that clips to the limit itself
+# may land an ulp beyond it)
+LIMIT_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class ControllerFailure:
+    t_s: float  # the step at which it failed
+    reason: str  # one line: the exception's last line, or what was wrong with the command
+
+
+class GuardedController:
+    """``inner`` with its failures caught: ``step`` never raises and always returns a finite
+    command within the aircraft's limits; ``failure`` is None until the first failure."""
+
+    def __init__(self, inner, rudder_limit_rad: float, max_brake_torque_Nm: float):
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__)
+        self._rudder_limit = rudder_limit_rad
+        self._brake_max = max_brake_torque_Nm
+        self._last_left = self._last_right = 0.0
+        self.failure: ControllerFailure | None = None
+        self._t_s = 0.0  # the last step's time, for a failure of diagnostics()
+
+    def step(self, t_s: float, meas: Measurement) -> Command:
+        self._t_s = t_s
+        if self.failure is None:
+            try:
+                cmd = self.inner.step(t_s, meas)
+                problem = self._problem(cmd)
+            except Exception as exc:  # noqa: BLE001 - a plugin may raise anything; the run goes on safe
+                cmd, problem = None, last_line(exc)
+            if problem is None:
+                self._last_left, self._last_right = cmd.brake_left_Nm, cmd.brake_right_Nm
+                return cmd
+            self.failure = ControllerFailure(t_s, problem)
+        mean = 0.5 * (self._last_left + self._last_right)
+        return Command(rudder_cmd_rad=0.0, brake_left_Nm=mean, brake_right_Nm=mean, yaw_moment_cmd_Nm=0.0, mode=Mode.SAFE,
+                       faults=Fault.CONTROLLER_ERROR)  # fmt: skip
+
+    def report(self) -> dict:
+        """What a run's files say of it: ``controller_error`` ("" while it runs) and
+        ``controller_failed_at_s`` (None)."""
+        f = self.failure
+        if f is None:
+            return {"controller_error": "", "controller_failed_at_s": None}
+        return {"controller_error": f"controller {self.name} at t = {f.t_s:.2f} s: {f.reason}", "controller_failed_at_s": f.t_s}
+
+    def diagnostics(self) -> Diagnostics | None:
+        """The inner controller's (None if it has none); once it failed, empty ones."""
+        diagnose = getattr(self.inner, "diagnostics", None)
+        if diagnose is None:
+            return None
+        if self.failure is None:
+            try:
+                got = diagnose()
+                if isinstance(got, Diagnostics):
+                    return got
+                problem = f"diagnostics() returned {type(got).__name__}, expected controllers.types.Diagnostics"
+            except Exception as exc:  # noqa: BLE001
+                problem = f"diagnostics(): {last_line(exc)}"
+            self.failure = ControllerFailure(self._t_s, problem)
+        return Diagnostics()
+
+    def _problem(self, cmd) -> str | None:
+        if not isinstance(cmd, Command):
+            return f"step() returned {type(cmd).__name__}, expected controllers.types.Command"
+        for field in ("rudder_cmd_rad", "brake_left_Nm", "brake_right_Nm", "yaw_moment_cmd_Nm"):
+            v = getattr(cmd, field)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                return f"step() returned {field} = {v!r}, expected a finite number"
+        lim = self._rudder_limit * (1 + LIMIT_TOLERANCE)
+        if abs(cmd.rudder_cmd_rad) > lim:
+            return f"step() returned rudder_cmd_rad = {cmd.rudder_cmd_rad:.6g}, expected within +-{self._rudder_limit:.6g} rad"
+        hi, lo = self._brake_max * (1 + LIMIT_TOLERANCE), -self._brake_max * LIMIT_TOLERANCE
+        for field in ("brake_left_Nm", "brake_right_Nm"):
+            v = getattr(cmd, field)
+            if not lo <= v <= hi:
+                return f"step() returned {field} = {v:.6g}, expected within [0, {self._brake_max:.6g}] N*m"
+        return None
+
+
+def last_line(exc: BaseException) -> str:
+    """An exception in one line: its type and the last line of its message."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[-1]}" if text else type(exc).__name__
