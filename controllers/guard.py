@@ -44,7 +44,7 @@ class GuardedController:
         self._t_s = t_s
         if self.failure is None:
             try:
-                cmd = self.inner.step(t_s, meas)
+                cmd = _as_command(self.inner.step(t_s, meas))
                 problem = self._problem(cmd)
             except Exception as exc:  # noqa: BLE001 - a plugin may raise anything; the run goes on safe
                 cmd, problem = None, last_line(exc)
@@ -82,8 +82,8 @@ class GuardedController:
 
     def _problem(self, cmd) -> str | None:
         if not isinstance(cmd, Command):
-            return f"step() returned {type(cmd).__name__}, expected controllers.types.Command"
-        for field in ("rudder_cmd_rad", "brake_left_Nm", "brake_right_Nm", "yaw_moment_cmd_Nm"):
+            return f"step() returned {type(cmd).__name__}, expected a controllers.types.Command (or an object with its {', '.join(_NUMBERS)})"
+        for field in _NUMBERS:
             v = getattr(cmd, field)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 return f"step() returned {field} = {v!r}, expected a finite number"
@@ -96,6 +96,17 @@ class GuardedController:
             if not lo <= v <= hi:
                 return f"step() returned {field} = {v:.6g}, expected within [0, {self._brake_max:.6g}] N*m"
         return None
+
+
+def _as_command(got):
+    """A ``Command``, or any object with its four numbers (a law written without this project,
+    e.g. examples/outside-controller) made into one; anything else as it came."""
+    if isinstance(got, Command) or not all(hasattr(got, f) for f in _NUMBERS):
+        return got
+    return Command(**{f: getattr(got, f) for f in _NUMBERS})
+
+
+_NUMBERS = ("rudder_cmd_rad", "brake_left_Nm", "brake_right_Nm", "yaw_moment_cmd_Nm")
 
 
 def last_line(exc: BaseException) -> str:

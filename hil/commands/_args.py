@@ -22,10 +22,11 @@ MODES = ("lockstep", "realtime")
 CONTROLLER_FORMS = "a built-in or installed name, module:Class, or path/to/file.py:Class (docs/controllers.md)"
 
 
-def add_controller_argument(p, default: str) -> None:
+def add_controller_argument(p, default: str, external: bool = False) -> None:
     names = ", ".join(registered())
+    outside = "; or external: no controller node, one started apart on the bus" if external else ""
     p.add_argument("--controller", default=default, metavar="CONTROLLER",
-                   help=f"{CONTROLLER_FORMS}; here: {names} (default: {default})")  # fmt: skip
+                   help=f"{CONTROLLER_FORMS}; here: {names}{outside} (default: {default})")  # fmt: skip
 
 
 def controller_arg(args) -> ControllerSpec:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import shlex
+import sys
 from pathlib import Path
 
 from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
@@ -16,7 +17,7 @@ from hil.commands.sil import print_headline
 from hil.config.fault_plan import check_mode
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.nodes.launcher import NODES, RunFailed, RunPlan, launch
+from hil.nodes.launcher import EXTERNAL, NODES, RunFailed, RunPlan, launch
 from hil.nodes.node import STARTUP_TIMEOUT_S
 
 
@@ -33,7 +34,7 @@ def add_subparser(sub, common) -> None:
         "private network namespace with only loopback (made with unshare -n; needs root).",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario name or TOML file (default: paper-0.9-0.3)")
-    add_controller_argument(p, "mpc")
+    add_controller_argument(p, "mpc", external=True)
     p.add_argument("--bus", default="auto", help="auto, socketcan:CHANNEL, udp_multicast[:GROUP] (default: auto: vcan0 if up, else udp_multicast)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
@@ -56,7 +57,8 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args) -> int:
-    controller_arg(args)
+    if args.controller != EXTERNAL:
+        controller_arg(args)
     # a bad scenario, DBC or run folder fails here, before any process starts
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
@@ -72,6 +74,9 @@ def run(args) -> int:
         if (code := private_netns(args)) is not None:
             return code
     bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
+    if args.controller == EXTERNAL:
+        print(f"hil run: --controller external: no controller node; the plant waits {args.startup_timeout:g} s at the start "
+              f"barrier for yours on {bus} (docs/controllers.md#an-outside-controller)", file=sys.stderr, flush=True)  # fmt: skip
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
