@@ -14,10 +14,10 @@ NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes 
 
 def _commands():
     from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, results, review,
-                              run, sil, snapshot, sweep, sweep_m)  # fmt: skip
+                              run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
 
-    return [run, sil, compare, sweep, sweep_m, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench, faults,
-            results]
+    return [run, sil, compare, sweep, sweep_m, test, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench,
+            faults, results]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,7 +5,6 @@ same one)."""
 from __future__ import annotations
 
 import functools
-import json
 import os
 import subprocess
 import sys
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.config.reader import read_source
+from hil.config.reader import dump_toml, read_source, with_dotted
 from hil.config.scenario import Scenario, load_scenario, parse_scenario
 from hil.sil.loop import RunResult, run_sil
 
@@ -81,14 +80,7 @@ def scenario_data(base: str | None = "paper-0.9-0.3", **dotted) -> dict:
     """The one way the tests vary a scenario: a builtin's tables (``base``; None: only what
     ``dotted`` sets, the rest the rig's defaults) with dotted keys set, as a campaign's ``set``
     names them (``"sim.max_time_s": 3.0``, ``"faults.seed": 1``, ``name``)."""
-    data = tomllib.loads(read_source(base, "scenarios", "scenario")[1]) if base else {}
-    for key, value in dotted.items():
-        *tables, field = key.split(".")
-        table = data
-        for name in tables:
-            table = table.setdefault(name, {})
-        table[field] = value
-    return data
+    return with_dotted(tomllib.loads(read_source(base, "scenarios", "scenario")[1]) if base else {}, dotted)
 
 
 def scenario(base: str | None = "paper-0.9-0.3", **dotted) -> Scenario:
@@ -101,28 +93,13 @@ def scenario_file(folder: Path, base: str | None = "paper-0.9-0.3", **dotted) ->
     its ``name`` key ("short" unless set)."""
     data = scenario_data(base, **{"name": "short", **dotted})
     path = Path(folder) / f"{data['name'].replace(' ', '-')}.toml"
-    path.write_text(_toml(data))
+    path.write_text(dump_toml(data))
     return path
 
 
 def short_scenario(folder: Path, seconds: float, **dotted) -> Path:
     """The study's 0.9/0.3 runway cut to ``seconds`` of simulated time, as a file."""
     return scenario_file(folder, name=f"short{seconds:g}", **{"sim.max_time_s": seconds, **dotted})
-
-
-def _toml(data: dict, prefix: str = "") -> str:
-    def value(v) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return json.dumps(v) if isinstance(v, str) else repr(v)
-
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"\n[{prefix}{k}]\n{_toml(v, f'{prefix}{k}.')}".rstrip("\n"))
-    return "\n".join(lines) + "\n"
 
 
 @functools.lru_cache(maxsize=None)

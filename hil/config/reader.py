@@ -7,6 +7,8 @@ the key, what was expected and what came, in TOML's words (``hil.errors.shown``)
 
 from __future__ import annotations
 
+import json
+
 import math
 import re
 import tomllib
@@ -145,3 +147,33 @@ def _interval(text: str | None) -> tuple[float, float, bool, bool]:
     m = re.fullmatch(r"([\[(])\s*([^,]+),\s*([^\])]+)([\])])", text)
     assert m is not None, text
     return float(m.group(2)), float(m.group(3)), m.group(1) == "(", m.group(4) == ")"
+
+
+def with_dotted(data: dict, dotted: dict) -> dict:
+    """``data`` (a parsed TOML document, changed in place and returned) with each dotted key
+    (``"sim.max_time_s"``) set, as a campaign's ``set`` names them."""
+    for key, value in dotted.items():
+        *tables, name = key.split(".")
+        table = data
+        for t in tables:
+            table = table.setdefault(t, {})
+        table[name] = value
+    return data
+
+
+def dump_toml(data: dict, prefix: str = "") -> str:
+    """A TOML document of plain tables, strings, numbers, booleans and arrays (what the rig's
+    own files hold), so a scenario varied in code is a file every process reads the same."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return json.dumps(v) if isinstance(v, str) else repr(v)
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{prefix}{k}]\n{dump_toml(v, f'{prefix}{k}.')}".rstrip("\n"))
+    return "\n".join(lines) + "\n"

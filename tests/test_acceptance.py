@@ -1,0 +1,125 @@
+"""``hil test``: a spec's one-line errors, predicates judged on metrics and on time series in
+a window, the example spec of 12 requirements (one failing on purpose) with its JUnit XML read
+back by junitparser, and the same spec's bus checks in lockstep."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import pytest
+from junitparser import Failure, JUnitXml, Properties, Skipped
+
+from hil.acceptance.judge import judge_metric, judge_series
+from hil.config.spec import parse_predicate, parse_spec
+from hil.errors import ConfigError
+from tests.conftest import REPO, hil, short_scenario
+
+EXAMPLE = REPO / "examples" / "specs" / "lateral-acceptance.toml"
+
+
+@pytest.mark.parametrize("text, series, key", [
+    ("max_abs_lateral_m < 3", False, None),
+    ("abs(y_m) <= 1.0 for t_s >= 15", True, (15.0, math.inf)),
+    ("speed_mps >= 0 for 2 <= t_s <= 4.5", True, (2.0, 4.5)),
+    ("left_runway == false", False, None),
+])  # fmt: skip
+def test_predicates_parse(text, series, key):
+    p = parse_predicate(text, "spec.toml", "k", series=series)
+    assert p.text == text and (key is None or p.window == key), p
+
+
+@pytest.mark.parametrize("text, series", [("max_abs_lateral_m <= three", False), ("import os", False), ("abs(y_m) <= 1", False),
+                                          ("y_m <= 1 for t_s >= 1", False), ("y_m <= 1 for 1 <= t_s >= 2", True)])  # fmt: skip
+def test_a_bad_predicate_is_one_error_naming_it(text, series):
+    with pytest.raises(ConfigError, match=r"^spec.toml: k: expected QUANTITY OP VALUE|^spec.toml: k: expected a window"):
+        parse_predicate(text, "spec.toml", "k", series=series)
+
+
+def test_series_predicates_judge_the_worst_sample_in_the_window():
+    series = {"t_s": [0.0, 1.0, 2.0, 3.0], "y_m": [5.0, -0.4, 0.9, -0.2]}
+    later = judge_series(parse_predicate("abs(y_m) <= 1.0 for t_s >= 1", "s", "k", True), series)
+    assert later.passed and later.measured == 0.9 and later.at_t_s == 2.0, later
+    whole = judge_series(parse_predicate("abs(y_m) <= 1.0", "s", "k", True), series)
+    assert not whole.passed and whole.line() == "abs(y_m) = 5 m at t = 0.00 s, limit <= 1 m", whole.line()
+    none = judge_metric(parse_predicate("stop_distance_m <= 10", "s", "k", False), {"stop_distance_m": None})
+    assert not none.passed and "no value" in none.line(), none
+
+
+@pytest.mark.parametrize("data, key", [
+    ({"requirement": []}, "requirement"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["x <"]}]}]}, "R1.check[1].expect"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3"}]}]}, "R1.check[1]"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "modes": ["hil"]}]}]}, "R1.check[1].modes"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "nope"}]}]},
+     "R1.check[1].controller"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "x", "expect": ["a < 1"]}]}, {"id": "R1", "check": []}]}, "requirement[1].id"),
+    ({"requirements": []}, "requirements"),
+])  # fmt: skip
+def test_a_bad_spec_names_the_key(data, key):
+    with pytest.raises(ConfigError, match=rf"^spec.toml: {re.escape(key)}: expected"):
+        parse_spec(data, "spec.toml")
+
+
+def test_a_bad_spec_file_is_one_line_exit_2_and_runs_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[requirement]]\nid = "R1"\n[[requirement.check]]\nscenario = "paper-0.9-0.3"\nexpect = ["max_abs_lateral_m <= x"]\n')
+    p = hil("test", str(bad), "--out", str(tmp_path / "out"), timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and f"{bad}: R1.check[1].expect: expected" in lines[0], p.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_the_example_spec_gives_verdicts_junit_and_a_report(tmp_path):
+    out, junit = tmp_path / "out", tmp_path / "junit.xml"
+    p = hil("test", str(EXAMPLE), "--out", str(out), "--junit", str(junit), "--dask", "local:1", timeout=900)
+    assert p.returncode == 1, f"exit {p.returncode}: REQ-11 fails on purpose\n{p.stdout[-3000:]}\n{p.stderr[-2000:]}"
+    xml = JUnitXml.fromfile(str(junit))
+    assert (xml.tests, xml.failures, xml.errors, xml.skipped) == (13, 1, 0, 1), (xml.tests, xml.failures, xml.errors, xml.skipped)
+    cases = {c.name: c for suite in xml for c in suite}
+    failed = [c for c in cases.values() if any(isinstance(r, Failure) for r in c.result)]
+    assert [c.name for c in failed] == ["REQ-11 check 1 (sil)"], [c.name for c in failed]
+    message = next(r for r in failed[0].result if isinstance(r, Failure)).message
+    assert message.startswith("stop_distance_m = 1309") and message.endswith(" m, limit <= 1000 m"), message
+    props = {p.name: p.value for p in failed[0].child(Properties)}
+    assert props["requirement"] == "REQ-11" and props["scenario"] == "paper-0.9-0.3", props
+    skipped = cases["REQ-12 check 1 (sil)"]
+    assert any(isinstance(r, Skipped) and "lockstep, realtime only" in r.message for r in skipped.result), skipped.result
+    doc = json.loads((out / "verdicts.json").read_text())
+    assert doc["counts"] == {"pass": 11, "fail": 1, "error": 0, "skipped": 1}, doc["counts"]
+    page = (out / "report.html").read_text()
+    assert page.count("<tr class='pass'>") == 11 and "<tr class='fail'>" in page and "checks/REQ-11-1/plot.png" in page
+    assert (out / "checks" / "REQ-11-1" / "plot.png").exists() and (out / "report.md").exists()
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_the_same_checks_run_in_lockstep_and_skip_what_cannot(tmp_path):
+    short = short_scenario(tmp_path, 6.0)
+    spec = tmp_path / "bus.toml"
+    spec.write_text(f'''name = "bus"
+controller = "lqr"
+[[requirement]]
+id = "B-1"
+text = "within 1 m for the first 6 s"
+  [[requirement.check]]
+  scenario = "{short.name}"
+  expect = ["max_abs_lateral_m <= 1.0", "left_runway == false"]
+  over = ["abs(rudder_cmd_deg) <= 20.0 for t_s >= 1"]
+[[requirement]]
+id = "B-2"
+text = "SIL only"
+  [[requirement.check]]
+  scenario = "paper-0.9-0.3"
+  modes = ["sil"]
+  expect = ["left_runway == false"]
+''')
+    out = tmp_path / "out"
+    p = hil("test", str(spec), "--mode", "lockstep", "--out", str(out), "--junit", str(tmp_path / "j.xml"), timeout=900)
+    assert p.returncode == 0, f"{p.stdout[-3000:]}\n{p.stderr[-2000:]}"
+    doc = json.loads((out / "verdicts.json").read_text())
+    assert doc["counts"] == {"pass": 1, "fail": 0, "error": 0, "skipped": 1}, doc
+    run = json.loads((out / "checks" / "B-1-1" / "run" / "metrics.json").read_text())
+    assert run["mode"] == "lockstep" and run["status"] == "completed", run
