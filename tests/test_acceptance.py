@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
+import subprocess
 
 import pytest
 from junitparser import Failure, JUnitXml, Properties, Skipped
@@ -123,3 +125,23 @@ text = "SIL only"
     assert doc["counts"] == {"pass": 1, "fail": 0, "error": 0, "skipped": 1}, doc
     run = json.loads((out / "checks" / "B-1-1" / "run" / "metrics.json").read_text())
     assert run["mode"] == "lockstep" and run["status"] == "completed", run
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium is not installed (./rig test installs it)")
+def test_the_report_opens_in_a_headless_browser(tmp_path):
+    """report.html as a reviewer sees it: chromium renders it to a PNG whose rows are green (pass)
+    and red (the failing REQ-11), with the plots below."""
+    out = tmp_path / "out"
+    hil("test", str(EXAMPLE), "--out", str(out), "--dask", "local:1", timeout=900)
+    png = tmp_path / "report.png"
+    p = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1400,1100",
+                        f"--screenshot={png}", (out / "report.html").as_uri()], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert p.returncode == 0 and png.exists(), p.stderr[-2000:]
+    import matplotlib.image
+
+    img = (matplotlib.image.imread(png)[..., :3] * 255).round().astype(int)
+    assert img.shape[:2] == (1100, 1400), img.shape
+    colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
+    green, red = (0xD8, 0xF5, 0xD8), (0xF8, 0xD0, 0xD0)  # the report's pass and fail rows
+    assert green in colours and red in colours, "no pass (green) or fail (red) row in the picture"
