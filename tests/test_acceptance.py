@@ -9,6 +9,7 @@ import math
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 from junitparser import Failure, JUnitXml, Properties, Skipped
@@ -145,3 +146,33 @@ def test_the_report_opens_in_a_headless_browser(tmp_path):
     colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
     green, red = (0xD8, 0xF5, 0xD8), (0xF8, 0xD0, 0xD0)  # the report's pass and fail rows
     assert green in colours and red in colours, "no pass (green) or fail (red) row in the picture"
+
+
+PYTEST_CHECKS = '''
+def test_holds(rig):
+    r = rig.sil("paper-0.9-0.3", "lqr", **{"sim.max_time_s": 6.0})
+    r.require("left_runway == false", "abs(y_m) <= 1.0 for t_s >= 1")
+
+
+def test_fails_with_its_numbers(rig):
+    r = rig.sil("paper-0.9-0.3", "none")
+    r.require("max_abs_lateral_m <= 3.0")
+'''
+
+
+@pytest.mark.slow
+def test_the_pytest_plugins_rig_fixture_reports_numbers_into_junit(tmp_path):
+    """The entry point registers the fixture in any pytest of this environment; a failure says
+    the measured value and the limit; --junitxml carries the headline metrics as properties."""
+    (tmp_path / "test_mine.py").write_text(PYTEST_CHECKS)
+    junit = tmp_path / "j.xml"
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={junit}", "test_mine.py"],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)  # fmt: skip
+    assert p.returncode == 1, p.stdout[-3000:]
+    xml = JUnitXml.fromfile(str(junit))
+    assert (xml.tests, xml.failures) == (2, 1), (xml.tests, xml.failures)
+    cases = {c.name: c for suite in xml for c in suite}
+    message = next(r for r in cases["test_fails_with_its_numbers"].result if isinstance(r, Failure)).message
+    assert "max_abs_lateral_m = " in message and " m, limit <= 3 m" in message, message
+    props = {q.name: q.value for q in cases["test_holds"].child(Properties)}
+    assert props.get("rig-1.left_runway") == "False" and "rig-1.max_abs_lateral_m" in props, props
