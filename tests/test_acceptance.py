@@ -59,6 +59,10 @@ def test_series_predicates_judge_the_worst_sample_in_the_window():
      "R1.check[1].controller"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "x", "expect": ["a < 1"]}]}, {"id": "R1", "check": []}]}, "requirement[1].id"),
     ({"requirements": []}, "requirements"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "none",
+                                              "study_brakes": True}]}]}, "R1.check[1].study_brakes"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "lqr",
+                                              "study_brakes": True, "modes": ["lockstep"]}]}]}, "R1.check[1].modes"),
 ])  # fmt: skip
 def test_a_bad_spec_names_the_key(data, key):
     with pytest.raises(ConfigError, match=rf"^spec.toml: {re.escape(key)}: expected"):
@@ -95,6 +99,16 @@ def test_the_example_spec_gives_verdicts_junit_and_a_report(tmp_path):
     page = (out / "report.html").read_text()
     assert page.count("<tr class='pass'>") == 11 and "<tr class='fail'>" in page and "checks/REQ-11-1/plot.png" in page
     assert (out / "checks" / "REQ-11-1" / "plot.png").exists() and (out / "report.md").exists()
+
+
+@pytest.mark.slow
+def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
+    """``hil test acceptance``: the study's results and the envelope's, stated as requirements."""
+    out = tmp_path / "out"
+    p = hil("test", "acceptance", "--out", str(out), "--dask", "local:1", timeout=900)
+    assert p.returncode == 0, f"{p.stdout[-4000:]}\n{p.stderr[-2000:]}"
+    doc = json.loads((out / "verdicts.json").read_text())
+    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 1} and doc["source"] == "builtin:acceptance", doc["counts"]
 
 
 @pytest.mark.bus

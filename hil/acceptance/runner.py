@@ -108,7 +108,8 @@ def _run_sil(jobs, dask: str | None, progress) -> None:
 
     if not jobs:
         return
-    cases = [SilCase(v.name, load_scenario(str(f)), check.controller) for v, check, f in jobs]
+    cases = [SilCase(v.name, load_scenario(str(f)), check.controller, {"study_brakes": True} if check.study_brakes else {})
+             for v, check, f in jobs]  # fmt: skip
     t0 = time.monotonic()
     results = run_sil_cases(cases, dask=dask, quiet=progress is None)
     for v, check, scenario_file in jobs:

@@ -21,7 +21,7 @@ def add_subparser(sub, common) -> None:
         "DIR/report.html, a run folder per check under DIR/checks/, and --junit FILE. Exit 0 if every check "
         "passed (or was skipped), 1 if any failed or could not be judged, 2 for a bad spec.",
     )
-    p.add_argument("spec", type=Path, help="the spec's TOML file")
+    p.add_argument("spec", help="the spec's TOML file, or a built-in: acceptance (the rig's own claims)")
     add_out_arguments(p, out_help="folder for the verdicts, the report and each check's run folder")
     p.add_argument("--junit", type=Path, default=None, metavar="FILE", help="also write the verdicts as JUnit XML here")
     p.add_argument("--mode", choices=MODES, default="sil",

@@ -27,10 +27,11 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.config.reader import Reader, parse_toml
+from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source
 from hil.errors import ConfigError, Said
 
 MODES = ("sil", "lockstep", "realtime")
+CHECK_KEYS = ("scenario", "controller", "set", "expect", "over", "modes", "study_brakes")
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PRED = re.compile(rf"^\s*(abs\(\s*(?P<abs>\w+)\s*\)|(?P<name>\w+))\s*(?P<op><=|>=|==|!=|<|>)\s*(?P<value>{_NUMBER}|true|false)\s*"
@@ -60,6 +61,7 @@ class Check:
     expect: tuple[Predicate, ...]
     over: tuple[Predicate, ...]
     modes: tuple[str, ...] = MODES
+    study_brakes: bool = False  # the study's eq. (20) brakes (SIL only: a built-in lateral controller's option)
 
 
 @dataclass(frozen=True)
@@ -104,13 +106,11 @@ def parse_predicate(text, where: str, key: str, series: bool) -> Predicate:
     return Predicate(text.strip(), m["abs"] or m["name"], bool(m["abs"]), m["op"], value, window)
 
 
-def load_spec(path) -> Spec:
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ConfigError(str(path), "file", "a readable test spec (.toml)", Said((exc.strerror or type(exc).__name__).lower())) from None
-    return parse_spec(parse_toml(str(path), text), str(path), base=path.parent)
+def load_spec(name_or_path) -> Spec:
+    """A built-in spec by name (``acceptance``: the rig's own claims) or a TOML file by path."""
+    source, text = read_source(str(name_or_path), "specs", "test spec")
+    base = None if source.startswith(BUILTIN_PREFIX) else Path(name_or_path).parent
+    return parse_spec(parse_toml(source, text), source, base=base)
 
 
 def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
@@ -147,8 +147,8 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
             if not isinstance(c, dict):
                 r.fail(cw, "a table", c)
             for k in c:
-                if k not in ("scenario", "controller", "set", "expect", "over", "modes"):
-                    r.fail(f"{cw}.{k}", "one of scenario, controller, set, expect, over, modes", Said("an unknown key"))
+                if k not in CHECK_KEYS:
+                    r.fail(f"{cw}.{k}", f"one of {', '.join(CHECK_KEYS)}", Said("an unknown key"))
             sc = c.get("scenario")
             if not isinstance(sc, str):
                 r.fail(f"{cw}.scenario", f"a built-in scenario ({', '.join(builtin_names())}) or a file", sc)
@@ -166,11 +166,14 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
             over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
             if not expect and not over:
                 r.fail(cw, "at least one predicate in expect or over", Said("none"))
-            modes = tuple(_strings(r, c, "modes", cw)) or MODES
+            study = c.get("study_brakes", False)
+            if not isinstance(study, bool) or study and ctrl not in ("lqr", "mpc-paper", "mpc"):
+                r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only)", study)
+            modes = tuple(_strings(r, c, "modes", cw)) or (("sil",) if study else MODES)
             for m in modes:
-                if m not in MODES:
-                    r.fail(f"{cw}.modes", f"modes from {', '.join(MODES)}", m)
-            checks.append(Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes))
+                if m not in MODES or study and m != "sil":
+                    r.fail(f"{cw}.modes", "modes from " + ("sil (the study's brakes run in SIL only)" if study else ", ".join(MODES)), m)
+            checks.append(Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study))
         out.append(Requirement(rid, str(rtext), tuple(checks)))
     return Spec(str(data.get("name", Path(source).stem)), source, tuple(out))
 
