@@ -59,6 +59,7 @@ def test_series_predicates_judge_the_worst_sample_in_the_window():
      "R1.check[1].controller"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "x", "expect": ["a < 1"]}]}, {"id": "R1", "check": []}]}, "requirement[1].id"),
     ({"requirements": []}, "requirements"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "bus": ["all"], "modes": ["sil"]}]}]}, "R1.check[1].modes"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "none",
                                               "study_brakes": True}]}]}, "R1.check[1].study_brakes"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "lqr",
@@ -125,6 +126,8 @@ text = "within 1 m for the first 6 s"
   scenario = "{short.name}"
   expect = ["max_abs_lateral_m <= 1.0", "left_runway == false"]
   over = ["abs(rudder_cmd_deg) <= 20.0 for t_s >= 1"]
+  bus = ["all"]
+  brakes = "ecu"
 [[requirement]]
 id = "B-2"
 text = "SIL only"
@@ -139,7 +142,9 @@ text = "SIL only"
     doc = json.loads((out / "verdicts.json").read_text())
     assert doc["counts"] == {"pass": 1, "fail": 0, "error": 0, "skipped": 1}, doc
     run = json.loads((out / "checks" / "B-1-1" / "run" / "metrics.json").read_text())
-    assert run["mode"] == "lockstep" and run["status"] == "completed", run
+    assert run["mode"] == "lockstep" and run["status"] == "completed" and run["brakes"] == "ecu", run
+    judged = {j["predicate"]: j for j in doc["verdicts"][0]["judged"]}
+    assert judged["BRAKE_STATUS sound on the bus"]["passed"] and judged["WHEEL_SPEEDS sound on the bus"]["passed"], judged
 
 
 @pytest.mark.slow

@@ -25,6 +25,8 @@ class Judged:
         """'max_abs_lateral_m = 4.213 m, limit <= 3 m' (what a failure message says)."""
         if self.why:
             return f"{self.predicate}: {self.why}"
+        if self.measured is None:
+            return f"{self.predicate}: {'ok' if self.passed else 'not met'}"
         got = _show(self.measured)
         where = f" at t = {self.at_t_s:.2f} s" if self.at_t_s is not None else ""
         op = self.predicate.split()[1] if len(self.predicate.split()) > 1 else ""
@@ -48,6 +50,36 @@ def judge_metric(p: Predicate, metrics: dict) -> Judged:
     if got is None or (isinstance(got, float) and math.isnan(got)):
         return Judged(p.text, False, None, p.value, p.unit, why=f"{p.quantity} has no value in this run (e.g. no stop)")
     return Judged(p.text, bool(OPS[p.op](got, p.value)), got, p.value, p.unit)
+
+
+def judge_bus(messages: tuple[str, ...], log_path, dbc, signal_map, mode: str) -> list[Judged]:
+    """``hil check``'s judgement of each named message (``all``: every one the DBC has) on the
+    run's bus.log. In lockstep the frames follow the plant's pace, not the clock: only their
+    protection (CRC, DLC, counter, decode and range) is judged there."""
+    import can
+
+    from hil.bus.codec import load_codec
+    from hil.bus.health import BusCheck, CheckConfig
+
+    codec = load_codec(dbc, signal_map)
+    with can.LogReader(str(log_path)) as reader:
+        frames = list(reader)
+    # the run from its first period on: before it, the nodes' start-up announcements, whose
+    # counters lockstep restarts at period 0 (docs/nodes.md, start-up)
+    first = codec.frame_id("WHEEL_SPEEDS")
+    start = next((i for i, f in enumerate(frames) if f.arbitration_id == first), len(frames))
+    frames = frames[start:]
+    if len(frames) < 2:
+        return [Judged(f"{m} sound on the bus", False, None, True, "", why=f"{len(frames)} frames in {log_path}") for m in messages]
+    names = tuple(codec.message_names()) if "all" in messages else messages
+    check = BusCheck(codec, CheckConfig(duration_s=frames[-1].timestamp - frames[0].timestamp, messages=names))
+    for f in frames:
+        check.observe(f)
+    out = []
+    for m in check.report(str(log_path)).messages:
+        problems = [p for p in m.problems if mode == "realtime" or "error" in p or p in ("missing", "1 frame only")]
+        out.append(Judged(f"{m.name} sound on the bus", not problems, None, True, "", why="; ".join(problems)))
+    return out
 
 
 def judge_series(p: Predicate, series: dict) -> Judged:

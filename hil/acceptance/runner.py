@@ -108,8 +108,8 @@ def _run_sil(jobs, dask: str | None, progress) -> None:
 
     if not jobs:
         return
-    cases = [SilCase(v.name, load_scenario(str(f)), check.controller, {"study_brakes": True} if check.study_brakes else {})
-             for v, check, f in jobs]  # fmt: skip
+    cases = [SilCase(v.name, load_scenario(str(f)), check.controller, {"study_brakes": True} if check.study_brakes else {},
+                     brakes=check.brakes) for v, check, f in jobs]  # fmt: skip
     t0 = time.monotonic()
     results = run_sil_cases(cases, dask=dask, quiet=progress is None)
     for v, check, scenario_file in jobs:
@@ -125,7 +125,7 @@ def _run_bus(v: Verdict, check: Check, scenario_file: Path, mode: str, bus: str)
     folder = scenario_file.parent / "run"
     t0 = time.monotonic()
     p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", bus, "--mode", mode, "--scenario", str(scenario_file),
-                        "--controller", check.controller, "--out", str(folder), "--force"],
+                        "--controller", check.controller, "--brakes", check.brakes, "--out", str(folder), "--force"],
                        capture_output=True, text=True)  # fmt: skip
     v.seconds = round(time.monotonic() - t0, 3)
     v.folder = str(folder)
@@ -136,3 +136,9 @@ def _run_bus(v: Verdict, check: Check, scenario_file: Path, mode: str, bus: str)
     metrics = json.loads(metrics_file.read_text())
     series = read_timeseries(folder / "timeseries.csv") if (folder / "timeseries.csv").exists() else {}
     _judge(v, check, metrics, series)
+    if check.bus and v.verdict in ("pass", "fail"):
+        from hil.acceptance.judge import judge_bus
+        from hil.bus.dbc import DEFAULT_DBC
+
+        v.judged += judge_bus(check.bus, folder / "bus.log", DEFAULT_DBC, None, mode)
+        v.verdict = "pass" if v.verdict == "pass" and all(j.passed for j in v.judged) else "fail"

@@ -136,13 +136,15 @@ class SilCase:
     controller: str
     options: dict = field(default_factory=dict)  # make_controller's options, e.g. an MPC tuning
     diagnostics: bool = False  # keep the controller's diagnostics, for a recording
+    brakes: str = "internal"  # or ecu: the emulated brake ECU in the loop (run_sil)
 
 
 def run_sil_case(case: SilCase) -> RunResult:
     """On a worker: ``run_sil`` as it is; an exception is the command's (a handful of runs, each wanted)."""
     from hil.sil.loop import run_sil
 
-    return run_sil(case.scenario, case.controller, controller_options=case.options, diagnostics=case.diagnostics)
+    return run_sil(case.scenario, case.controller, controller_options=case.options, diagnostics=case.diagnostics,
+                   brakes=case.brakes)  # fmt: skip
 
 
 def run_sil_cases(cases: Sequence[SilCase], *, dask: str | None = None, quiet: bool = False) -> dict[str, RunResult]:

@@ -139,9 +139,12 @@ def _row(campaign: Campaign, case: Case, record: dict) -> dict:
     row = {"case_id": case.case_id, "controller": case.controller, "point": case.point, "sample": case.sample}
     row.update(dict(case.params))
     row.update(dict(campaign.fixed))
+    metrics = dict(record.get("metrics", {}))
+    # the run's own status (completed, controller_error) beside the case's (ok: it ran; error: it raised)
+    row["run_status"] = metrics.pop("status", None)
+    row.update(metrics)
     row["status"] = record["status"]
     row["error"] = record["error"]
-    row.update(record.get("metrics", {}))
     row["controller"] = case.controller  # the metrics carry it too; the case's name is the one
     return row
 

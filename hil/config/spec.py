@@ -31,7 +31,7 @@ from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source
 from hil.errors import ConfigError, Said
 
 MODES = ("sil", "lockstep", "realtime")
-CHECK_KEYS = ("scenario", "controller", "set", "expect", "over", "modes", "study_brakes")
+CHECK_KEYS = ("scenario", "controller", "set", "expect", "over", "bus", "brakes", "modes", "study_brakes")
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PRED = re.compile(rf"^\s*(abs\(\s*(?P<abs>\w+)\s*\)|(?P<name>\w+))\s*(?P<op><=|>=|==|!=|<|>)\s*(?P<value>{_NUMBER}|true|false)\s*"
@@ -62,6 +62,8 @@ class Check:
     over: tuple[Predicate, ...]
     modes: tuple[str, ...] = MODES
     study_brakes: bool = False  # the study's eq. (20) brakes (SIL only: a built-in lateral controller's option)
+    bus: tuple[str, ...] = ()  # messages hil check must find sound in the run's bus.log ("all"); bus modes only
+    brakes: str = "internal"  # internal, or ecu: the emulated brake ECU in the loop (or a real one on --bus)
 
 
 @dataclass(frozen=True)
@@ -164,16 +166,22 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
                 r.fail(f"{cw}.set", "a table of dotted scenario keys", overrides)
             expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
             over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
-            if not expect and not over:
-                r.fail(cw, "at least one predicate in expect or over", Said("none"))
+            bus = tuple(_strings(r, c, "bus", cw))
+            if not expect and not over and not bus:
+                r.fail(cw, "at least one predicate in expect, over or bus", Said("none"))
+            brakes = c.get("brakes", "internal")
+            if brakes not in ("internal", "ecu"):
+                r.fail(f"{cw}.brakes", "internal or ecu", brakes)
             study = c.get("study_brakes", False)
             if not isinstance(study, bool) or study and ctrl not in ("lqr", "mpc-paper", "mpc"):
                 r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only)", study)
-            modes = tuple(_strings(r, c, "modes", cw)) or (("sil",) if study else MODES)
+            allowed = ("sil",) if study else MODES[1:] if bus else MODES
+            modes = tuple(_strings(r, c, "modes", cw)) or allowed
             for m in modes:
-                if m not in MODES or study and m != "sil":
-                    r.fail(f"{cw}.modes", "modes from " + ("sil (the study's brakes run in SIL only)" if study else ", ".join(MODES)), m)
-            checks.append(Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study))
+                if m not in allowed:
+                    why = " (the study's brakes run in SIL only)" if study else " (bus predicates need a bus)" if bus else ""
+                    r.fail(f"{cw}.modes", f"modes from {', '.join(allowed)}{why}", m)
+            checks.append(Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes))
         out.append(Requirement(rid, str(rtext), tuple(checks)))
     return Spec(str(data.get("name", Path(source).stem)), source, tuple(out))
 

@@ -319,7 +319,8 @@ def test_tiny_campaign_on_local_cluster_writes_table_plots_summary_equal_to_run_
         for k, v in want.items():
             if k in TIMING_METRICS:
                 continue
-            assert got[k] == v, f"{case.case_id} {case.controller} {k}: campaign {got[k]!r}, run_sil {v!r}"
+            col = "run_status" if k == "status" else k  # the row's status is the case's (ok, error)
+            assert got[col] == v, f"{case.case_id} {case.controller} {k}: campaign {got[col]!r}, run_sil {v!r}"
         for k, v in case.params:
             assert got[k] == v, (k, got[k], v)
 
