@@ -14,10 +14,6 @@ headline metric is recorded as a JUnit property (``--junitxml``).
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,13 +51,13 @@ class Rig:
         self._n = 0
 
     def _scenario(self, scenario: str, overrides: dict) -> tuple[Path, Path]:
-        from hil.config.reader import dump_toml, read_source, with_dotted
+        from hil.config.scenario import varied_text
 
         self._n += 1
         folder = self._tmp / f"rig-{self._n}"
         folder.mkdir(parents=True)
         path = folder / "scenario.toml"
-        path.write_text(dump_toml(with_dotted(tomllib.loads(read_source(scenario, "scenarios", "scenario")[1]), overrides)))
+        path.write_text(varied_text(scenario, overrides))
         return folder, path
 
     def sil(self, scenario: str, controller="mpc", **overrides) -> RigResult:
@@ -76,18 +72,13 @@ class Rig:
 
     def run(self, scenario: str, controller: str = "mpc", *, mode: str = "lockstep", bus: str = "udp_multicast",
             brakes: str = "internal", **overrides) -> RigResult:  # fmt: skip
-        from hil.artefacts.folder import read_timeseries
+        from hil.acceptance.runner import run_on_bus
 
         folder, path = self._scenario(scenario, overrides)
-        out = folder / "run"
-        p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", bus, "--mode", mode, "--brakes", brakes,
-                            "--scenario", str(path), "--controller", str(controller), "--out", str(out)],
-                           capture_output=True, text=True)  # fmt: skip
-        if not (out / "metrics.json").exists():
+        metrics, series, p = run_on_bus(path, controller, folder / "run", mode=mode, bus=bus, brakes=brakes)
+        if metrics is None:
             pytest.fail(f"hil run exit {p.returncode}, no metrics.json: {p.stderr.strip()[-1500:]}", pytrace=False)
-        metrics = json.loads((out / "metrics.json").read_text())
-        series = read_timeseries(out / "timeseries.csv") if (out / "timeseries.csv").exists() else {}
-        return self._done(metrics, series, out)
+        return self._done(metrics, series, folder / "run")
 
     def _done(self, metrics: dict, series: dict, folder: Path) -> RigResult:
         for key in HEADLINE:

@@ -9,13 +9,12 @@ import os
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import pytest
 
-from hil.config.reader import dump_toml, read_source, with_dotted
-from hil.config.scenario import Scenario, load_scenario, parse_scenario
+from hil.config.reader import dump_toml
+from hil.config.scenario import Scenario, load_scenario, parse_scenario, varied
 from hil.sil.loop import RunResult, run_sil
 
 
@@ -80,7 +79,7 @@ def scenario_data(base: str | None = "paper-0.9-0.3", **dotted) -> dict:
     """The one way the tests vary a scenario: a builtin's tables (``base``; None: only what
     ``dotted`` sets, the rest the rig's defaults) with dotted keys set, as a campaign's ``set``
     names them (``"sim.max_time_s": 3.0``, ``"faults.seed": 1``, ``name``)."""
-    return with_dotted(tomllib.loads(read_source(base, "scenarios", "scenario")[1]) if base else {}, dotted)
+    return varied(base, dotted)
 
 
 def scenario(base: str | None = "paper-0.9-0.3", **dotted) -> Scenario:

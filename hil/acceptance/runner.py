@@ -14,12 +14,11 @@ import json
 import subprocess
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.acceptance.judge import Judged, judge_metric, judge_series
-from hil.config.reader import dump_toml, read_source, with_dotted
+from hil.config.scenario import varied_text
 from hil.config.spec import Check, Spec
 
 JUDGED_STATUSES = ("completed", "controller_error")  # a run whose predicates mean something
@@ -72,7 +71,7 @@ def run_spec(spec: Spec, out: Path, mode: str, *, bus: str = "udp_multicast", da
                 continue
             folder.mkdir(parents=True, exist_ok=True)
             scenario_file = folder / "scenario.toml"
-            scenario_file.write_text(_scenario_text(check))
+            scenario_file.write_text(varied_text(check.scenario, check.overrides))
             jobs.append((v, check, scenario_file))
     if mode == "sil":
         _run_sil(jobs, dask, progress)
@@ -84,10 +83,17 @@ def run_spec(spec: Spec, out: Path, mode: str, *, bus: str = "udp_multicast", da
     return verdicts
 
 
-def _scenario_text(check: Check) -> str:
-    """The check's scenario with its overrides, as one file every mode and process reads."""
-    _, text = read_source(check.scenario, "scenarios", "scenario")
-    return dump_toml(with_dotted(tomllib.loads(text), check.overrides))
+def run_on_bus(scenario_file: Path, controller: str, out: Path, *, mode: str, bus: str, brakes: str):
+    """One ``hil run`` of ``scenario_file`` into ``out``: (metrics or None, series, the process)."""
+    from hil.artefacts.folder import read_timeseries
+
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", bus, "--mode", mode, "--scenario", str(scenario_file),
+                        "--controller", str(controller), "--brakes", brakes, "--out", str(out), "--force"],
+                       capture_output=True, text=True)  # fmt: skip
+    if not (out / "metrics.json").exists():
+        return None, {}, p
+    series = read_timeseries(out / "timeseries.csv") if (out / "timeseries.csv").exists() else {}
+    return json.loads((out / "metrics.json").read_text()), series, p
 
 
 def _judge(v: Verdict, check: Check, metrics: dict, series: dict) -> None:
@@ -120,21 +126,14 @@ def _run_sil(jobs, dask: str | None, progress) -> None:
 
 
 def _run_bus(v: Verdict, check: Check, scenario_file: Path, mode: str, bus: str) -> None:
-    from hil.artefacts.folder import read_timeseries
-
     folder = scenario_file.parent / "run"
     t0 = time.monotonic()
-    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", bus, "--mode", mode, "--scenario", str(scenario_file),
-                        "--controller", check.controller, "--brakes", check.brakes, "--out", str(folder), "--force"],
-                       capture_output=True, text=True)  # fmt: skip
+    metrics, series, p = run_on_bus(scenario_file, check.controller, folder, mode=mode, bus=bus, brakes=check.brakes)
     v.seconds = round(time.monotonic() - t0, 3)
     v.folder = str(folder)
-    metrics_file = folder / "metrics.json"
-    if not metrics_file.exists():
+    if metrics is None:
         v.verdict, v.why = "error", f"hil run exit {p.returncode}: {(p.stderr.strip().splitlines() or [''])[-1]}"
         return
-    metrics = json.loads(metrics_file.read_text())
-    series = read_timeseries(folder / "timeseries.csv") if (folder / "timeseries.csv").exists() else {}
     _judge(v, check, metrics, series)
     if check.bus and v.verdict in ("pass", "fail"):
         from hil.acceptance.judge import judge_bus

@@ -23,7 +23,7 @@ from pathlib import PurePath
 from typing import Any
 
 from hil.config.fault_plan import NO_FAULTS, Faults, parse_faults
-from hil.config.reader import BUILTIN_PREFIX, Reader, builtins, parse_toml, read_source
+from hil.config.reader import BUILTIN_PREFIX, Reader, builtins, dump_toml, parse_toml, read_source, with_dotted
 from hil.errors import Said
 from plant.params import AircraftParams, PlantConfig, Runway, SurfacePatch, overridable_fields, with_overrides
 from plant.presets import PRESETS
@@ -255,3 +255,15 @@ def _aircraft(r: Reader, raw: Any) -> AircraftParams:
         r.fail("aircraft.main_to_cg_m", f"a number < nose_to_cg_m = {aircraft.nose_to_cg_m:g} (the main gears carry "
                "most of the weight)", aircraft.main_to_cg_m)  # fmt: skip
     return aircraft
+
+
+def varied(base: str | None, overrides: dict) -> dict:
+    """A scenario document: the built-in or file ``base`` (None: only what ``overrides`` sets,
+    the rest the defaults) with dotted keys set, as a campaign's ``set`` names them."""
+    doc = parse_toml(*read_source(base, "scenarios", "scenario")) if base else {}
+    return with_dotted(doc, overrides)
+
+
+def varied_text(base: str | None, overrides: dict) -> str:
+    """``varied`` as a TOML file's text, so every mode and process reads the very same scenario."""
+    return dump_toml(varied(base, overrides))
