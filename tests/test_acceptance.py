@@ -20,6 +20,7 @@ from hil.errors import ConfigError
 from tests.conftest import REPO, hil, short_scenario
 
 EXAMPLE = REPO / "examples" / "specs" / "lateral-acceptance.toml"
+SAFE = "CTRL_STATUS.Mode == SAFE within 80 ms of WHEEL_SPEEDS stopping"
 
 
 @pytest.mark.parametrize("text, series, key", [
@@ -64,10 +65,31 @@ def test_series_predicates_judge_the_worst_sample_in_the_window():
                                               "study_brakes": True}]}]}, "R1.check[1].study_brakes"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "lqr",
                                               "study_brakes": True, "modes": ["lockstep"]}]}]}, "R1.check[1].modes"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "fault": "loss-5pct", "expect": ["a < 1"]}]}]}, "R1.check[1]"),
+    ({"requirement": [{"id": "R1", "check": [{"fault": "loss-50pct", "expect": ["passed == true"]}]}]}, "R1.check[1].fault"),
+    ({"requirement": [{"id": "R1", "check": [{"fault": "loss-5pct", "expect": ["passed == true"], "modes": ["realtime"]}]}]},
+     "R1.check[1].modes"),
+    ({"requirement": [{"id": "R1", "check": [{"fault": "loss-5pct", "react": [SAFE]}]}]}, "R1.check[1].react"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "react": [SAFE], "modes": ["lockstep"]}]}]},
+     "R1.check[1].modes"),
+    ({"requirement": [{"id": "R1", "check": [{"campaign": "example", "controller": "none", "expect": ["a < 1"]}]}]},
+     "R1.check[1].controller"),
+    ({"requirement": [{"id": "R1", "check": [{"campaign": "example", "over": ["y_m < 1"]}]}]}, "R1.check[1].over"),
+    ({"requirement": [{"id": "R1", "check": [{"campaign": "example", "expect": ["a < 1"], "set": {"x.y": 1}}]}]}, "R1.check[1].set"),
 ])  # fmt: skip
 def test_a_bad_spec_names_the_key(data, key):
     with pytest.raises(ConfigError, match=rf"^spec.toml: {re.escape(key)}: expected"):
         parse_spec(data, "spec.toml")
+
+
+def test_only_cuts_the_spec_to_its_requirements_and_refuses_an_unknown_id(tmp_path):
+    from hil.commands.test import only
+    from hil.config.spec import load_spec
+
+    spec = load_spec(EXAMPLE)
+    assert [r.id for r in only(spec, "REQ-3, REQ-1").requirements] == ["REQ-1", "REQ-3"]
+    with pytest.raises(ConfigError, match=r"^--only: only: expected requirement ids of .*lateral-acceptance.toml \(REQ-1, REQ-2"):
+        only(spec, "REQ-1,REQ-99")
 
 
 def test_a_bad_spec_file_is_one_line_exit_2_and_runs_nothing(tmp_path):
@@ -85,7 +107,7 @@ def test_the_example_spec_gives_verdicts_junit_and_a_report(tmp_path):
     p = hil("test", str(EXAMPLE), "--out", str(out), "--junit", str(junit), "--dask", "local:1", timeout=900)
     assert p.returncode == 1, f"exit {p.returncode}: REQ-11 fails on purpose\n{p.stdout[-3000:]}\n{p.stderr[-2000:]}"
     xml = JUnitXml.fromfile(str(junit))
-    assert (xml.tests, xml.failures, xml.errors, xml.skipped) == (13, 1, 0, 1), (xml.tests, xml.failures, xml.errors, xml.skipped)
+    assert (xml.tests, xml.failures, xml.errors, xml.skipped) == (15, 1, 0, 2), (xml.tests, xml.failures, xml.errors, xml.skipped)
     cases = {c.name: c for suite in xml for c in suite}
     failed = [c for c in cases.values() if any(isinstance(r, Failure) for r in c.result)]
     assert [c.name for c in failed] == ["REQ-11 check 1 (sil)"], [c.name for c in failed]
@@ -96,9 +118,13 @@ def test_the_example_spec_gives_verdicts_junit_and_a_report(tmp_path):
     skipped = cases["REQ-12 check 1 (sil)"]
     assert any(isinstance(r, Skipped) and "lockstep, realtime only" in r.message for r in skipped.result), skipped.result
     doc = json.loads((out / "verdicts.json").read_text())
-    assert doc["counts"] == {"pass": 11, "fail": 1, "error": 0, "skipped": 1}, doc["counts"]
+    assert doc["counts"] == {"pass": 12, "fail": 1, "error": 0, "skipped": 2}, doc["counts"]
+    campaign = next(v for v in doc["verdicts"] if v["requirement"] == "REQ-13")
+    decel = next(j for j in campaign["judged"] if j["predicate"] == "mean_decel_mps2 >= 1.3")
+    assert decel["case"].count("=") == 4 and 1.3 <= decel["measured"] < 1.9, decel  # the worst of 27 cases, named by its values
+    assert len(list((out / "checks" / "REQ-13-1" / "cases").glob("*.json"))) == 27
     page = (out / "report.html").read_text()
-    assert page.count("<tr class='pass'>") == 11 and "<tr class='fail'>" in page and "checks/REQ-11-1/plot.png" in page
+    assert page.count("<tr class='pass'>") == 12 and "<tr class='fail'>" in page and "checks/REQ-11-1/plot.png" in page
     assert (out / "checks" / "REQ-11-1" / "plot.png").exists() and (out / "report.md").exists()
 
 
@@ -109,7 +135,26 @@ def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
     p = hil("test", "acceptance", "--out", str(out), "--dask", "local:1", timeout=900)
     assert p.returncode == 0, f"{p.stdout[-4000:]}\n{p.stderr[-2000:]}"
     doc = json.loads((out / "verdicts.json").read_text())
-    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 1} and doc["source"] == "builtin:acceptance", doc["counts"]
+    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 4} and doc["source"] == "builtin:acceptance", doc["counts"]
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bus(tmp_path):
+    """``hil test acceptance --mode realtime --only ...``: ACC-7 on the wall clock, and the fault
+    cases' safe states, each reaction timed from the frames of its run's bus.log."""
+    out = tmp_path / "out"
+    p = hil("test", "acceptance", "--mode", "realtime", "--only", "ACC-7,ACC-8,ACC-9,ACC-10", "--out", str(out), timeout=900)
+    doc = json.loads((out / "verdicts.json").read_text())
+    said = "\n".join(f"{v['requirement']} {v['verdict']}: {v['why']} {[(j['predicate'], j['measured']) for j in v['judged']]}"
+                     for v in doc["verdicts"] if v["verdict"] != "skipped")  # fmt: skip
+    assert p.returncode == 0 and doc["counts"] == {"pass": 4, "fail": 0, "error": 0, "skipped": 0}, f"{said}\n{p.stderr[-2000:]}"
+    by = {v["requirement"]: v for v in doc["verdicts"]}
+    for rid, limit_ms in (("ACC-8", 80.0), ("ACC-9", 160.0), ("ACC-10", 160.0)):
+        (timed,) = [j for j in by[rid]["judged"] if " within " in j["predicate"]]
+        # a reaction takes at least the 50 ms time-out: less would mean the trigger was misread
+        assert timed["unit"] == "ms" and 50.0 <= timed["measured"] <= limit_ms, (rid, timed)
+        assert (tmp_path / "out" / "checks" / f"{rid}-1" / "faults.json").exists(), rid
 
 
 @pytest.mark.bus

@@ -37,7 +37,7 @@ def write_junit(spec: Spec, verdicts: list[Verdict], path: Path, *, mode: str) -
         case = ET.SubElement(suite, "testcase", classname=f"{spec.name}.{v.requirement}", name=v.name, time=f"{v.seconds:.3f}")
         props = ET.SubElement(case, "properties")
         for key, value in (("requirement", v.requirement), ("requirement_text", v.text), ("scenario", v.scenario),
-                           ("controller", v.controller), ("mode", v.mode), ("run_folder", v.folder)):  # fmt: skip
+                           ("controller", v.controller), ("mode", v.mode), ("brakes", v.brakes), ("run_folder", v.folder)):  # fmt: skip
             ET.SubElement(props, "property", name=key, value=str(value))
         for j in v.judged:
             ET.SubElement(props, "property", name=f"measured: {j.predicate}", value=j.line())

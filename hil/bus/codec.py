@@ -395,6 +395,11 @@ class RigCodec:
     def senders(self, name: str) -> tuple[str, ...]:
         return tuple(self._spec(name).message.senders)
 
+    def value_choices(self, name: str, signal: str) -> dict[str, int]:
+        """The DBC's names for a signal's values (its VAL_ table: SAFE -> 2), none for most."""
+        sig = self._spec(name).message.get_signal_by_name(signal)
+        return {str(text): int(raw) for raw, text in (sig.choices or {}).items()}
+
     def receivers(self, name: str) -> tuple[str, ...]:
         return tuple(sorted(self._spec(name).message.receivers))
 

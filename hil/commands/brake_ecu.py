@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from hil.commands._args import add_node_arguments, node_bus, recording_arg
 from hil.config.scenario import load_scenario
+from hil.errors import ConfigError
 from hil.nodes.ecu_node import BrakeEcuNode
 
 
@@ -16,10 +17,16 @@ def add_subparser(sub, common) -> None:
         "slip, report BRAKE_STATUS. Holds symmetric braking and reports CMD_TIMEOUT when commands stop.",
     )
     add_node_arguments(p, out_help="folder for nodes/becu.json")
+    p.add_argument("--serve", action="store_true",
+                   help="stay on after a run and serve the next, until SIGTERM or Ctrl-C: the stand-in for a bench ECU "
+                        "that hil run --brakes external (and hil test --ecu external) meets on the bus")  # fmt: skip
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.serve and args.recording is not None:
+        raise ConfigError("--recording", "recording", "no recording with --serve (one file cannot hold many runs' times)",
+                          str(args.recording))  # fmt: skip
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
@@ -27,4 +34,4 @@ def run(args) -> int:
         node.node.run_id = args.run_id
         node.node.install_signal_handlers()
         node.node.announce_ready()
-        return node.run()
+        return node.run(serve=args.serve)

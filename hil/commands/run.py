@@ -37,7 +37,10 @@ def add_subparser(sub, common) -> None:
     add_controller_argument(p, "mpc", external=True)
     p.add_argument("--bus", default="auto", help="auto, socketcan:CHANNEL, udp_multicast[:GROUP] (default: auto: vcan0 if up, else udp_multicast)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
-    p.add_argument("--brakes", choices=("internal", "ecu"), default="ecu", help="ecu: emulated brake ECU node (default); internal: the plant's own brake model")
+    p.add_argument("--brakes", choices=("internal", "ecu", EXTERNAL), default="ecu",
+                   help="ecu: emulated brake ECU node (default); internal: the plant's own brake model; external: no ECU "
+                        "node, the plant waits at the start barrier for the brake ECU on the bus (a real one on can0, or "
+                        "hil brake-ecu --serve started apart)")  # fmt: skip
     p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
                    help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
@@ -77,6 +80,9 @@ def run(args) -> int:
     if args.controller == EXTERNAL:
         print(f"hil run: --controller external: no controller node; the plant waits {args.startup_timeout:g} s at the start "
               f"barrier for yours on {bus} (docs/controllers.md#an-outside-controller)", file=sys.stderr, flush=True)  # fmt: skip
+    if args.brakes == EXTERNAL:
+        print(f"hil run: --brakes external: no brake ECU node; the plant waits {args.startup_timeout:g} s at the start "
+              f"barrier for the ECU's BRAKE_STATUS on {bus} (docs/acceptance.md#against-a-brake-ecu-on-the-bus)", file=sys.stderr, flush=True)  # fmt: skip
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 from pathlib import Path
 
 from hil.commands._args import add_dask_argument, add_out_arguments, prepare_out, private_netns
-from hil.config.spec import MODES, load_spec
+from hil.config.spec import MODES, Spec, load_spec
 from hil.errors import ConfigError
 
 
@@ -28,8 +29,25 @@ def add_subparser(sub, common) -> None:
                    help="sil (default): every check in one process each, in parallel; lockstep or realtime: each check a "
                         "hil run on --bus")  # fmt: skip
     p.add_argument("--bus", default="udp_multicast", help="the bus of lockstep and realtime checks (default: udp_multicast)")
+    p.add_argument("--ecu", choices=("emulated", "external"), default="emulated",
+                   help="the brake ECU of checks with brakes = \"ecu\": emulated (default: the rig's own node) or external: "
+                        "the one on --bus (a real ECU on can0, or hil brake-ecu --serve), each check a hil run --brakes "
+                        "external; lockstep and realtime only")  # fmt: skip
+    p.add_argument("--only", default=None, metavar="IDS",
+                   help="run only these requirements (comma-separated ids, e.g. REQ-3,REQ-7); the others are left out of "
+                        "the verdicts, the report and the JUnit file")  # fmt: skip
     add_dask_argument(p)
     p.set_defaults(func=run)
+
+
+def only(spec: Spec, ids: str) -> Spec:
+    """The spec cut to the requirements ``ids`` names, in the spec's order."""
+    wanted = [i.strip() for i in ids.split(",") if i.strip()]
+    known = [r.id for r in spec.requirements]
+    unknown = [i for i in wanted if i not in known]
+    if unknown or not wanted:
+        raise ConfigError("--only", "only", f"requirement ids of {spec.source} ({', '.join(known)})", ids)
+    return dataclasses.replace(spec, requirements=tuple(r for r in spec.requirements if r.id in wanted))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +57,11 @@ def run(args: argparse.Namespace) -> int:
     from hil.progress import Progress
 
     spec = load_spec(args.spec)  # every check's scenario name, controller and predicate, before anything runs
+    if args.only is not None:
+        spec = only(spec, args.only)
     parse_dask(args.dask)
+    if args.ecu == "external" and args.mode == "sil":
+        raise ConfigError("--ecu", "ecu", "--mode lockstep or realtime with --ecu external (an ECU on the bus)", args.mode)
     if args.junit is not None and args.junit.is_dir():
         raise ConfigError("--junit", "file", "a file to write", str(args.junit))
     if args.mode != "sil" and args.bus.startswith("udp_multicast") and (code := private_netns(args)) is not None:
@@ -49,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     n_checks = sum(len(r.checks) for r in spec.requirements)
     bar = Progress(n_checks, f"{spec.name} ({args.mode})", unit="checks") if args.mode != "sil" else None
     try:
-        verdicts = run_spec(spec, out, args.mode, bus=args.bus, dask=args.dask, progress=bar.update if bar else None)
+        verdicts = run_spec(spec, out, args.mode, bus=args.bus, dask=args.dask, progress=bar.update if bar else None,
+                            ecu=args.ecu)  # fmt: skip
     finally:
         if bar:
             bar.close()

@@ -13,6 +13,11 @@ controller and judge predicates on its metrics and its time series.
       over = ["abs(y_m) <= 1.0 for t_s >= 15"]     # every sample of a series, in a window
       modes = ["sil", "lockstep"]            # where it can run (default: all); elsewhere: skipped
 
+A check runs one of: a ``scenario`` (built-in or file), a ``fault`` case of ``hil faults`` (its
+``expect`` on the case's row: passed, reaction_s, injected, ...; in the case's own mode) or a
+``campaign`` (SIL; its ``expect`` must hold on every case of the check's controller). ``react``
+holds reaction predicates on the run's bus.log (``hil.config.reaction``; real time only).
+
 A predicate is ``QUANTITY OP VALUE``: QUANTITY a metric's key (``expect``) or a time-series
 column, optionally ``abs(...)`` (``over``); OP one of <= < >= > == !=; VALUE a number, true or
 false. ``over`` predicates may end in ``for t_s >= A`` or ``for A <= t_s <= B``. Nothing is
@@ -27,11 +32,14 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.config.reaction import Reaction, parse_reaction
 from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source
 from hil.errors import ConfigError, Said
 
 MODES = ("sil", "lockstep", "realtime")
-CHECK_KEYS = ("scenario", "controller", "set", "expect", "over", "bus", "brakes", "modes", "study_brakes")
+CHECK_KEYS = ("scenario", "fault", "campaign", "controller", "set", "expect", "over", "bus", "react", "brakes", "modes",
+              "study_brakes")  # fmt: skip
+KINDS = ("scenario", "fault", "campaign")  # what a check runs: one of them
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PRED = re.compile(rf"^\s*(abs\(\s*(?P<abs>\w+)\s*\)|(?P<name>\w+))\s*(?P<op><=|>=|==|!=|<|>)\s*(?P<value>{_NUMBER}|true|false)\s*"
@@ -63,7 +71,20 @@ class Check:
     modes: tuple[str, ...] = MODES
     study_brakes: bool = False  # the study's eq. (20) brakes (SIL only: a built-in lateral controller's option)
     bus: tuple[str, ...] = ()  # messages hil check must find sound in the run's bus.log ("all"); bus modes only
-    brakes: str = "internal"  # internal, or ecu: the emulated brake ECU in the loop (or a real one on --bus)
+    brakes: str = "internal"  # internal, or ecu: the emulated brake ECU in the loop (or one on the bus: hil test --ecu)
+    react: tuple[Reaction, ...] = ()  # reactions judged on the run's bus.log
+    fault: str = ""  # a case of hil faults, run instead of the scenario
+    campaign: str = ""  # a campaign (file or built-in), run instead of the scenario
+
+    @property
+    def kind(self) -> str:
+        return "fault" if self.fault else "campaign" if self.campaign else "scenario"
+
+    @property
+    def label(self) -> str:
+        """What it runs, as reports name it."""
+        what = self.fault or self.campaign or self.scenario
+        return Path(what).stem if what.endswith(".toml") else what
 
 
 @dataclass(frozen=True)
@@ -116,9 +137,6 @@ def load_spec(name_or_path) -> Spec:
 
 
 def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
-    from hil.config.scenario import builtin_names
-    from hil.plugins import resolve
-
     r = Reader(source)
     known = {"name", "controller", "requirement"}
     for k in data:
@@ -143,47 +161,100 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
         checks_in = req.get("check")
         if not isinstance(checks_in, list) or not checks_in:
             r.fail(f"{rid}.check", "at least one [[requirement.check]] table", checks_in)
-        checks = []
-        for j, c in enumerate(checks_in, start=1):
-            cw = f"{rid}.check[{j}]"
-            if not isinstance(c, dict):
-                r.fail(cw, "a table", c)
-            for k in c:
-                if k not in CHECK_KEYS:
-                    r.fail(f"{cw}.{k}", f"one of {', '.join(CHECK_KEYS)}", Said("an unknown key"))
-            sc = c.get("scenario")
-            if not isinstance(sc, str):
-                r.fail(f"{cw}.scenario", f"a built-in scenario ({', '.join(builtin_names())}) or a file", sc)
-            if sc not in builtin_names() and base is not None and not Path(sc).is_absolute():
-                sc = str((base / sc).resolve())
-            ctrl = c.get("controller", default_ctrl)
-            try:
-                ctrl = resolve(ctrl, f"{source}: {cw}.controller").spec
-            except ConfigError as exc:
-                raise ConfigError(source, f"{cw}.controller", exc.expected, exc.got) from None
-            overrides = c.get("set", {})
-            if not isinstance(overrides, dict):
-                r.fail(f"{cw}.set", "a table of dotted scenario keys", overrides)
-            expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
-            over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
-            bus = tuple(_strings(r, c, "bus", cw))
-            if not expect and not over and not bus:
-                r.fail(cw, "at least one predicate in expect, over or bus", Said("none"))
-            brakes = c.get("brakes", "internal")
-            if brakes not in ("internal", "ecu"):
-                r.fail(f"{cw}.brakes", "internal or ecu", brakes)
-            study = c.get("study_brakes", False)
-            if not isinstance(study, bool) or study and ctrl not in ("lqr", "mpc-paper", "mpc"):
-                r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only)", study)
-            allowed = ("sil",) if study else MODES[1:] if bus else MODES
-            modes = tuple(_strings(r, c, "modes", cw)) or allowed
-            for m in modes:
-                if m not in allowed:
-                    why = " (the study's brakes run in SIL only)" if study else " (bus predicates need a bus)" if bus else ""
-                    r.fail(f"{cw}.modes", f"modes from {', '.join(allowed)}{why}", m)
-            checks.append(Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes))
+        checks = [_check(r, c, f"{rid}.check[{j}]", j, default_ctrl, source, base) for j, c in enumerate(checks_in, start=1)]
         out.append(Requirement(rid, str(rtext), tuple(checks)))
     return Spec(str(data.get("name", Path(source).stem)), source, tuple(out))
+
+
+def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: Path | None) -> Check:
+    from hil.bus.codec import load_codec
+    from hil.bus.dbc import DEFAULT_DBC
+    from hil.plugins import resolve
+
+    if not isinstance(c, dict):
+        r.fail(cw, "a table", c)
+    for k in c:
+        if k not in CHECK_KEYS:
+            r.fail(f"{cw}.{k}", f"one of {', '.join(CHECK_KEYS)}", Said("an unknown key"))
+    kinds = [k for k in KINDS if k in c]
+    if len(kinds) != 1:
+        r.fail(cw, "one of scenario, fault or campaign: what the check runs", Said(" and ".join(kinds) or "none"))
+    sc, fault, campaign = _what(r, c, cw, base)
+    ctrl = c.get("controller", default_ctrl)
+    try:
+        ctrl = resolve(ctrl, f"{source}: {cw}.controller").spec
+    except ConfigError as exc:
+        raise ConfigError(source, f"{cw}.controller", exc.expected, exc.got) from None
+    overrides = c.get("set", {})
+    if not isinstance(overrides, dict) or (overrides and not sc):
+        r.fail(f"{cw}.set", "a table of dotted scenario keys (a scenario check's)", overrides)
+    expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
+    over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
+    bus = tuple(_strings(r, c, "bus", cw))
+    react = tuple(parse_reaction(p, source, f"{cw}.react", load_codec(DEFAULT_DBC)) for p in _strings(r, c, "react", cw))
+    if not expect and not over and not bus and not react:
+        r.fail(cw, "at least one predicate in expect, over, bus or react", Said("none"))
+    for key, present in (("over", over), ("bus", bus), ("react", react)):
+        if campaign and present:
+            r.fail(f"{cw}.{key}", "only expect in a campaign check (judged on each of its cases)", Said("a predicate"))
+    brakes = c.get("brakes", "internal")
+    if brakes not in ("internal", "ecu") or (brakes != "internal" and not sc):
+        r.fail(f"{cw}.brakes", "internal or ecu (a scenario check's)", brakes)
+    study = c.get("study_brakes", False)
+    if not isinstance(study, bool) or study and (ctrl not in ("lqr", "mpc-paper", "mpc") or not sc):
+        r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only, in a scenario check)", study)
+    if campaign:
+        from hil.config.campaign import load_campaign
+
+        runs = load_campaign(campaign).controllers
+        if ctrl not in runs:
+            r.fail(f"{cw}.controller", f"a controller the campaign runs ({', '.join(runs)})", ctrl)
+    allowed, why = _allowed(study, bus, react, fault, campaign)
+    if not allowed:
+        r.fail(f"{cw}.react", "reactions in a check that runs in real time", Said(why.strip(" ()")))
+    modes = tuple(_strings(r, c, "modes", cw)) or allowed
+    for m in modes:
+        if m not in allowed:
+            r.fail(f"{cw}.modes", f"modes from {', '.join(allowed)}{why}", m)
+    return Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes, react, fault, campaign)
+
+
+def _what(r: Reader, c: dict, cw: str, base: Path | None) -> tuple[str, str, str]:
+    """(scenario, fault, campaign): the one the check runs, the others empty."""
+    from hil.campaigns.faultcases import case_names
+    from hil.config.campaign import builtin_campaigns
+    from hil.config.scenario import builtin_names
+
+    def local(name: str, builtin: list[str]) -> str:
+        return name if name in builtin or base is None or Path(name).is_absolute() else str((base / name).resolve())
+
+    if "fault" in c:
+        if c["fault"] not in case_names():
+            r.fail(f"{cw}.fault", f"a case of hil faults ({', '.join(case_names())})", c["fault"])
+        return "", c["fault"], ""
+    if "campaign" in c:
+        if not isinstance(c["campaign"], str):
+            r.fail(f"{cw}.campaign", f"a built-in campaign ({', '.join(builtin_campaigns())}) or a file", c["campaign"])
+        return "", "", local(c["campaign"], builtin_campaigns())
+    if not isinstance(c["scenario"], str):
+        r.fail(f"{cw}.scenario", f"a built-in scenario ({', '.join(builtin_names())}) or a file", c["scenario"])
+    return local(c["scenario"], builtin_names()), "", ""
+
+
+def _allowed(study: bool, bus, react, fault: str, campaign: str) -> tuple[tuple[str, ...], str]:
+    """The modes a check can run in, and why not the others."""
+    if fault:
+        from hil.campaigns.faultcases import CASES
+
+        mode = next(c.mode for c in CASES if c.name == fault)
+        if react and mode != "realtime":
+            return (), f" (reactions are wall-clock times; {fault} runs in {mode})"
+        return (mode,), f" ({fault} runs in {mode})"
+    if campaign or study:
+        return ("sil",), " (a campaign runs in SIL)" if campaign else " (the study's brakes run in SIL only)"
+    if react:
+        return ("realtime",), " (reactions are wall-clock times: real time only)"
+    return (MODES[1:], " (bus predicates need a bus)") if bus else (MODES, "")
 
 
 def _strings(r: Reader, table: dict, key: str, where: str) -> list[str]:

@@ -3,7 +3,9 @@
 Lockstep: each BRAKE_TORQUE_CMD advances the ECU one control period and is answered by a
 BRAKE_STATUS with the same counter (the plant holds that torque for the period). Real time: its
 own loop at the DBC rate of BRAKE_STATUS with the latest command whose supervision is VALID.
-The anti-skid reads wheel slip from WHEEL_SPEEDS. It ends when PLANT_STATUS announces the end.
+The anti-skid reads wheel slip from WHEEL_SPEEDS. It ends when PLANT_STATUS announces the end;
+with ``serve`` (``hil brake-ecu --serve``) it goes on to the next run, the stand-in for a bench
+ECU that ``hil run --brakes external`` meets on the bus.
 
 Start-up: in real time its cyclic BRAKE_STATUS is its announcement, as a real ECU's would be; in
 lockstep it announces itself with BRAKE_STATUS every 100 ms until the plant says "go"
@@ -31,7 +33,8 @@ _IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first c
 class BrakeEcuNode:
     def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
                  startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path, str] | None = None):  # fmt: skip
-        self.ecu = BrakeEcu(scenario.plant.aircraft)
+        self.aircraft = scenario.plant.aircraft
+        self.ecu = BrakeEcu(self.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
         self.node.faults = injector_for(scenario.faults, "BECU", codec)  # the scenario's [faults] in its sending
         self.realtime = realtime
@@ -40,6 +43,7 @@ class BrakeEcuNode:
         # checks equals BRAKE_STATUS's cycle; real time runs at that cycle
         self.period = scenario.control_period_s
         self.steps = 0
+        self.runs_served = 0  # serve: runs that ended
         self.antiskid_periods = 0
         self.timeouts = 0
         self.startup_timeout_s = startup_timeout_s
@@ -74,7 +78,16 @@ class BrakeEcuNode:
         self.timeouts += int(st.fault != 0)
         self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
 
-    def run(self) -> int:
+    def _fresh(self) -> None:
+        """The state of a new run (``serve``): a fresh ECU and fresh supervision, as at power-on."""
+        self.ecu = BrakeEcu(self.aircraft)
+        self.steps = 0
+        self._t0 = None
+        self.node.reset_supervision()
+
+    def run(self, serve: bool = False) -> int:
+        """One run; with ``serve``, one run after another until SIGTERM or Ctrl-C, as a bench
+        ECU stays on between the rig's runs: each run from a fresh state, no start-up limit."""
         node = self.node
         ended = False
         start = time.monotonic()
@@ -92,18 +105,28 @@ class BrakeEcuNode:
                     self._t0 = now
                 plant_seen = plant_seen or dec.name in ("PLANT_STATUS", "WHEEL_SPEEDS")
                 going = going or dec.name == "BRAKE_TORQUE_CMD" or (dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.ROLLING)
-            if not plant_seen and now - start > self.startup_timeout_s:
+            if not plant_seen and now - start > self.startup_timeout_s and not serve:
                 self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
                 log("brake-ecu", self.abort_cause)
                 break
             if not going and now >= next_announce:
                 node.send("BRAKE_STATUS", brake_status_frame(_IDLE), announce=True)
                 next_announce = now + ANNOUNCE_PERIOD_S
-            if plant_seen and dec is None and not self.realtime and now - last_frame > self.lockstep_timeout_s:
+            gone = plant_seen and dec is None and not self.realtime and now - last_frame > self.lockstep_timeout_s
+            end = dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED
+            if serve and (gone or end):
+                if self.steps:  # the plant repeats its end: a run is served once
+                    self.runs_served += 1
+                    log("brake-ecu", f"run {self.runs_served} {'ended' if end else 'gone quiet'} after {self.steps} periods; "
+                                     "waiting for the next")  # fmt: skip
+                self._fresh()
+                plant_seen, going = False, self.realtime
+                continue
+            if gone:
                 self.abort_cause = f"lockstep: no frames for {self.lockstep_timeout_s:g} s; the rig is gone"
                 log("brake-ecu", self.abort_cause)
                 break
-            if dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
+            if end:
                 ended = True
             elif not self.realtime and dec is not None and dec.name == "BRAKE_TORQUE_CMD":
                 t = self.steps * self.period
@@ -119,6 +142,8 @@ class BrakeEcuNode:
                 self._step(now, cmd, None)
         if self._log is not None:
             self._log.close()
-        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods, "command_timeout_periods": self.timeouts, "ended_by_plant": ended, "abort_cause": self.abort_cause})
+        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods,
+                                        "command_timeout_periods": self.timeouts, "ended_by_plant": ended,
+                                        "abort_cause": self.abort_cause, "runs_served": self.runs_served})  # fmt: skip
         log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
         return PEER_LOST_EXIT if self.abort_cause else 0

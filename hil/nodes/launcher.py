@@ -36,7 +36,7 @@ from hil.progress import Progress
 from hil.artefacts import folder
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
-EXTERNAL = "external"  # --controller external: no controller node; one the user starts speaks only the DBC
+EXTERNAL = "external"  # --controller/--brakes external: no such node; one the user starts speaks only the DBC
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
 RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
 WRITE_GRACE_S = 60.0  # after its END line, the plant has this long to write its files and exit
@@ -109,7 +109,8 @@ def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, 
         argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
     if plan.controller != EXTERNAL:  # external: one started apart answers at the start barrier
         argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
-    argvs["plant"] = ["plant", *common, "--brakes", plan.brakes, "--out", str(out)]
+    # the plant takes BRAKE_STATUS from whichever ECU is on the bus: the rig's node or one apart
+    argvs["plant"] = ["plant", *common, "--brakes", "ecu" if plan.brakes == EXTERNAL else plan.brakes, "--out", str(out)]
     for name, argv in argvs.items():
         argv += ["--recording", str(out / "recordings" / f"{name}.rrd")]
     if plan.duration_s is not None:
