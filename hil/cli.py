@@ -13,11 +13,11 @@ NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes 
 
 
 def _commands():
-    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, faults, plant, record, results, review,
-                              run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
+    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, export, faults, plant, record, results,
+                              review, run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
 
-    return [run, sil, compare, sweep, sweep_m, test, review, snapshot, plant, controller, brake_ecu, record, check, busload, bench,
-            faults, results]
+    return [run, sil, compare, sweep, sweep_m, test, review, snapshot, export, plant, controller, brake_ecu, record, check, busload,
+            bench, faults, results]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # this command again (hil.commands._args.reexec)
     try:
+        from hil.commands._args import fold_bus_options
+
+        fold_bus_options(args)  # python-can's -i/-c/-b into --bus, before any command looks at it
         return int(args.func(args) or 0)
     except (HilError, OSError) as exc:
         if args.debug:

@@ -24,10 +24,10 @@ REPO = Path(__file__).resolve().parents[1]  # the checkout: tests/ sits at its t
 HIL = [sys.executable, "-m", "hil.cli"]  # hil as a user runs it, with this interpreter
 
 
-def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None) -> subprocess.CompletedProcess:
+def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
     """``hil ARGV`` in a child process, run to its end. ``ok``: a non-zero exit fails the test
     with the command, its output and, where ARGV names ``--out``, the tail of each node's log."""
-    p = subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    p = subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
     if ok and p.returncode != 0:
         pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{node_logs(argv)}")
     return p

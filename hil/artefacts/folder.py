@@ -44,7 +44,8 @@ LOCK = ".hil-run.lock"
 RESERVE = ".hil-reserve"  # hil run's room for its last files (hil.nodes.launcher), removed as they are written
 # everything a run (hil run, sil, compare, sweep-m) writes at the top of its folder
 OWNED = frozenset({
-    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png", "recording.rrd", "nodes", "logs",
+    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "bus.mf4", "timeseries.csv",
+    "timeseries.parquet", "plot.png", "recording.rrd", "nodes", "logs",
     "recordings", "compare.md", "compare.png", "sweep_m.csv", "sweep_m.md", "sweep_m.png", "faults.json", "faults.md",
     "campaign.json", "cases", "results.parquet", "results.csv", "summary.md", "max_abs_lateral.png", "exit_share.png",
     "exit_share_by_axis.png",
@@ -193,6 +194,10 @@ def write_json(data: dict, path: Path, run_id: str | None = None) -> Path:
     return write_text(json.dumps(data, indent=2) + "\n", path)
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)  # read once: the process's umask, as open() would apply it
+
+
 def replace_with(path: Path, write, *, suffix: str | None = None) -> Path:
     """Atomically replace ``path`` by what ``write(tmp_path)`` writes (a CSV, a PNG...);
     RunIOError naming ``path`` if the disk refuses (the old file, if any, stays)."""
@@ -200,6 +205,7 @@ def replace_with(path: Path, write, *, suffix: str | None = None) -> Path:
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix)
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; a run's files are for whoever may read its folder
         os.close(fd)
         write(Path(tmp))
         os.replace(tmp, path)
@@ -222,9 +228,13 @@ def _discard(tmp: str | None) -> None:
 
 # ---------------------------------------------------------------------------------- a run's files
 def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
+    """``path`` (CSV, for any tool) and the same table as parquet beside it (full precision, typed
+    columns: pandas, polars, asammdf, MATLAB's parquetread)."""
     import csv
 
     import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     def write(tmp: Path) -> None:
         names = list(series)
@@ -233,7 +243,10 @@ def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
             w.writerow(names)
             w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
 
-    return replace_with(path, write)
+    replace_with(path, write)
+    table = pa.table({n: np.asarray(series[n], dtype=float) for n in series})
+    replace_with(Path(path).with_suffix(".parquet"), lambda tmp: pq.write_table(table, tmp))
+    return path
 
 
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:

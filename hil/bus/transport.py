@@ -5,9 +5,13 @@ Spec forms (``parse_bus_spec``)::
     socketcan:CHANNEL       kernel SocketCAN, e.g. socketcan:vcan0, socketcan:can0
     udp_multicast[:GROUP]   python-can's UDP multicast bus, IPv4 group (default 239.74.163.2)
     virtual:NAME            python-can's in-process virtual bus (tests)
-    auto                    socketcan:vcan0 if vcan0 exists here and is up, else udp_multicast
+    auto                    python-can's configuration if it names an interface (hil.bus.adapters),
+                            else socketcan:vcan0 if vcan0 exists here and is up, else udp_multicast
+    INTERFACE:CHANNEL,k=v   any adapter python-can knows (pcan, kvaser, slcan, vector, ...) with its
+                            keyword arguments; context:NAME a section of python-can's can.conf
+                            (hil.bus.adapters; every command also takes python-can's -i/-c/-b options)
 
-All buses carry classical CAN (``fd=False``), as the DBC does.
+The rig's buses carry classical CAN (``fd=False``) unless the spec says ``fd=true``.
 
 udp_multicast, unlike a CAN controller:
 
@@ -48,7 +52,8 @@ from hil.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
 
-FORMS = "socketcan:CHANNEL, udp_multicast, udp_multicast:GROUP (IPv4 multicast), virtual:NAME or auto"
+FORMS = ("socketcan:CHANNEL, udp_multicast, udp_multicast:GROUP (IPv4 multicast), virtual:NAME, auto, "
+         "INTERFACE:CHANNEL[,key=value...] for any python-can interface, or context:NAME")  # fmt: skip
 DEFAULT_GROUP = UdpMulticastBus.DEFAULT_GROUP_IPv4
 UDP_PORT = 43113  # python-can's default, passed explicitly so every node agrees across versions
 RCVBUF_BYTES = 4 * 1024 * 1024  # held every frame of a 5,000-frame burst at full speed
@@ -73,11 +78,13 @@ class BusSpec:
     """A parsed bus spec. ``interface`` is python-can's interface name; ``str()`` gives back a
     spec that ``parse_bus_spec`` reads (to hand on to child processes)."""
 
-    interface: str  # "socketcan", "udp_multicast" or "virtual"
-    channel: str  # interface name, IPv4 multicast group, or virtual bus name
+    interface: str  # "socketcan", "udp_multicast", "virtual", or any python-can interface
+    channel: str  # interface name, IPv4 multicast group, virtual bus name, or the adapter's channel
+    options: tuple[tuple[str, object], ...] = ()  # can.Bus keyword arguments (bitrate, fd, ...), sorted
 
     def __str__(self) -> str:
-        return f"{self.interface}:{self.channel}"
+        extra = "".join(f",{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in self.options)
+        return f"{self.interface}:{self.channel}{extra}"
 
 
 def _vcan0_up() -> bool:
@@ -92,9 +99,18 @@ def _vcan0_up() -> bool:
 
 def parse_bus_spec(text: str, source: str = "--bus", key: str = "bus") -> BusSpec:
     """Parse a spec string; raise ConfigError naming ``source``, ``key`` and the spec."""
-    kind, sep, arg = text.strip().partition(":") if isinstance(text, str) else ("", "", "")
+    from hil.bus import adapters
+
+    kind, sep, rest = text.strip().partition(":") if isinstance(text, str) else ("", "", "")
+    arg, comma, opts = rest.partition(",")
+    options = adapters.parse_options(opts, source, key, text) if comma else ()
     if kind == "auto" and not sep:
+        configured = adapters.from_config(None, source, key, text)
+        if configured is not None:
+            return BusSpec(*configured)
         return BusSpec("socketcan", "vcan0") if _vcan0_up() else BusSpec("udp_multicast", DEFAULT_GROUP)
+    if kind == "context" and _NAME.fullmatch(arg) and not comma:
+        return BusSpec(*adapters.from_config(arg, source, key, text))
     if kind == "udp_multicast":
         group = arg if sep else DEFAULT_GROUP
         try:
@@ -103,11 +119,13 @@ def parse_bus_spec(text: str, source: str = "--bus", key: str = "bus") -> BusSpe
             address = None
         if not (isinstance(address, ipaddress.IPv4Address) and address.is_multicast):
             raise ConfigError(source, key, "udp_multicast:GROUP with an IPv4 multicast group (224.0.0.0/4)", text)
-        return BusSpec("udp_multicast", group)
+        return BusSpec("udp_multicast", group, options)
     if kind == "socketcan" and _IFNAME.fullmatch(arg):
-        return BusSpec("socketcan", arg)
+        return BusSpec("socketcan", arg, options)
     if kind == "virtual" and _NAME.fullmatch(arg):
-        return BusSpec("virtual", arg)
+        return BusSpec("virtual", arg, options)
+    if kind in can.VALID_INTERFACES and kind not in ("socketcan", "udp_multicast", "virtual") and arg:
+        return BusSpec(kind, arg, options)
     raise ConfigError(source, key, f"a bus spec: {FORMS}", text)
 
 
@@ -118,7 +136,7 @@ def describe(spec: BusSpec) -> str:
         "udp_multicast": f"UDP multicast port {UDP_PORT} on lo of a private network namespace; "
         "echoes own frames, no arbitration or bitrate",
         "virtual": "python-can in-process virtual bus",
-    }.get(spec.interface, "unknown interface")
+    }.get(spec.interface, f"python-can's {spec.interface} interface")
     return f"{spec} ({what})"
 
 
@@ -176,10 +194,14 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False,
     elif spec.interface == "virtual":
         kwargs = {"channel": spec.channel, "receive_own_messages": receive_own_messages}
     else:
-        raise BusError(f"{spec}: unknown interface {spec.interface!r}; expected {FORMS}")
+        from hil.bus.adapters import open_adapter
+
+        return open_adapter(spec.interface, spec.channel, {"receive_own_messages": receive_own_messages, **dict(spec.options)},
+                            filters)  # fmt: skip
+    kwargs.update(spec.options)
     try:
         bus = can.Bus(interface=spec.interface, can_filters=filters, **kwargs)
-    except (OSError, can.CanError) as exc:
+    except (OSError, can.CanError, TypeError) as exc:
         raise BusError(f"{spec}: could not open the bus: {exc}") from exc
     try:
         if spec.interface != "virtual":

@@ -22,6 +22,52 @@ MODES = ("lockstep", "realtime")
 CONTROLLER_FORMS = "a built-in or installed name, module:Class, or path/to/file.py:Class (docs/controllers.md)"
 
 
+BUS_FORMS = ("socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME, INTERFACE:CHANNEL[,key=value...] for any python-can "
+             "adapter (pcan:PCAN_USBBUS1,bitrate=500000), context:NAME (a can.conf section) or auto")  # fmt: skip
+_CAN_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "bus_kwargs")  # python-can's dests
+
+
+def add_bus_argument(p, default: str = "auto", help: str = "") -> None:
+    """``--bus`` and python-can's own bus options (-i/-c/-b/--fd/--data-bitrate/--bus-kwargs), its long
+    form: ``fold_bus_options`` makes one spec of them."""
+    import can.cli
+
+    p.add_argument("--bus", default=default, help=f"{help or 'the bus'}: {BUS_FORMS} (default: {default}; docs/bus.md)")
+    p.set_defaults(bus_default=default)
+    can.cli.add_bus_arguments(p, group_title="python-can's bus options (instead of --bus, or adding to it)")
+
+
+def fold_bus_options(args) -> None:
+    """python-can's options into ``args.bus``, the spec every node is handed; a bitrate other than
+    the DBC's is refused here, before anything opens (one line, exit 2)."""
+    from hil.bus.adapters import check_bitrate, options_from
+
+    given = {k: getattr(args, k) for k in _CAN_OPTIONS if k in vars(args)}
+    if "bus" not in vars(args):
+        return
+    if "timing" in given:
+        raise ConfigError("--timing", "timing", "-b BITRATE (and --data-bitrate): bit timing is not handed on to the nodes",
+                          " ".join(map(str, args.argv)))  # fmt: skip
+    if "interface" in given:
+        if args.bus != args.bus_default:
+            raise ConfigError("--bus", "bus", "either --bus or -i/-c, not both", args.bus)
+        if "channel" not in given:
+            raise ConfigError("-c", "channel", f"a channel for -i {given['interface']} (e.g. -c can0, -c PCAN_USBBUS1)", None)
+        base = parse_bus_spec(f"{given['interface']}:{given['channel']}", "-c", "channel")
+    elif "channel" in given:
+        raise ConfigError("-c", "channel", "-i INTERFACE with it (or --bus INTERFACE:CHANNEL)", given["channel"])
+    else:
+        base = parse_bus_spec(args.bus)
+    extra = {**given.pop("bus_kwargs", {}), **{k: v for k, v in given.items() if k not in ("interface", "channel")}}
+    if extra or "interface" in given:
+        spec = type(base)(base.interface, base.channel, options_from({**dict(base.options), **extra}, "--bus-kwargs", "bus"))
+        args.bus = str(spec)
+    else:
+        spec = base if base.options else None
+    if spec is not None:
+        check_bitrate(spec, getattr(args, "dbc", None) or DEFAULT_DBC, "-b" if "bitrate" in extra else "--bus")
+
+
 def add_controller_argument(p, default: str, external: bool = False) -> None:
     names = ", ".join(registered())
     outside = "; or external: no controller node, one started apart on the bus" if external else ""
@@ -49,7 +95,7 @@ def controller_list(text: str, option: str = "--controllers") -> list[Controller
 
 
 def add_node_arguments(p, *, out_help: str) -> None:
-    p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
+    add_bus_argument(p)
     p.add_argument("--scenario", required=True, help="built-in scenario name or TOML file")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,

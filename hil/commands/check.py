@@ -12,7 +12,7 @@ from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.health import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, table
 from hil.bus.transport import open_bus, parse_bus_spec
-from hil.commands._args import private_netns
+from hil.commands._args import add_bus_argument, private_netns
 from hil.errors import ConfigError
 from hil.nodes.process import StopRequest
 
@@ -30,7 +30,7 @@ def add_subparser(sub, common) -> None:
         "CRC, DLC or counter errors), 2 on bad input. On udp_multicast it listens inside a private "
         "network namespace, as hil run does (unshare -n; needs root).",
     )
-    p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default: auto)")
+    add_bus_argument(p, help="the bus to listen to")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to listen (default: 5)")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
                    help="the rig's DBC (default: dbc/aog.dbc, shipped with the package)")  # fmt: skip

@@ -1,5 +1,5 @@
-"""``hil record``: tap the bus and write every frame to a candump, ASC or BLF log (the recorder
-node, ``hil.nodes.recorder``)."""
+"""``hil record``: tap the bus and write every frame to a candump, ASC, BLF or MF4 log (the
+recorder node, ``hil.nodes.recorder``)."""
 
 from __future__ import annotations
 
@@ -7,26 +7,29 @@ import argparse
 import sys
 from pathlib import Path
 
+from hil.commands._args import add_bus_argument
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError, RunIOError
 from hil.nodes.node import Heartbeat
 from hil.nodes.process import StopRequest
-from hil.nodes.recorder import READY, check_out, end_condition, log_channel, open_writer, record
+from hil.nodes.recorder import READY, check_out, end_condition, live_path, log_channel, open_writer, record
 
 
 def add_subparser(sub, common) -> None:
     p = sub.add_parser(
         "record",
         parents=[common],
-        help="write every frame on the bus to a candump, ASC or BLF log",
+        help="write every frame on the bus to a candump, ASC, BLF or MF4 log",
         description="Tap the bus and write every frame to --out (format by extension: "
-        ".log candump -L, .asc, .blf) until SIGINT/SIGTERM, --duration, or the end-of-run frame "
-        "(a sound PLANT_STATUS with Phase >= 2).",
+        ".log candump -L, .asc, .blf, .mf4) until SIGINT/SIGTERM, --duration, or the end-of-run frame "
+        "(a sound PLANT_STATUS with Phase >= 2). An .mf4 (ASAM MDF 4, the DBC embedded) is made at the end "
+        "from a candump .log of the same name written as the frames come, which survives a kill "
+        "(hil export --mf4 remakes the MF4 from it).",
     )
-    p.add_argument("--bus", default="auto", help="socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME or auto (default)")
-    p.add_argument("--out", type=Path, required=True, help="log file to write (.log, .asc or .blf)")
+    add_bus_argument(p, help="the bus to record")
+    p.add_argument("--out", type=Path, required=True, help="log file to write (.log, .asc, .blf or .mf4)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--until", choices=("run-end", "never"), default=None,
                    help="run-end (default): stop after a PLANT_STATUS with Phase >= 2 (STOPPED) whose DLC and CRC are "
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     check_out(args.out)  # before the bus opens; the file only once it has
     with StopRequest() as stop:
         with open_bus(spec) as bus:
-            writer = open_writer(args.out)
+            writer = open_writer(live_path(args.out))
             try:
                 # stdout carries READY alone: the launcher's select() cannot see a second line
                 # already sitting in its reader's buffer.
@@ -58,12 +61,16 @@ def run(args: argparse.Namespace) -> int:
             except BusError:
                 raise
             except OSError as exc:  # the disk, not the bus: name the file
-                raise RunIOError(args.out, exc) from None
+                raise RunIOError(live_path(args.out), exc) from None
             finally:
                 try:
                     writer.stop()
                 except OSError as exc:  # its last buffer, on a disk that is full
-                    raise RunIOError(args.out, exc) from None
+                    raise RunIOError(live_path(args.out), exc) from None
+    if live_path(args.out) != args.out:
+        from hil.artefacts.mf4 import write_mf4
+
+        write_mf4(live_path(args.out), args.out, args.dbc)
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
           f"{result.seconds:.1f} s, {result.bad} bad frames skipped"
           f"{f', {until.rejected} corrupt PLANT_STATUS not taken as the end' if until is not None and until.rejected else ''})")  # fmt: skip

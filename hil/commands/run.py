@@ -11,7 +11,7 @@ from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import parse_bus_spec
-from hil.commands._args import (MODES, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
+from hil.commands._args import (MODES, add_bus_argument, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
                                controller_arg, private_netns)  # fmt: skip
 from hil.commands.sil import print_headline
 from hil.config.fault_plan import check_mode
@@ -35,7 +35,7 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario name or TOML file (default: paper-0.9-0.3)")
     add_controller_argument(p, "mpc", external=True)
-    p.add_argument("--bus", default="auto", help="auto, socketcan:CHANNEL, udp_multicast[:GROUP] (default: auto: vcan0 if up, else udp_multicast)")
+    add_bus_argument(p, help="the bus the nodes meet on (auto: vcan0 if up, else udp_multicast)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (deterministic, default) or realtime (wall clock)")
     p.add_argument("--brakes", choices=("internal", "ecu", EXTERNAL), default="ecu",
                    help="ecu: emulated brake ECU node (default); internal: the plant's own brake model; external: no ECU "
@@ -76,7 +76,7 @@ def run(args) -> int:
     if spec.interface == "udp_multicast":
         if (code := private_netns(args)) is not None:
             return code
-    bus = f"{spec.interface}:{spec.channel}" if spec.channel else spec.interface
+    bus = str(spec)  # resolved (auto, context:, -i/-c): every node opens this very bus
     if args.controller == EXTERNAL:
         print(f"hil run: --controller external: no controller node; the plant waits {args.startup_timeout:g} s at the start "
               f"barrier for yours on {bus} (docs/controllers.md#an-outside-controller)", file=sys.stderr, flush=True)  # fmt: skip
@@ -114,8 +114,9 @@ def report(args, bus: str, result: dict) -> None:
     foreign = {n: h["foreign_senders"] for n, h in t.get("bus_health", {}).items() if h.get("foreign_senders")}
     if foreign:
         print(f"  {'FOREIGN SENDERS':22s} {foreign} (another node sends on a rig id)")
-    for name in ("metrics.json", "timing.json", "bus.log", "timeseries.csv", "plot.png"):
-        print(f"  {name:22s} {Path(args.out) / name}")
+    for name in ("metrics.json", "timing.json", "bus.log", "bus.mf4", "timeseries.csv", "timeseries.parquet", "plot.png"):
+        if (Path(args.out) / name).exists():
+            print(f"  {name:22s} {Path(args.out) / name}" + ("  (ASAM MDF 4, the DBC embedded)" if name == "bus.mf4" else ""))
     verified = "verified by rerun rrd verify" if result.get("recording_verified") else "NOT verified"
     print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
 

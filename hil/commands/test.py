@@ -7,7 +7,7 @@ import dataclasses
 import shlex
 from pathlib import Path
 
-from hil.commands._args import add_dask_argument, add_out_arguments, prepare_out, private_netns
+from hil.commands._args import add_bus_argument, add_dask_argument, add_out_arguments, prepare_out, private_netns
 from hil.config.spec import MODES, Spec, load_spec
 from hil.errors import ConfigError
 
@@ -28,7 +28,7 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--mode", choices=MODES, default="sil",
                    help="sil (default): every check in one process each, in parallel; lockstep or realtime: each check a "
                         "hil run on --bus")  # fmt: skip
-    p.add_argument("--bus", default="udp_multicast", help="the bus of lockstep and realtime checks (default: udp_multicast)")
+    add_bus_argument(p, "udp_multicast", help="the bus of lockstep and realtime checks")
     p.add_argument("--ecu", choices=("emulated", "external"), default="emulated",
                    help="the brake ECU of checks with brakes = \"ecu\": emulated (default: the rig's own node) or external: "
                         "the one on --bus (a real ECU on can0, or hil brake-ecu --serve), each check a hil run --brakes "

@@ -305,6 +305,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
             title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
             path=out / "plot.png",
         ))  # fmt: skip
+    result["mf4"] = _mf4(plan, out, losses)
     result["recording"], result["recording_verified"] = None, False
     try:
         result["recording"] = _record(plan, out, run_id, codec)
@@ -321,6 +322,21 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
         final = write_metrics()
     result["metrics"], (result["status"], result["status_reason"]) = metrics, final
     return result
+
+
+def _mf4(plan: RunPlan, out: Path, losses: Losses) -> Path | None:
+    """bus.mf4 from bus.log (hil.artefacts.mf4): a disk that refuses it is the run's io_error as
+    any other file; asammdf missing is said and the run goes on without it."""
+    from hil.artefacts.mf4 import write_mf4
+
+    if not (out / "bus.log").exists():
+        return None
+    try:
+        if _write(losses, lambda: write_mf4(out / "bus.log", out / "bus.mf4", plan.dbc)):
+            return out / "bus.mf4"
+    except HilError as exc:
+        print(f"hil run: no bus.mf4: {exc}", file=sys.stderr)
+    return None
 
 
 def _reserve(out: Path, keep: bool = True) -> None:

@@ -27,7 +27,7 @@ from hil.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
 
-SUFFIXES = (".log", ".asc", ".blf")
+SUFFIXES = (".log", ".asc", ".blf", ".mf4")  # .mf4: made at the end from a candump .log beside it (hil.artefacts.mf4)
 FLUSH_S = 0.5  # a run killed hard loses at most this much of a text log
 POLL_S = 0.1  # how long a signal or the deadline may wait for recv to return
 READY = "READY"  # the launcher starts the next node on this line: frames sent before are lost
@@ -73,6 +73,12 @@ def log_channel(spec: BusSpec) -> str:
 def check_out(path: Path, source: str = "--out") -> None:
     if path.suffix.lower() not in SUFFIXES:
         raise ConfigError(source, "suffix", f"one of {', '.join(SUFFIXES)}", path.name)
+
+
+def live_path(path: Path) -> Path:
+    """The file the frames go to as they come: the path itself, or for an MF4 (which python-can
+    writes only when stopped) the candump log beside it, from which the MF4 is made at the end."""
+    return path.with_suffix(".log") if path.suffix.lower() == ".mf4" else path
 
 
 def open_writer(path: Path, source: str = "--out") -> can.Listener:

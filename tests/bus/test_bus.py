@@ -64,7 +64,7 @@ def test_auto_picks_vcan0_only_when_it_is_here_and_up(tmp_path, monkeypatch, fla
 @pytest.mark.parametrize("text", [
     "", "can0", "vcan0", "socketcan", "socketcan:", "socketcan:has space", "socketcan:a/b",
     "socketcan:sixteen_chars_xx", "udp_multicast:", "udp_multicast:10.0.0.1", "udp_multicast:ff15::1",
-    "udp_multicast:nope", "virtual:", "virtual:a b", "auto:vcan0", "serial:COM1", "pcan:PCAN_USBBUS1",
+    "udp_multicast:nope", "virtual:", "virtual:a b", "auto:vcan0", "pcan:", "nonesuch:COM1", "context:",
 ])  # fmt: skip
 def test_bad_specs_are_config_errors_naming_the_spec(text):
     with pytest.raises(ConfigError) as info:

@@ -1,0 +1,119 @@
+"""``bus.mf4`` (ASAM MDF 4 with the DBC embedded) read back with asammdf, as CANape or asammdf's
+GUI would read it: every signal of every message equal to cantools' decode of ``bus.log``, frame
+for frame, on the same clock; and a run killed with SIGKILL gets the same from ``hil export``."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import can
+import cantools
+import numpy as np
+import pytest
+
+from hil.bus.dbc import DEFAULT_DBC
+from tests.conftest import hil, hil_start, processes_naming, short_scenario
+
+pytestmark = [pytest.mark.bus, pytest.mark.slow]
+asammdf = pytest.importorskip("asammdf")
+
+
+def from_log(log, db) -> dict[str, dict[str, np.ndarray]]:
+    """message -> signal (and "t", the frame times) -> values, by cantools, frames up to a cut line."""
+    from hil.artefacts.timing import read_log
+
+    out: dict[str, dict[str, list]] = {}
+    for f in read_log(log):
+        try:
+            m = db.get_message_by_frame_id(f.arbitration_id)
+        except KeyError:
+            continue
+        d = out.setdefault(m.name, {"t": []})
+        d["t"].append(f.timestamp)
+        for k, v in m.decode(f.data, decode_choices=False, scaling=True).items():
+            d.setdefault(k, []).append(v)
+    return {m: {k: np.asarray(v, dtype=float) for k, v in d.items()} for m, d in out.items()}
+
+
+def from_mf4(path, db) -> dict[str, dict[str, np.ndarray]]:
+    """The same, by asammdf's own bus-logging decode with the DBC, times on the file's clock."""
+    mdf = asammdf.MDF(str(path))
+    assert [a.file_name for a in mdf.attachments] == ["aog.dbc"], "the DBC is not embedded"
+    start = mdf.header.start_time.timestamp()
+    decoded = mdf.extract_bus_logging({"CAN": [(str(DEFAULT_DBC), 0)]})
+    out = {}
+    for i, group in enumerate(decoded.groups):
+        names = [c.name for c in group.channels if c.name != "time"]
+        (msg,) = [m for m in db.messages if {s.name for s in m.signals} == set(names)]
+        d = {}
+        for n in names:
+            s = decoded.get(n, group=i)
+            if s.samples.dtype.kind in "SU":  # a value table's text: the raw number is the value
+                s = decoded.get(n, group=i, raw=True)
+            d[n], d["t"] = np.asarray(s.samples, dtype=float), s.timestamps + start
+        out[msg.name] = d
+    return out
+
+
+def assert_same(run) -> None:
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    want, got = from_log(run / "bus.log", db), from_mf4(run / "bus.mf4", db)
+    assert sorted(got) == sorted(want), (sorted(got), sorted(want))
+    for name, signals in want.items():
+        for sig, values in signals.items():
+            other = got[name][sig]
+            assert len(other) == len(values), f"{name}.{sig}: {len(other)} samples in bus.mf4, {len(values)} frames in bus.log"
+            tol = 2e-6 if sig == "t" else 1e-9  # the file's clock: float64 seconds from its start
+            worst = float(np.max(np.abs(other - values))) if len(values) else 0.0
+            assert worst <= tol, f"{name}.{sig}: bus.mf4 differs from bus.log by {worst:g}"
+
+
+def test_a_runs_bus_mf4_decodes_to_its_bus_log_signal_for_signal(tmp_path):
+    out = tmp_path / "run"
+    hil("run", "--mode", "lockstep", "--controller", "lqr", "--scenario", str(short_scenario(tmp_path, 4.0)), "--out", str(out),
+        ok=True)  # fmt: skip
+    assert_same(out)
+    pq = pytest.importorskip("pyarrow.parquet")
+    table = pq.read_table(out / "timeseries.parquet")
+    csv = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+    assert table.column_names == list(csv.dtype.names) and table.num_rows == len(csv), (table.column_names, table.num_rows)
+    assert np.allclose(table.column("y_m").to_numpy(), csv["y_m"], atol=1e-9)
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("bus.mf4", "timeseries.parquet", "metrics.json", "plot.png"):  # written atomically, yet as open() would
+        assert (out / name).stat().st_mode & 0o777 == 0o666 & ~umask, f"{name}: mode {oct((out / name).stat().st_mode & 0o777)}"
+
+
+def test_hil_record_writes_an_mf4_from_the_candump_log_beside_it(tmp_path):
+    out = tmp_path / "tap.mf4"
+    p = hil("record", "--bus", "virtual:quiet", "--out", str(out), "--duration", "0.3", ok=True)
+    assert "0 frames written to" in p.stdout, p.stdout
+    mdf = asammdf.MDF(str(out))
+    assert [a.file_name for a in mdf.attachments] == ["aog.dbc"] and (tmp_path / "tap.log").exists()
+
+
+def test_a_run_killed_with_sigkill_gets_its_mf4_from_hil_export(tmp_path):
+    out = tmp_path / "run"
+    p = hil_start("run", "--mode", "realtime", "--controller", "lqr", "--duration", "30", "--out", str(out))
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:  # a few seconds of frames, then everything at once
+            if (out / "bus.log").exists() and (out / "bus.log").stat().st_size > 200_000:
+                break
+            time.sleep(0.2)
+        for pid in processes_naming(out):
+            os.kill(pid, signal.SIGKILL)
+        p.wait(30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    time.sleep(1.0)
+    assert not processes_naming(out), f"left running: {processes_naming(out)}"
+    assert (out / "bus.log").stat().st_size > 200_000 and not (out / "bus.mf4").exists()
+    e = hil("export", str(out), "--mf4", ok=True)
+    assert "frames from" in e.stdout and "aog.dbc embedded" in e.stdout, e.stdout
+    assert_same(out)
+    bad = hil("export", str(tmp_path / "nowhere"))
+    assert bad.returncode == 2 and "RUN: run: expected a run folder" in bad.stderr, bad.stderr
