@@ -15,7 +15,7 @@ from pathlib import Path
 
 from hil.artefacts.folder import replace_with
 from hil.artefacts.timing import read_log
-from hil.errors import HilError, RunIOError
+from hil.errors import HilError
 
 MISSING = "asammdf is not installed (python-can's mf4 extra: pip install 'python-can[mf4]')"
 
@@ -31,8 +31,8 @@ def available() -> bool:
 def write_mf4(log: Path, out: Path, dbc: Path | None) -> int:
     """``out`` (MDF 4.1, raw CAN frames in the bus-logging layout) from the frames of the candump
     ``log`` up to a line cut short; ``dbc`` embedded as an attachment, so asammdf and CANape decode
-    the signals without being told where it is. Returns the frames written; RunIOError if the disk
-    refuses (the file named), nothing half-written left behind."""
+    the signals without being told where it is. Returns the frames written; RunIOError (from
+    ``replace_with``) if the disk refuses, the file named and nothing half-written left behind."""
     import can
 
     if not available():

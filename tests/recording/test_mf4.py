@@ -8,7 +8,6 @@ import os
 import signal
 import time
 
-import can
 import cantools
 import numpy as np
 import pytest
