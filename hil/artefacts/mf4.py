@@ -20,6 +20,37 @@ from hil.errors import HilError
 MISSING = "asammdf is not installed (python-can's mf4 extra: pip install 'python-can[mf4]')"
 
 
+def _bulk(writer, frames: list) -> list:
+    """The data frames in one append to the writer's data-frame group, the fields python-can's
+    per-frame path fills, as arrays; returns the frames left for that path (remote frames, or all
+    of them where python-can's writer is not laid out as 4.6's: group 0, ``_mdf``). Per frame,
+    python-can's own path costs 130-210 us: 3-4 s at the end of a full run."""
+    import numpy as np
+    from can.io import mf4
+    from can.util import channel2int, len2dlc
+
+    data = [f for f in frames if not f.is_remote_frame]
+    dtype = getattr(mf4, "STD_DTYPE", None)
+    if not data or dtype is None or not hasattr(writer, "_mdf") or not hasattr(writer, "_start_time"):
+        return frames
+    rows = np.zeros(len(data), dtype=dtype)
+    rows["CAN_DataFrame.ID"] = [f.arbitration_id for f in data]
+    rows["CAN_DataFrame.IDE"] = [int(f.is_extended_id) for f in data]
+    rows["CAN_DataFrame.Dir"] = [0 if f.is_rx else 1 for f in data]
+    rows["CAN_DataFrame.BusChannel"] = [channel2int(f.channel) or 0 for f in data]
+    rows["CAN_DataFrame.DataLength"] = [len(f.data) for f in data]
+    rows["CAN_DataFrame.DLC"] = [len2dlc(f.dlc) if f.is_fd else f.dlc for f in data]
+    rows["CAN_DataFrame.EDL"] = [int(f.is_fd) for f in data]
+    rows["CAN_DataFrame.BRS"] = [int(f.is_fd and f.bitrate_switch) for f in data]
+    rows["CAN_DataFrame.ESI"] = [int(f.is_fd and f.error_state_indicator) for f in data]
+    payload = rows["CAN_DataFrame.DataBytes"]
+    for i, f in enumerate(data):
+        payload[i, : len(f.data)] = np.frombuffer(bytes(f.data), dtype=np.uint8)
+    times = np.asarray([f.timestamp for f in data], dtype="<f8") - writer._start_time
+    writer._mdf.extend(0, [(times, None), (rows, None)])
+    return [f for f in frames if f.is_remote_frame]
+
+
 def available() -> bool:
     try:
         import asammdf  # noqa: F401
@@ -41,14 +72,15 @@ def write_mf4(log: Path, out: Path, dbc: Path | None) -> int:
 
     def write(tmp: Path) -> None:
         writer = can.io.MF4Writer(tmp, database=None if dbc is None else str(dbc))
-        if frames and hasattr(writer, "_start_time") and hasattr(writer, "_mdf"):
-            # python-can starts the file's clock when the writer is made, which is after the run:
-            # every time would be negative. The first frame's time is the measurement's start.
-            first = frames[0].timestamp
-            writer._mdf.header.start_time = datetime.fromtimestamp(first, tz=timezone.utc)
-            writer._start_time = writer.last_timestamp = first
         try:
-            for frame in frames:
+            if frames and hasattr(writer, "_start_time") and hasattr(writer, "_mdf"):
+                # python-can starts the file's clock when the writer is made, which is after the
+                # run: every time would be negative. The first frame's time is the measurement's start.
+                first = frames[0].timestamp
+                writer._mdf.header.start_time = datetime.fromtimestamp(first, tz=timezone.utc)
+                writer._start_time = writer.last_timestamp = first
+            rest = _bulk(writer, frames)
+            for frame in rest:
                 writer.on_message_received(frame)
         finally:
             writer.stop()  # the whole file is written here
