@@ -74,6 +74,23 @@ def test_both_forms_at_once_or_a_channel_without_an_interface_is_refused():
     assert "expected -i INTERFACE with it" in run_check("-c", "can0").stderr
 
 
+@pytest.mark.bus
+@pytest.mark.slow
+def test_pythoncans_options_reach_every_node_of_a_run(tmp_path):
+    """-i/-c fold into one spec, and that spec is what each node of hil run opened."""
+    import json
+
+    from tests.conftest import short_scenario
+
+    out = tmp_path / "run"
+    hil("run", "-i", "udp_multicast", "-c", "239.74.163.9", "--mode", "lockstep", "--controller", "lqr", "--brakes", "internal",
+        "--scenario", str(short_scenario(tmp_path, 2.0)), "--out", str(out), ok=True)  # fmt: skip
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "completed" and m["bus"] == "udp_multicast:239.74.163.9", m["bus"]
+    logs = {p.name: p.read_text() for p in (out / "logs").glob("*.log")}
+    assert "udp_multicast:239.74.163.9" in logs["record.log"], logs["record.log"]
+
+
 @pytest.mark.skipif(importlib.util.find_spec("serial") is not None, reason="pyserial is installed here")
 def test_an_adapter_whose_driver_is_missing_is_one_line_naming_what_to_install():
     p = run_check("--bus", "slcan:/dev/ttyACM0,bitrate=500000")
