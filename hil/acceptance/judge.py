@@ -57,15 +57,12 @@ def judge_metric(p: Predicate, metrics: dict) -> Judged:
     return Judged(p.text, bool(OPS[p.op](got, p.value)), got, p.value, p.unit)
 
 
-def judge_bus(messages: tuple[str, ...], log_path, dbc, signal_map, mode: str) -> list[Judged]:
+def judge_bus(messages: tuple[str, ...], frames: list, codec, mode: str, log_path) -> list[Judged]:
     """``hil check``'s judgement of each named message (``all``: every one the DBC has) on the
     run's bus.log. In lockstep the frames follow the plant's pace, not the clock: only their
     protection (CRC, DLC, counter, decode and range) is judged there."""
-    from hil.bus.codec import load_codec
     from hil.bus.health import BusCheck, CheckConfig
 
-    codec = load_codec(dbc, signal_map)
-    frames = run_frames(log_path, codec)
     if len(frames) < 2:
         return [Judged(f"{m} sound on the bus", False, None, True, "", why=f"{len(frames)} frames in {log_path}") for m in messages]
     names = tuple(codec.message_names()) if "all" in messages else messages
@@ -90,10 +87,11 @@ def run_frames(log_path, codec) -> list:
     return frames[next((i for i, f in enumerate(frames) if f.arbitration_id == first), len(frames)):]
 
 
-def judge_reactions(reactions: tuple[Reaction, ...], log_path, codec) -> list[Judged]:
-    """Each reaction's time on the bus: from its trigger (a message's last sound frame, or the
-    first that meets a condition) to the first sound frame after it that meets the response."""
-    frames = [(f.timestamp, codec.decode(f)) for f in run_frames(log_path, codec)]
+def judge_reactions(reactions: tuple[Reaction, ...], run: list, codec) -> list[Judged]:
+    """Each reaction's time on the bus (``run``: ``run_frames``): from its trigger (a message's last
+    sound frame, or the first that meets a condition) to the first sound frame after it that
+    meets the response."""
+    frames = [(f.timestamp, codec.decode(f)) for f in run]
     sound = [(t, d) for t, d in frames if d.ok]
     out = []
     for r in reactions:

@@ -153,7 +153,7 @@ def _run_bus(v: Verdict, check: Check, scenario_file: Path, mode: str, bus: str,
 
 def _judge_bus_log(v: Verdict, check: Check, log, mode: str) -> None:
     """The check's bus and react predicates on a run's bus.log, added to its verdict."""
-    from hil.acceptance.judge import judge_bus
+    from hil.acceptance.judge import judge_bus, run_frames
     from hil.bus.codec import load_codec
     from hil.bus.dbc import DEFAULT_DBC
 
@@ -162,10 +162,12 @@ def _judge_bus_log(v: Verdict, check: Check, log, mode: str) -> None:
     if not Path(log).exists():
         v.verdict, v.why = "error", f"no bus.log in {Path(log).parent}: its bus predicates cannot be judged"
         return
+    codec = load_codec(DEFAULT_DBC)
+    frames = run_frames(log, codec)  # read once for both kinds of predicate
     if check.bus:
-        v.judged += judge_bus(check.bus, log, DEFAULT_DBC, None, mode)
+        v.judged += judge_bus(check.bus, frames, codec, mode, log)
     if check.react:
-        v.judged += judge_reactions(check.react, log, load_codec(DEFAULT_DBC))
+        v.judged += judge_reactions(check.react, frames, codec)
     v.verdict = "pass" if v.verdict == "pass" and all(j.passed for j in v.judged) else "fail"
 
 

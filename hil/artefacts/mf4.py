@@ -31,7 +31,7 @@ def _bulk(writer, frames: list) -> list:
 
     data = [f for f in frames if not f.is_remote_frame]
     dtype = getattr(mf4, "STD_DTYPE", None)
-    if not data or dtype is None or not hasattr(writer, "_mdf") or not hasattr(writer, "_start_time"):
+    if not data or dtype is None:
         return frames
     rows = np.zeros(len(data), dtype=dtype)
     rows["CAN_DataFrame.ID"] = [f.arbitration_id for f in data]
@@ -73,13 +73,14 @@ def write_mf4(log: Path, out: Path, dbc: Path | None) -> int:
     def write(tmp: Path) -> None:
         writer = can.io.MF4Writer(tmp, database=None if dbc is None else str(dbc))
         try:
-            if frames and hasattr(writer, "_start_time") and hasattr(writer, "_mdf"):
+            rest = frames
+            if frames and hasattr(writer, "_start_time") and hasattr(writer, "_mdf"):  # python-can 4.6's layout
                 # python-can starts the file's clock when the writer is made, which is after the
                 # run: every time would be negative. The first frame's time is the measurement's start.
                 first = frames[0].timestamp
                 writer._mdf.header.start_time = datetime.fromtimestamp(first, tz=timezone.utc)
                 writer._start_time = writer.last_timestamp = first
-            rest = _bulk(writer, frames)
+                rest = _bulk(writer, frames)
             for frame in rest:
                 writer.on_message_received(frame)
         finally:

@@ -34,9 +34,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.run.is_dir():
         raise ConfigError("RUN", "run", "a run folder (hil run's --out)", str(args.run))
     check_writable(args.run, option="RUN")  # refuses a folder a running run holds
-    both = not args.mf4 and not args.parquet
-    wanted = [(name, source) for name, source, asked in (("bus.mf4", "bus.log", args.mf4), ("timeseries.parquet", "timeseries.csv",
-              args.parquet)) if asked or both and (args.run / source).exists()]  # fmt: skip
+    both = not args.mf4 and not args.parquet  # neither asked: each whose source is there
+    files = {"bus.mf4": ("bus.log", args.mf4), "timeseries.parquet": ("timeseries.csv", args.parquet)}
+    wanted = [(name, source) for name, (source, asked) in files.items() if asked or (both and (args.run / source).exists())]
     if not wanted:
         raise ConfigError("RUN", "run", "a run folder with bus.log or timeseries.csv", str(args.run))
     for name, source in wanted:

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 from hil.errors import ConfigError
 
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"  # a spec's numbers (hil.config.spec too)
 _COND = r"(?P<{p}m>[A-Z][A-Z0-9_]*)(?:\.(?P<{p}s>\w+)\s*(?P<{p}op><=|>=|==|!=|<|>)\s*(?P<{p}v>{n}|\w+)|\s+(?P<{p}stop>stopping))"
-_REACT = re.compile(r"^\s*" + _COND.format(p="r", n=_NUMBER) + rf"\s+within\s+(?P<limit>{_NUMBER})\s*(?P<unit>ms|s)\s+of\s+"
-                    + _COND.format(p="t", n=_NUMBER) + r"\s*$")  # fmt: skip
+_REACT = re.compile(r"^\s*" + _COND.format(p="r", n=NUMBER) + rf"\s+within\s+(?P<limit>{NUMBER})\s*(?P<unit>ms|s)\s+of\s+"
+                    + _COND.format(p="t", n=NUMBER) + r"\s*$")  # fmt: skip
 EXPECTED = "'MESSAGE.Signal OP VALUE within N ms of TRIGGER', TRIGGER 'MESSAGE stopping' or 'MESSAGE.Signal OP VALUE'"
 
 
@@ -77,7 +77,7 @@ def _condition(m, p: str, source: str, key: str, codec) -> Condition:
         raise ConfigError(source, key, f"a signal of {message} ({', '.join(codec.signal_names(message))})", signal)
     raw = m[f"{p}v"]
     names = codec.value_choices(message, signal)
-    if re.fullmatch(_NUMBER, raw):
+    if re.fullmatch(NUMBER, raw):
         value = float(raw)
     elif raw in names:
         value = float(names[raw])

@@ -32,6 +32,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.config.reaction import NUMBER as _NUMBER
 from hil.config.reaction import Reaction, parse_reaction
 from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source
 from hil.errors import ConfigError, Said
@@ -41,7 +42,6 @@ CHECK_KEYS = ("scenario", "fault", "campaign", "controller", "set", "expect", "o
               "study_brakes")  # fmt: skip
 KINDS = ("scenario", "fault", "campaign")  # what a check runs: one of them
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PRED = re.compile(rf"^\s*(abs\(\s*(?P<abs>\w+)\s*\)|(?P<name>\w+))\s*(?P<op><=|>=|==|!=|<|>)\s*(?P<value>{_NUMBER}|true|false)\s*"
                    rf"(?:for\s+(?:(?P<lo>{_NUMBER})\s*<=\s*)?t_s\s*(?P<wop><=|>=)\s*(?P<bound>{_NUMBER})\s*)?$")  # fmt: skip
 
@@ -191,7 +191,9 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
     over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
     bus = tuple(_strings(r, c, "bus", cw))
-    react = tuple(parse_reaction(p, source, f"{cw}.react", load_codec(DEFAULT_DBC)) for p in _strings(r, c, "react", cw))
+    reacts = _strings(r, c, "react", cw)
+    codec = load_codec(DEFAULT_DBC) if reacts else None  # the names a reaction uses are the DBC's
+    react = tuple(parse_reaction(p, source, f"{cw}.react", codec) for p in reacts)
     if not expect and not over and not bus and not react:
         r.fail(cw, "at least one predicate in expect, over, bus or react", Said("none"))
     for key, present in (("over", over), ("bus", bus), ("react", react)):

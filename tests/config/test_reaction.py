@@ -6,7 +6,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from hil.acceptance.judge import judge_reactions
+from hil.acceptance.judge import judge_reactions, run_frames
 from hil.bus.codec import RigCodec
 from hil.config.reaction import parse_reaction
 from hil.errors import ConfigError
@@ -68,18 +68,19 @@ def _log(tmp_path, sensors_until_s: float, safe_at_s: float | None, end_s: float
 
 def test_a_reaction_is_timed_from_the_last_sensor_frame_to_the_first_safe_status(tmp_path):
     log = _log(tmp_path, sensors_until_s=1.0, safe_at_s=1.045)
-    fast, slow = judge_reactions((react(SAFE_AFTER_STOP), react(SAFE_AFTER_STOP.replace("50 ms", "40 ms"))), log, CODEC)
+    fast, slow = judge_reactions((react(SAFE_AFTER_STOP), react(SAFE_AFTER_STOP.replace("50 ms", "40 ms"))), run_frames(log, CODEC), CODEC)
     assert fast.passed and fast.measured == pytest.approx(45.0, abs=1e-3) and fast.unit == "ms", fast
     assert not slow.passed and slow.line() == "CTRL_STATUS.Mode == SAFE after WHEEL_SPEEDS stopping = 45 ms, limit <= 40 ms", slow.line()
 
 
 def test_a_reaction_whose_trigger_or_response_never_came_fails_saying_so(tmp_path):
     running = _log(tmp_path, sensors_until_s=1.5, safe_at_s=None)
-    (no_stop,) = judge_reactions((react(SAFE_AFTER_STOP),), running, CODEC)
+    (no_stop,) = judge_reactions((react(SAFE_AFTER_STOP),), run_frames(running, CODEC), CODEC)
     assert not no_stop.passed and "WHEEL_SPEEDS did not stop" in no_stop.why, no_stop
     (tmp_path / "b").mkdir()
     silent = _log(tmp_path / "b", sensors_until_s=1.0, safe_at_s=None)
-    (never,) = judge_reactions((react(SAFE_AFTER_STOP),), silent, CODEC)
+    (never,) = judge_reactions((react(SAFE_AFTER_STOP),), run_frames(silent, CODEC), CODEC)
     assert not never.passed and never.why == "no CTRL_STATUS.Mode == SAFE on the bus after WHEEL_SPEEDS stopping", never
-    (signal,) = judge_reactions((react("CTRL_STATUS.Mode == SAFE within 50 ms of PLANT_STATUS.Phase == STOPPED"),), silent, CODEC)
+    (signal,) = judge_reactions((react("CTRL_STATUS.Mode == SAFE within 50 ms of PLANT_STATUS.Phase == STOPPED"),), run_frames(silent, CODEC),
+                                CODEC)
     assert not signal.passed and signal.why == "PLANT_STATUS.Phase == STOPPED never on the bus in this run", signal
