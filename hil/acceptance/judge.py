@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hil.bus.codec import frame_key
 from hil.config.reaction import Condition, Reaction
 from hil.config.spec import OPS, Predicate
 
@@ -84,7 +85,7 @@ def run_frames(log_path, codec) -> list:
     with can.LogReader(str(log_path)) as reader:
         frames = list(reader)
     first = codec.frame_id("WHEEL_SPEEDS")
-    return frames[next((i for i, f in enumerate(frames) if f.arbitration_id == first), len(frames)):]
+    return frames[next((i for i, f in enumerate(frames) if frame_key(f) == first), len(frames)):]
 
 
 def judge_reactions(reactions: tuple[Reaction, ...], run: list, codec) -> list[Judged]:

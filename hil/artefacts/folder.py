@@ -42,9 +42,11 @@ if TYPE_CHECKING:
 MARKER = ".hil-run.json"
 LOCK = ".hil-run.lock"
 RESERVE = ".hil-reserve"  # hil run's room for its last files (hil.nodes.launcher), removed as they are written
+WIRE_DBC = "bus.dbc"  # a mapped run's bus as it ran (the rig's names on the supplier's frames), in its bus.mf4
+RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
 # everything a run (hil run, sil, compare, sweep-m) writes at the top of its folder
 OWNED = frozenset({
-    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "bus.mf4", "timeseries.csv",
+    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "bus.mf4", WIRE_DBC, "timeseries.csv",
     "timeseries.parquet", "plot.png", "recording.rrd", "nodes", "logs",
     "recordings", "compare.md", "compare.png", "sweep_m.csv", "sweep_m.md", "sweep_m.png", "faults.json", "faults.md",
     "campaign.json", "cases", "results.parquet", "results.csv", "summary.md", "max_abs_lateral.png", "exit_share.png",
@@ -278,3 +280,24 @@ def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = Tru
             path=out / "plot.png",
         )
     return files
+
+
+def reserve(out: Path, keep: bool = True) -> None:
+    """Keep RESERVE_BYTES of the disk for the run's own last files (a file made at the start,
+    removed before they are written): a disk that the nodes fill still takes timing.json and
+    metrics.json saying ``io_error`` and why. Where the room is not there, nothing is kept."""
+    path = out / RESERVE
+    try:
+        if not keep:
+            path.unlink(missing_ok=True)
+            return
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.posix_fallocate(fd, 0, RESERVE_BYTES)
+        finally:
+            os.close(fd)
+    except OSError:
+        try:
+            path.unlink(missing_ok=True)
+        except OSError:
+            pass

@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.bus.codec import RigCodec
+from hil.bus.codec import RigCodec, frame_key
 from hil.artefacts.metrics import percentile
 
 
@@ -43,7 +43,7 @@ def bus_timing(frames: list[can.Message], codec: RigCodec) -> dict:
     """Per message: frames seen, rate against the DBC's, period jitter; plus latency."""
     by_id: dict[int, list[can.Message]] = defaultdict(list)
     for m in frames:
-        by_id[m.arbitration_id].append(m)
+        by_id[frame_key(m)].append(m)
     per_msg = {}
     for name in codec.message_names():
         seen = by_id.get(codec.frame_id(name), [])
@@ -64,8 +64,8 @@ def latency_samples(frames: list[can.Message], codec: RigCodec) -> list[tuple[in
     the same alive counter): the controller answers a period's sensors with that period's
     counter. The counter's place is the codec's to know (a signal map moves it)."""
     sensor_id, command_id = codec.frame_id("WHEEL_SPEEDS"), codec.frame_id("BRAKE_TORQUE_CMD")
-    sensors = [(i, m, n) for i, m in enumerate(frames) if m.arbitration_id == sensor_id and (n := codec.counter(m)) is not None]
-    commands = [(m, n) for m in frames if m.arbitration_id == command_id and (n := codec.counter(m)) is not None]
+    sensors = [(i, m, n) for i, m in enumerate(frames) if frame_key(m) == sensor_id and (n := codec.counter(m)) is not None]
+    commands = [(m, n) for m in frames if frame_key(m) == command_id and (n := codec.counter(m)) is not None]
     out, j = [], 0
     for i, s, c in sensors:
         while j < len(commands) and commands[j][0].timestamp < s.timestamp:
@@ -79,7 +79,7 @@ def latency_samples(frames: list[can.Message], codec: RigCodec) -> list[tuple[in
 
 def _latency(frames: list[can.Message], codec: RigCodec) -> dict:
     lat = latency_samples(frames, codec)
-    sensors = sum(1 for m in frames if m.arbitration_id == codec.frame_id("WHEEL_SPEEDS") and codec.counter(m) is not None)
+    sensors = sum(1 for m in frames if frame_key(m) == codec.frame_id("WHEEL_SPEEDS") and codec.counter(m) is not None)
     return {**_stats_ms([s for _, s in lat]), "unanswered": sensors - len(lat)}
 
 

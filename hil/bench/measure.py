@@ -147,16 +147,21 @@ def jsbsim_once(rollouts: int = 5) -> dict:
 PERIOD_MESSAGES = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "RUDDER_CMD", "BRAKE_TORQUE_CMD", "BRAKE_STATUS")
 
 
-def rig_once(scenario_arg: str, duration_s: float, out: Path, *, controller: str = "mpc") -> dict:
+def rig_once(scenario_arg: str, duration_s: float, out: Path, *, controller: str = "mpc", live: bool = False) -> dict:
     """One ``hil run --mode realtime`` (brake ECU, the default bus) of ``duration_s`` simulated
-    seconds; the figures from its timing.json and nodes/plant.json."""
+    seconds; the figures from its timing.json and nodes/plant.json. ``live``: with ``--live``
+    and a headless rerun viewer taking the stream from the start (``_watch``)."""
     cmd = [sys.executable, "-m", "hil.cli", "run", "--scenario", scenario_arg, "--controller", controller,
            "--mode", "realtime", "--duration", f"{duration_s:g}", "--out", str(out)]  # fmt: skip
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, check=False, capture_output=True, text=True)
+    if live:
+        returncode, stderr = _watch(cmd, out)
+    else:
+        p = subprocess.run(cmd, check=False, capture_output=True, text=True)
+        returncode, stderr = p.returncode, p.stderr
     wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise HilError(f"bench: hil run failed ({p.returncode}): {(p.stderr.strip().splitlines() or [''])[-1]}")
+    if returncode != 0:
+        raise HilError(f"bench: hil run failed ({returncode}): {(stderr.strip().splitlines() or [''])[-1]}")
     t = json.loads((out / "timing.json").read_text())
     plant = json.loads((out / "nodes" / "plant.json").read_text())
     msgs = t["per_message"]
@@ -179,6 +184,36 @@ def rig_once(scenario_arg: str, duration_s: float, out: Path, *, controller: str
         "ctrl_solve_p99_us": t["controller"]["solve_time_p99_us"],
         "period_jitter": jitter,
     }  # fmt: skip
+
+
+def _watch(cmd: list[str], out: Path) -> tuple[int, str]:
+    """``cmd --live PORT`` with rerun's viewer (headless, saving beside the run folder) connected
+    as soon as the run says where; the run's exit status and stderr."""
+    import os
+    import socket
+
+    from hil.recording.render import viewer_binary
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run = subprocess.Popen([*cmd, "--live", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines, viewer = [], None
+    try:
+        for line in run.stderr:
+            lines.append(line)
+            if viewer is None and "live view on" in line:
+                viewer = subprocess.Popen([viewer_binary(), "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--save",
+                                           str(out.with_name(out.name + "-live.rrd")), "--bind", "127.0.0.1", "--port", "auto"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                          env={**os.environ, "RERUN_ANALYTICS": "false"})  # fmt: skip
+        run.wait()
+    finally:
+        for p in (run, viewer):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    return run.returncode, "".join(lines)
 
 
 # -- campaign throughput ------------------------------------------------------------------

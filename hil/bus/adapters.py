@@ -129,13 +129,33 @@ def open_adapter(interface: str, channel: str, options: dict, filters) -> can.Bu
         said.setLevel(level)
 
 
-def dbc_bitrate(dbc) -> int | None:
-    """The DBC's ``BA_ "Baudrate"`` (bit/s), if it states one."""
+def dbc_bitrate(dbc, attribute: str = "Baudrate") -> int | None:
+    """The DBC's ``BA_ "Baudrate"`` (bit/s; "BaudrateCANFD": the FD data phase's), if it states one."""
     import cantools
 
     db = dbc if isinstance(dbc, cantools.database.can.Database) else cantools.database.load_file(str(dbc))
-    attr = (getattr(db, "dbc", None) and db.dbc.attributes or {}).get("Baudrate")
+    attr = (getattr(db, "dbc", None) and db.dbc.attributes or {}).get(attribute)
     return None if attr is None else int(attr.value)
+
+
+def fd_spec(spec, codec, source: str = "--bus"):
+    """``spec`` opened for CAN FD where the codec carries an FD message (python-can's ``fd``
+    option; a classical socket would never see those frames), checked against the supplier
+    DBC's "BaudrateCANFD" where the spec gives a data bitrate. One line, exit 2, for a spec that
+    says ``fd=false`` to such a codec."""
+    if not codec.carries_fd:
+        return spec
+    options = dict(spec.options)
+    fd_names = [n for n in codec.message_names() if codec.frame_format(n).startswith("CAN FD")]
+    if options.get("fd") is False:
+        raise ConfigError(source, "fd", f"fd=true: {', '.join(fd_names)} are CAN FD in {codec.where(fd_names[0])[0]}", str(spec))
+    data_rate = options.get("data_bitrate")
+    if data_rate is not None and codec.signal_map is not None:
+        want = dbc_bitrate(codec.signal_map.dbc, "BaudrateCANFD")
+        if want is not None and int(data_rate) != want:
+            raise ConfigError(source, "data_bitrate", f"the DBC's data bitrate, {want} bit/s ({codec.signal_map.dbc}: BA_ "
+                              "\"BaudrateCANFD\")", f"{data_rate} bit/s")  # fmt: skip
+    return type(spec)(spec.interface, spec.channel, tuple(sorted({**options, "fd": True}.items())))
 
 
 def check_bitrate(spec, dbc, source: str = "--bus") -> None:

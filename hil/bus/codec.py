@@ -39,7 +39,9 @@ from hil.bus import dbc as dbcmod
 from hil.bus.e2e import crc8
 from hil.errors import ConfigError, HilError, Said
 
-FRAME_BYTES = 8
+FRAME_BYTES = 8  # the rig's own messages: classical frames, DLC 8
+FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)  # the payload lengths a CAN FD frame can have (ISO 11898-1:2015)
+EFF_FLAG = 0x80000000  # SocketCAN's CAN_EFF_FLAG: in a frame key, the mark of a 29-bit id
 COUNTER_START, COUNTER_LENGTH = 48, 4  # byte 6, low nibble
 CRC_START, CRC_LENGTH = 56, 8  # byte 7
 RIG_COUNTER_MODULO = 16  # the nodes count periods 0..15 and pair frames by that count
@@ -87,6 +89,17 @@ class Decoded:
     @property
     def ok(self) -> bool:
         return self.reason is None
+
+
+def frame_key(msg: can.Message) -> int:
+    """The id a frame is known by: its arbitration id, with ``EFF_FLAG`` for a 29-bit one (an
+    extended and a standard frame of the same number are different messages)."""
+    return msg.arbitration_id | EFF_FLAG if msg.is_extended_id else msg.arbitration_id
+
+
+def id_text(key: int) -> str:
+    """0x101, or 0x18FF1210x for a 29-bit id (the x of candump and CANalyzer)."""
+    return f"0x{key & ~EFF_FLAG:08X}x" if key & EFF_FLAG else f"0x{key:03X}"
 
 
 def camel_case(message_name: str) -> str:
@@ -146,7 +159,7 @@ class Where:
 class _Spec:
     name: str
     message: Message
-    frame_id: int
+    frame_id: int  # the frame key (frame_key): EFF_FLAG marks a 29-bit id
     data_id: int | None
     cycle_s: float
     counter_signal: str | None
@@ -158,6 +171,9 @@ class _Spec:
     rig_e2e: bool  # the ICD's fixed positions: decode and encode take the fast path
     fixed: tuple[tuple[str, float], ...] = ()  # supplier signals the rig does not drive, and their values
     physical_name: str = ""  # the message's name in the DBC on the wire
+    length: int = FRAME_BYTES  # payload bytes
+    fd: bool = False  # a CAN FD frame
+    brs: bool = False  # FD with the bit-rate switch: the data phase at the data bit rate
 
 
 def _raw_bounds(sig) -> tuple[int, int]:
@@ -243,12 +259,15 @@ def _check_e2e_range(where: Where, msg: Message, name: str | None, top: int) -> 
 def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixed: dict | None = None,
                 physical_name: str = "") -> _Spec:  # fmt: skip
     """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
-    checked against its DBC where the map was read (``hil.config.signal_map``). ``where`` names
-    the file and the message in every error."""
-    if msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES or msg.is_multiplexed():
-        raise ConfigError(where.source, where.key(msg.name), "a classical, 11-bit, 8-byte (DLC 8), non-multiplexed frame",
-                          Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
+    checked against its DBC where the map was read (``hil.config.signal_map``), and only such a
+    message may be CAN FD or have a 29-bit id. ``where`` names the file and the message in every
+    error."""
     rig = scheme is None
+    mapped_ok = not rig and (msg.length in FD_LENGTHS if msg.is_fd else msg.length == FRAME_BYTES)
+    if (rig and (msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES)) or msg.is_multiplexed() or not (rig or mapped_ok):
+        raise ConfigError(where.source, where.key(msg.name), "a classical, 11-bit, 8-byte (DLC 8), non-multiplexed frame"
+                          + ("" if rig else ", or CAN FD of 8-64 bytes"),
+                          Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
     if rig:
         prefix = camel_case(msg.name)
         _check_e2e_signal(where, msg, prefix + "Counter", COUNTER_START, COUNTER_LENGTH)
@@ -262,7 +281,7 @@ def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fix
     return _Spec(
         name=msg.name,
         message=msg,
-        frame_id=msg.frame_id,
+        frame_id=msg.frame_id | (EFF_FLAG if msg.is_extended_frame else 0),
         data_id=scheme.data_id,
         cycle_s=dbcmod.cycle_time_s(msg, where.source),
         counter_signal=scheme.counter_signal,
@@ -273,6 +292,9 @@ def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fix
         rig_e2e=rig,
         fixed=tuple(fixed.items()),
         physical_name=physical_name or msg.name,
+        length=msg.length,
+        fd=bool(msg.is_fd),
+        brs=bool(msg.is_fd) and dbcmod.bit_rate_switch(msg),
     )
 
 
@@ -384,7 +406,19 @@ class RigCodec:
         return self._spec(name).value_names
 
     def frame_id(self, name: str) -> int:
+        """The message's frame key (``frame_key``: its id, ``EFF_FLAG`` marking a 29-bit one)."""
         return self._spec(name).frame_id
+
+    def frame_format(self, name: str) -> str:
+        """How the message goes on the wire: "CAN", "CAN FD" or "CAN FD BRS", and its length."""
+        spec = self._spec(name)
+        kind = "CAN FD BRS" if spec.brs else "CAN FD" if spec.fd else "CAN"
+        return f"{kind} {spec.length} B"
+
+    @property
+    def carries_fd(self) -> bool:
+        """Some message is CAN FD: the bus must be opened for FD frames."""
+        return any(s.fd for s in self._specs.values())
 
     def data_id(self, name: str) -> int:
         return self._spec(name).data_id
@@ -413,9 +447,9 @@ class RigCodec:
     def counter(self, msg: can.Message) -> int | None:
         """The rig's 4-bit count in a frame of a known id, CRC unchecked (for timing figures
         from a log); None for an unknown id, a short frame or a message without a counter."""
-        spec = self._by_id.get(msg.arbitration_id)
+        spec = self._by_id.get(frame_key(msg))
         data = msg.data
-        if spec is None or spec.counter_signal is None or len(data) != FRAME_BYTES:
+        if spec is None or spec.counter_signal is None or len(data) != spec.length:
             return None
         e = spec.e2e
         return (data[e.counter_byte] >> e.counter_shift) & e.counter_mask & 0xF
@@ -481,7 +515,8 @@ class RigCodec:
 
     def encode(self, name: str, values: dict, counter: int) -> can.Message:
         """A protected frame: cantools ``encode(strict=True)`` of ``values`` with the alive
-        counter (``counter & 0xF``) and the CRC-8 over the data id and bytes 0-6 filled in."""
+        counter (``counter & 0xF``) and the CRC-8 over the data id and the other bytes filled in;
+        CAN FD, bit-rate switch and a 29-bit id where the message's DBC says so."""
         spec = self._spec(name)
         self.quantise(name, values)  # the rig's one error text for missing, unknown, bad values
         if not isinstance(counter, int) or isinstance(counter, bool):
@@ -505,9 +540,8 @@ class RigCodec:
         elif spec.crc_signal is not None:
             b = spec.e2e.crc_byte
             payload[b] = crc8(spec.data_id, payload[:b] + payload[b + 1 :])
-        return can.Message(
-            arbitration_id=spec.frame_id, is_extended_id=False, is_fd=False, dlc=FRAME_BYTES, data=payload
-        )
+        return can.Message(arbitration_id=spec.frame_id & ~EFF_FLAG, is_extended_id=bool(spec.frame_id & EFF_FLAG), is_fd=spec.fd,
+                           bitrate_switch=spec.brs, dlc=spec.length, data=payload)  # fmt: skip
 
     def _wire_counter(self, spec: _Spec, counter: int) -> int:
         modulo = spec.e2e.counter_modulo
@@ -520,12 +554,13 @@ class RigCodec:
 
     def decode(self, msg: can.Message) -> Decoded:
         """Classify and decode one received frame; never raises for a bad frame."""
-        fid = msg.arbitration_id
+        fid = frame_key(msg)
         data = bytes(msg.data or b"")
-        spec = None if (msg.is_extended_id or msg.is_error_frame) else self._by_id.get(fid)
+        spec = None if msg.is_error_frame else self._by_id.get(fid)
         if spec is None:
             return Decoded(None, {}, None, False, len(data) == FRAME_BYTES, "unknown_id", fid)
-        if msg.is_remote_frame or msg.is_fd or msg.dlc != FRAME_BYTES or len(data) != FRAME_BYTES:
+        # "dlc": not the frame the DBC defines: its length, or classical where FD is defined (or the other way)
+        if msg.is_remote_frame or msg.is_fd != spec.fd or msg.dlc != spec.length or len(data) != spec.length:
             return Decoded(spec.name, {}, None, False, False, "dlc", fid)
         if spec.rig_e2e:
             counter = data[6] & 0x0F

@@ -96,3 +96,15 @@ def data_id(message: Message, source: str = "DBC") -> int:
     if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= 0xFFFF:
         raise ConfigError(source, f"{message.name}: E2EDataId", "an integer in 0..65535", value)
     return value
+
+
+def bit_rate_switch(message: Message) -> bool:
+    """A CAN FD message's ``CANFD_BRS`` (Vector's attribute; its definition's default where the
+    message sets none; 1 where the DBC defines neither, as Vector's templates do)."""
+    dbc = message.dbc
+    attr = (dbc.attributes if dbc else {}).get("CANFD_BRS")
+    value = getattr(attr, "value", None)
+    if value is None:
+        definition = getattr(attr, "definition", None)
+        value = getattr(definition, "default_value", 1)
+    return str(value).strip('"') not in ("0", "False", "false")

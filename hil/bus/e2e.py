@@ -47,14 +47,14 @@ def _table(poly: int = 0x1D) -> tuple[int, ...]:
 _CRC_TABLE = _table()
 
 
-def crc8(data_id: int, payload7: bytes) -> int:
+def crc8(data_id: int, covered: bytes) -> int:
     """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over the data id, low byte first,
-    then the first 7 payload bytes (byte 7 is where the result goes); equal to crccheck's
-    ``Crc8SaeJ1850`` (a test holds it)."""
+    then every byte of ``covered``: the frame's bytes but the CRC's own (7 of a classical frame,
+    up to 63 of an FD one); equal to crccheck's ``Crc8SaeJ1850`` (a test holds it)."""
     t = _CRC_TABLE
     reg = t[0xFF ^ (data_id & 0xFF)]
     reg = t[reg ^ ((data_id >> 8) & 0xFF)]
-    for b in payload7[:7]:
+    for b in covered:
         reg = t[reg ^ b]
     return reg ^ 0xFF
 

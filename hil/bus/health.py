@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 import can
 import numpy as np
 
-from hil.bus.codec import RigCodec
+from hil.bus.codec import RigCodec, frame_key, id_text
 from hil.errors import ConfigError
 
 DEFAULT_TOLERANCE = 0.10  # of the cycle time: a real ECU's clock and scheduling stay well inside
@@ -63,6 +63,7 @@ class MessageReport:
     counter_errors: int | None  # None: the message has no counter
     decode_errors: int  # a sound frame whose values cantools cannot decode or the DBC's range excludes
     problems: tuple[str, ...] = field(default=())
+    frame: str = "CAN 8 B"  # the DBC's frame format (RigCodec.frame_format): CAN, CAN FD, CAN FD BRS, and its length
 
     @property
     def ok(self) -> bool:
@@ -115,9 +116,10 @@ class BusCheck:
     def observe(self, msg: can.Message) -> None:
         if msg.is_error_frame:
             return
-        name = None if msg.is_extended_id else self._ids.get(msg.arbitration_id)
+        key = frame_key(msg)
+        name = self._ids.get(key)
         if name is None:
-            if msg.is_extended_id or msg.arbitration_id not in self._all_ids:
+            if key not in self._all_ids:
                 self.unknown += 1
             return
         st = self._streams[name]
@@ -167,6 +169,7 @@ class BusCheck:
                 cycle_ms=cycle_s * 1e3, frames=int(ts.size), expected_frames=expected, period_ms=None if period is None else period * 1e3,
                 rate_error_pct=rate_err, jitter_p50_ms=j50, jitter_p99_ms=j99, jitter_max_ms=jmax, crc_errors=crc,
                 dlc_errors=st.dlc, counter_errors=counter, decode_errors=st.decode, problems=tuple(problems),
+                frame=self.codec.frame_format(name),
             ))  # fmt: skip
         return CheckReport(bus, self.config.duration_s, tol, tuple(out), self.unknown)
 
@@ -186,14 +189,14 @@ def _num(v: float | None, fmt: str) -> str:
 
 def table(report: CheckReport) -> str:
     """The report as a fixed-width table, one line per message and a verdict line."""
-    head = (f"{'message':18s} {'id':>5s} {'on wire':12s} {'cycle':>6s} {'frames':>7s} {'period':>9s} {'rate':>7s} "
+    head = (f"{'message':18s} {'id':>11s} {'on wire':12s} {'frame':15s} {'cycle':>6s} {'frames':>7s} {'period':>9s} {'rate':>7s} "
             f"{'jitter p50/p99/max ms':>22s} {'crc':>4s} {'ctr':>4s}  verdict")  # fmt: skip
     lines = [head, "-" * len(head)]
     for m in report.messages:
         jitter = "-" if m.jitter_p50_ms is None else f"{m.jitter_p50_ms:.2f}/{m.jitter_p99_ms:.2f}/{m.jitter_max_ms:.2f}"
         physical = "" if m.physical == m.name else m.physical
         lines.append(
-            f"{m.name:18s} {m.frame_id:#5x} {physical:12s} {m.cycle_ms:4.0f}ms {m.frames:7d} "
+            f"{m.name:18s} {id_text(m.frame_id):>11s} {physical:12s} {m.frame:15s} {m.cycle_ms:4.0f}ms {m.frames:7d} "
             f"{_num(m.period_ms, '.3f'):>7s}ms {_num(m.rate_error_pct, '+.2f'):>6s}% {jitter:>22s} "
             f"{_num(m.crc_errors, 'd'):>4s} {_num(m.counter_errors, 'd'):>4s}  {'ok' if m.ok else 'FAIL: ' + '; '.join(m.problems)}"
         )  # fmt: skip

@@ -5,6 +5,12 @@ space included (can-utils ``canframelen.h``, after Davis et al. 2007): 55 + 10 n
 id, 80 + 10 n for a 29-bit id; 135 bits for an 8-byte standard frame. Load = sum of bits x rate
 over the bitrate. The worst case is what the ICD must fit (under 25 % at 500 kbit/s); a
 measured log is judged with the same formula, so the two figures compare like for like.
+
+A CAN FD frame (ISO 11898-1:2015) is counted in bit times of the nominal rate: the arbitration
+phase (17 bits for an 11-bit id, 36 for a 29-bit one, with worst-case stuffing) and the tail
+(ACK, EOF, interframe space: 12 bits) at the nominal rate; ESI, DLC, the data, the stuff count
+and the 17- or 21-bit CRC with its fixed stuff bits at the data rate when the bit-rate switch is
+on (the DBC's "BaudrateCANFD", 2 Mbit/s where it states none), else at the nominal rate too.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from cantools.database.can import Database
 from hil.errors import ConfigError
 
 BITRATES = (500_000, 1_000_000)  # bit/s: the rig's bus, and the fastest classical CAN
+DATA_BITRATE = 2_000_000  # bit/s: an FD data phase where the DBC states no BaudrateCANFD
 
 
 def frame_bits(dlc: int, extended: bool = False) -> int:
@@ -27,6 +34,22 @@ def frame_bits(dlc: int, extended: bool = False) -> int:
     return (80 if extended else 55) + 10 * n
 
 
+def fd_frame_bits(n: int, extended: bool = False) -> tuple[int, int]:
+    """Worst-case bits of one CAN FD frame of ``n`` bytes: (at the nominal rate, in the data
+    phase). Without the bit-rate switch both go at the nominal rate."""
+    arb = 36 if extended else 17  # SOF, id (SRR, IDE, 18 more bits), RRS, IDE/FDF, res, BRS
+    arb += (arb - 1) // 4  # dynamic stuffing, worst case
+    data = 1 + 4 + 8 * n  # ESI, DLC, the bytes
+    data += (data - 1) // 4
+    crc = 17 if n <= 16 else 21
+    data += 4 + crc + -(-(4 + crc) // 4) + 1  # stuff count, CRC, its fixed stuff bits, CRC delimiter
+    return arb + 2 + 7 + 3, data  # ACK slot and delimiter, EOF, interframe space
+
+
+def nominal_bits(nominal: int, data_phase: int, brs: bool, bitrate: float, data_bitrate: float) -> float:
+    """A frame's time on the wire in bit times of ``bitrate``."""
+    return nominal + data_phase * (bitrate / data_bitrate if brs else 1.0)
+
 @dataclass(frozen=True)
 class LoadRow:
     """One message of the worst case: ``rate_hz`` None (and load 0) if it has no cycle time."""
@@ -34,7 +57,7 @@ class LoadRow:
     name: str
     frame_id: int
     dlc: int
-    bits: int
+    bits: float  # in bit times of the nominal bitrate (an FD frame's data phase scaled)
     rate_hz: float | None
     bits_per_s: float
     load: float  # fraction of the bitrate
@@ -54,24 +77,35 @@ class MeasuredRow:
     duration_s: float  # the whole log's span, first to last frame
 
 
-def worst_case_load(db: Database, bitrate: float) -> tuple[float, list[LoadRow]]:
-    """Total worst-case load as a fraction of ``bitrate``, and one row per DBC message."""
+def worst_case_load(db: Database, bitrate: float, data_bitrate: float | None = None) -> tuple[float, list[LoadRow]]:
+    """Total worst-case load as a fraction of ``bitrate``, and one row per DBC message; FD frames'
+    data phases at ``data_bitrate`` (default: the DBC's BaudrateCANFD, else ``DATA_BITRATE``)."""
+    from hil.bus.dbc import bit_rate_switch
+
+    data_bitrate = data_bitrate or _fd_rate(db)
     rows = []
     for m in db.messages:
         if m.is_fd:
-            raise ConfigError(m.name, "frame", "a classical CAN frame (the bit formula is for those)", "CAN FD")
-        bits = frame_bits(m.length, m.is_extended_frame)
+            bits = nominal_bits(*fd_frame_bits(m.length, m.is_extended_frame), bit_rate_switch(m), bitrate, data_bitrate)
+        else:
+            bits = frame_bits(m.length, m.is_extended_frame)
         rate = 1000.0 / m.cycle_time if m.cycle_time else None
         bps = bits * rate if rate else 0.0
         rows.append(LoadRow(m.name, m.frame_id, m.length, bits, rate, bps, bps / bitrate))
     return sum(r.load for r in rows), rows
 
 
+def _fd_rate(db: Database) -> float:
+    attr = (getattr(db, "dbc", None) and db.dbc.attributes or {}).get("BaudrateCANFD")
+    return float(attr.value) if attr is not None else float(DATA_BITRATE)
+
+
 def read_log(log_path: Path) -> tuple[dict, float]:
-    """Frames and worst-case bits per (id, extended), and the log's duration in seconds."""
+    """Per (id, extended): frames, worst-case bits at the nominal rate, and an FD frame's
+    data-phase bits where it switched the bit rate; and the log's duration in seconds."""
     if not log_path.is_file():
         raise ConfigError(str(log_path), "file", "an existing CAN log file", "no such file")
-    frames: dict[tuple[int, bool], list[int]] = defaultdict(lambda: [0, 0])
+    frames: dict[tuple[int, bool], list[int]] = defaultdict(lambda: [0, 0, 0])
     t_min, t_max = float("inf"), float("-inf")
     try:
         reader = can.LogReader(log_path)
@@ -85,7 +119,12 @@ def read_log(log_path: Path) -> tuple[dict, float]:
                     continue  # not a frame any node sent: no id, no rate
                 entry = frames[(msg.arbitration_id, msg.is_extended_id)]
                 entry[0] += 1
-                entry[1] += frame_bits(0 if msg.is_remote_frame else msg.dlc, msg.is_extended_id)
+                if msg.is_fd:
+                    nominal, data_phase = fd_frame_bits(msg.dlc, msg.is_extended_id)
+                    entry[1] += nominal if msg.bitrate_switch else nominal + data_phase
+                    entry[2] += data_phase if msg.bitrate_switch else 0
+                else:
+                    entry[1] += frame_bits(0 if msg.is_remote_frame else msg.dlc, msg.is_extended_id)
                 t_min, t_max = min(t_min, msg.timestamp), max(t_max, msg.timestamp)
     except Exception as exc:  # the readers raise assorted errors on corrupt input
         raise ConfigError(str(log_path), "frames", "frames python-can can parse", str(exc)) from exc
@@ -108,9 +147,11 @@ def measured_load(log_path: str | Path, db: Database, bitrate: float) -> tuple[f
 
 def measured(frames: dict, duration: float, db: Database, bitrate: float) -> tuple[float, list[MeasuredRow]]:
     by_key = {(m.frame_id, m.is_extended_frame): m for m in db.messages}
+    ratio = bitrate / _fd_rate(db)
     rows = []
     for key in sorted(set(frames) | set(by_key)):
-        count, bits = frames.get(key, (0, 0))
+        count, nominal, data_phase = frames.get(key, (0, 0, 0))
+        bits = nominal + data_phase * ratio
         m = by_key.get(key)
         dbc_rate = 1000.0 / m.cycle_time if m is not None and m.cycle_time else None
         bps = bits / duration

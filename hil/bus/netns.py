@@ -15,6 +15,7 @@ runs: it sets up loopback multicast and then execs CMD.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import signal
@@ -22,6 +23,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 from hil.errors import BusError
 
@@ -97,21 +99,29 @@ def run_in_private_netns(cmd: list[str], **popen_kwargs) -> subprocess.Completed
     return subprocess.run(full, **popen_kwargs)
 
 
-def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER) -> int:
+def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER, relay: PortForward | None = None) -> int:
     """Run ``hil`` with ``argv`` again inside a fresh private namespace; return its exit code.
 
     SIGTERM, SIGINT and SIGHUP to this process are passed on to the child, which decides
     what to do (``hil run`` stops its nodes in order); this process exits with the child's
-    status once it has ended, so nothing of the run outlives it.
+    status once it has ended, so nothing of the run outlives it. ``relay``: a port here,
+    joined to the same port of the child's loopback for as long as it runs (a live view).
     """
     if os.environ.get(env_marker):
         # The marker says we are the re-executed child; a second re-exec would loop.
         raise BusError(f"{env_marker} is set but this process is not in a private network namespace")
-    full, marker = _prelude([sys.executable, "-m", "hil.cli", *argv], env_marker)
     # its own process group: a Ctrl-C on the terminal reaches it once, through this process
     from hil.nodes.process import die_with_parent  # and it goes when this process goes, however
 
-    child = subprocess.Popen(full, env={**os.environ, **marker}, start_new_session=True, preexec_fn=die_with_parent)
+    try:
+        full, marker = _prelude([sys.executable, "-m", "hil.cli", *argv], env_marker)
+        child = subprocess.Popen(full, env={**os.environ, **marker}, start_new_session=True, preexec_fn=die_with_parent)
+    except BaseException:
+        if relay is not None:
+            relay.close()
+        raise
+    if relay is not None:
+        relay.start(child.pid)
     restore = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
@@ -121,7 +131,115 @@ def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER) -> in
     finally:
         for sig, handler in restore.items():
             signal.signal(sig, handler)
+        if relay is not None:
+            relay.close()
     return 128 - code if code < 0 else code
+
+
+CLONE_NEWNET = 0x40000000
+JOIN_TIMEOUT_S = 60.0  # a viewer that connects before the run's side listens waits this long
+DRAIN_S = 5.0
+
+
+class PortForward:
+    """A TCP port here joined to 127.0.0.1 of another process's network namespace: each
+    connection accepted here gets a thread that moves itself into that namespace (``setns``
+    acts on the calling thread only; a socket stays in the namespace it was made in), connects
+    there, and copies bytes both ways until either side closes."""
+
+    def __init__(self, host: str, port: int):
+        from hil.errors import ConfigError
+
+        self.port = port
+        try:
+            self._listener = socket.create_server((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
+        except OSError as exc:
+            raise ConfigError("--live", "endpoint", "a free port for the live view (--live PORT picks another)",
+                              f"{host}:{port}: {exc.strerror or exc}") from None  # fmt: skip
+        self._socks: list[socket.socket] = []
+        self._pumps: list[threading.Thread] = []
+        self._closed = False
+        self.pid = 0
+
+    def start(self, pid: int) -> None:
+        self.pid = pid
+        threading.Thread(target=self._accept, name="port-forward", daemon=True).start()
+
+    def _accept(self) -> None:
+        while not self._closed:
+            try:
+                conn, _ = self._listener.accept()
+            except OSError:
+                return  # closed
+            self._socks.append(conn)
+            threading.Thread(target=self._join, args=(conn,), name="port-forward-conn", daemon=True).start()
+
+    def _join(self, conn: socket.socket) -> None:
+        try:
+            inner = self._connect_inside()
+        except OSError as exc:
+            print(f"hil: live view: no way into the run's namespace ({exc}); the run goes on", file=sys.stderr, flush=True)
+            conn.close()
+            return
+        self._socks.append(inner)
+        back = threading.Thread(target=_pump, args=(inner, conn), daemon=True)
+        self._pumps.append(back)  # inside to here: what close() lets finish
+        back.start()
+        _pump(conn, inner)
+
+    def _connect_inside(self) -> socket.socket:
+        deadline = time.monotonic() + JOIN_TIMEOUT_S
+        mine = os.stat("/proc/thread-self/ns/net").st_ino
+        theirs = f"/proc/{self.pid}/ns/net"
+        while os.stat(theirs).st_ino == mine:  # the child has not unshared yet
+            if time.monotonic() > deadline or self._closed:
+                raise OSError(f"process {self.pid} never left this namespace")
+            time.sleep(0.05)
+        fd = os.open(theirs, os.O_RDONLY)
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.setns(fd, CLONE_NEWNET) != 0:
+                raise OSError(ctypes.get_errno(), f"setns into {theirs}: {os.strerror(ctypes.get_errno())}")
+        finally:
+            os.close(fd)
+        while True:  # the run's side (its proxy) may not listen yet
+            try:
+                return socket.create_connection(("127.0.0.1", self.port), timeout=2.0)
+            except OSError:
+                if time.monotonic() > deadline or self._closed:
+                    raise
+                time.sleep(0.1)
+
+    def close(self, drain_s: float = DRAIN_S) -> None:
+        """Stop listening; the bytes still coming out of the namespace (its side has closed)
+        get ``drain_s`` to reach the viewers, then every socket goes."""
+        self._closed = True
+        try:
+            self._listener.close()
+        except OSError:
+            pass
+        deadline = time.monotonic() + drain_s
+        for pump in list(self._pumps):
+            pump.join(max(0.0, deadline - time.monotonic()))
+        for s in self._socks:
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
+def _pump(src: socket.socket, dst: socket.socket) -> None:
+    src.settimeout(None)
+    try:
+        while data := src.recv(1 << 16):
+            dst.sendall(data)
+    except OSError:
+        pass
+    for s in (src, dst):  # either side gone: the other is told, both threads end
+        try:
+            s.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
 
 
 def _main(argv: list[str]) -> int:

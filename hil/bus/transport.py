@@ -61,6 +61,7 @@ SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux value; Python do
 IFF_UP = 0x1
 CAN_SFF_MASK = 0x7FF
 CAN_EFF_FLAG = 0x80000000
+CAN_EFF_MASK = 0x1FFFFFFF
 # linux/can.h and linux/can/raw.h: the kernel's filter is pairs of u32 (can_id, can_mask)
 SOL_CAN_RAW = getattr(socket, "SOL_CAN_RAW", 101)
 CAN_RAW_FILTER = getattr(socket, "CAN_RAW_FILTER", 1)
@@ -141,12 +142,15 @@ def describe(spec: BusSpec) -> str:
 
 
 def id_filters(frame_ids: Iterable[int]) -> list[dict]:
-    """python-can filters passing exactly these standard (11-bit) ids and nothing else."""
+    """python-can filters passing exactly these frames and nothing else: 11-bit ids, and 29-bit
+    ids as frame keys (``hil.bus.codec.frame_key``: ``EFF_FLAG`` set)."""
     out = []
     for fid in sorted(set(frame_ids)):
-        if not (isinstance(fid, int) and 0 <= fid <= CAN_SFF_MASK):
-            raise ValueError(f"id_filters: {fid!r} is not a standard (11-bit) CAN id")
-        out.append({"can_id": fid, "can_mask": CAN_SFF_MASK, "extended": False})
+        extended = isinstance(fid, int) and bool(fid & CAN_EFF_FLAG)
+        ident = fid & ~CAN_EFF_FLAG if extended else fid
+        if not (isinstance(fid, int) and 0 <= ident <= (CAN_EFF_MASK if extended else CAN_SFF_MASK)):
+            raise ValueError(f"id_filters: {fid!r} is neither an 11-bit CAN id nor a 29-bit one marked with CAN_EFF_FLAG")
+        out.append({"can_id": ident, "can_mask": CAN_EFF_MASK if extended else CAN_SFF_MASK, "extended": extended})
     return out
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.artefacts.timing import read_log
-from hil.bus.codec import RigCodec
+from hil.bus.codec import RigCodec, frame_key
 from hil.config.fault_plan import SENSOR_MESSAGES as SENSORS
 from hil.nodes.node import REALTIME_PEER_CYCLES
 
@@ -68,8 +68,8 @@ class RunView:
         ids = {codec.frame_id(m): m for m in codec.message_names()}
         logged: dict[str, int] = {}
         for f in self.frames:
-            if f.arbitration_id in ids:
-                logged[ids[f.arbitration_id]] = logged.get(ids[f.arbitration_id], 0) + 1
+            if frame_key(f) in ids:
+                logged[ids[frame_key(f)]] = logged.get(ids[frame_key(f)], 0) + 1
         ended = bool(self.frames) and _is_end(codec, self.frames[-1])
         realtime = self.metrics.get("mode") == "realtime"
         lost = 0
@@ -86,7 +86,7 @@ class RunView:
 
 
 def _is_end(codec: RigCodec, frame) -> bool:
-    if frame.arbitration_id != codec.frame_id("PLANT_STATUS"):
+    if frame_key(frame) != codec.frame_id("PLANT_STATUS"):
         return False
     dec = codec.decode(frame)
     return dec.ok and dec.values["Phase"] >= 2

@@ -109,20 +109,28 @@ def add_node_arguments(p, *, out_help: str) -> None:
                    help="write this node's signals to a rerun recording (.rrd); hil run merges the nodes' files")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="the run's id (hil run passes it): stamps every file the node writes, and is the recording id")
+    p.add_argument("--live", default=None, metavar="URL",
+                   help="also stream this node's signals to a rerun viewer or proxy as they come (rerun+http://HOST:PORT/proxy, "
+                   "or [HOST:]PORT); one that goes away costs the node nothing (docs/recording.md#watching-a-run-live)")  # fmt: skip
 
 
-def recording_arg(args) -> tuple[Path, str] | None:
-    """(file, recording id) for a node that records, else None."""
-    if args.recording is None:
+def recording_arg(args) -> tuple[Path | None, str, str | None] | None:
+    """(file or None, recording id, live URL or None) for a node that records or streams live
+    (``hil.recording.stream.Recording``'s arguments), else None."""
+    live = getattr(args, "live", None)
+    if args.recording is None and live is None:
         return None
-    if args.recording.suffix != ".rrd":
+    if args.recording is not None and args.recording.suffix != ".rrd":
         raise ConfigError("--recording", "file", "a .rrd file", str(args.recording))
+    from hil.recording.live import node_url
     from hil.recording.stream import new_recording_id
 
-    args.recording.parent.mkdir(parents=True, exist_ok=True)
+    live = None if live is None else node_url(live)
+    if args.recording is not None:
+        args.recording.parent.mkdir(parents=True, exist_ok=True)
     if args.run_id is None:
         args.run_id = new_recording_id()
-    return args.recording, args.run_id
+    return args.recording, args.run_id, live
 
 
 def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
@@ -145,8 +153,10 @@ def check_startup_timeout(seconds: float, option: str = "--startup-timeout") -> 
 def node_bus(args, scenario: Scenario):
     """The codec and an open bus, closed however the node ends."""
     check_startup_timeout(args.startup_timeout)
-    spec = parse_bus_spec(args.bus)
+    from hil.bus.adapters import fd_spec
+
     codec = load_codec(args.dbc, args.signal_map)
+    spec = fd_spec(parse_bus_spec(args.bus), codec)
     check_bus_scenario(scenario, codec)
     bus = open_bus(spec)
     try:
@@ -167,12 +177,14 @@ def prepare_out(args, command: str) -> str:
     return run_id
 
 
-def private_netns(args) -> int | None:
+def private_netns(args, relay=None) -> int | None:
     """udp_multicast runs in a private network namespace only: None when this process is in one
     (its loopback multicast set up), else the exit status of this same command, run again in a
-    new one (``args.argv``: what the command line said, ``hil.cli.main``)."""
+    new one (``args.argv``: what the command line said, ``hil.cli.main``). ``relay``: a callable
+    giving the ``hil.bus.netns.PortForward`` that joins a port here to the new one (a live
+    view), made only when there is a new one to make."""
     if not in_private_netns():
-        return reexec_in_private_netns(args.argv)
+        return reexec_in_private_netns(args.argv, relay=None if relay is None else relay())
     setup_loopback_multicast()
     return None
 

@@ -48,6 +48,9 @@ def add_subparser(sub, common) -> None:
                    help="instead: the rig in real time (hil run --mode realtime --duration 20, mpc, brake ECU) "
                         "--repeat times: deadline misses, message rates against the DBC, sensor-to-command latency")  # fmt: skip
     p.add_argument("--duration", type=float, default=20.0, help="with --rig: simulated seconds a run (default: 20)")
+    p.add_argument("--live", action="store_true",
+                   help="with --rig: each repeat twice, back to back, without and with hil run --live and a viewer "
+                        "connected: both medians and the live view's cost")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -87,24 +90,28 @@ def run_rig(args: argparse.Namespace) -> int:
     from hil.bench.measure import rig_once
     from hil.bench.report import say
 
-    runs, bus = [], None
+    runs, live_runs, bus = [], [], None
+    keys = ("deadline_misses", "worst_rate_error_pct", "jitter_p50_ms", "jitter_p99_ms", "latency_p50_ms", "latency_p99_ms",
+            "latency_max_ms", "wake_late_p99_9_us", "step_work_p99_9_us", "ctrl_solve_p99_us")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
         for i in range(args.repeat):
-            r = rig_once(args.scenario, args.duration, Path(tmp) / f"run{i}")
-            bus = r["bus"]
-            runs.append({k: r[k] for k in ("deadline_misses", "worst_rate_error_pct", "jitter_p50_ms", "jitter_p99_ms",
-                                           "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "wake_late_p99_9_us",
-                                           "step_work_p99_9_us", "ctrl_solve_p99_us")})  # fmt: skip
-            say(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{k} {v:.3g}" for k, v in runs[-1].items()))
-    median = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+            for live, into in ((False, runs), (True, live_runs)) if args.live else ((False, runs),):
+                r = rig_once(args.scenario, args.duration, Path(tmp) / f"run{i}{'-live' * live}", live=live)
+                bus = r["bus"]
+                into.append({k: r[k] for k in keys})
+                say(f"[{i + 1}/{args.repeat}{' live' * live}] " + ", ".join(f"{k} {v:.3g}" for k, v in into[-1].items()))
+    median = {k: statistics.median(r[k] for r in runs) for k in keys}
     report = {"scenario": load_scenario(args.scenario).name, "repeat": args.repeat, "duration_s": args.duration,
               "bus": bus, "median": median, "runs": runs}  # fmt: skip
+    if args.live:
+        report.update(median_live={k: statistics.median(r[k] for r in live_runs) for k in keys}, runs_live=live_runs)
     if args.json == "-":
         print(json.dumps(report, indent=2))
         return 0
-    print(f"rig benchmark: realtime, mpc, brake ECU, {bus}, {args.duration:g} s simulated; median of {args.repeat} runs")
+    print(f"rig benchmark: realtime, mpc, brake ECU, {bus}, {args.duration:g} s simulated; median of {args.repeat} runs"
+          + ("; without and with a live view, run by run" if args.live else ""))  # fmt: skip
     for k, v in median.items():
-        print(f"  {k:24s} {v:10.3f}")
+        print(f"  {k:24s} {v:10.3f}" + (f" {report['median_live'][k]:10.3f} (live)" if args.live else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     return 0

@@ -24,9 +24,10 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args) -> int:
-    if args.serve and args.recording is not None:
-        raise ConfigError("--recording", "recording", "no recording with --serve (one file cannot hold many runs' times)",
-                          str(args.recording))  # fmt: skip
+    for option, value in (("--recording", args.recording), ("--live", args.live)):
+        if args.serve and value is not None:  # one recording id cannot hold many runs' times
+            raise ConfigError(option, option.lstrip("-"), f"no {option} with --serve (one recording cannot hold many runs' times)",
+                              str(value))  # fmt: skip
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     _print_worst_case([worst_case_load(db, b) for b in BITRATES])
     if args.log is not None:
         frames, duration = read_log(args.log)  # once: a whole run's log is large
-        n = sum(count for count, _ in frames.values())
+        n = sum(entry[0] for entry in frames.values())
         print(f"{args.log}: measured, {n} frames over {duration:.3f} s")
         _print_measured([measured(frames, duration, db, b) for b in BITRATES], n)
     return 0
@@ -52,7 +52,7 @@ def _print_worst_case(results) -> None:
     print(f"  {'id':>6s}  {'message':20s} {'dlc':>3s} {'bits':>4s} {'rate/Hz':>8s} {'bit/s':>9s}  {_load_heads()}")
     for i, r in enumerate(rows):
         rate = f"{r.rate_hz:8.1f}" if r.rate_hz else f"{'-':>8s}"
-        print(f"  {r.frame_id:#6x}  {r.name:20s} {r.dlc:3d} {r.bits:4d} {rate} {r.bits_per_s:9.0f}  {_loads(results, i)}")
+        print(f"  {r.frame_id:#6x}  {r.name:20s} {r.dlc:3d} {r.bits:4.0f} {rate} {r.bits_per_s:9.0f}  {_loads(results, i)}")
     bps = sum(r.bits_per_s for r in rows)
     print(f"  {'total':>6s}  {'':20s} {'':3s} {'':4s} {'':8s} {bps:9.0f}  {_loads(results)}")
     unrated = [r.name for r in rows if r.rate_hz is None]

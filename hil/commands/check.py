@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
+from hil.bus.adapters import fd_spec
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.health import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, table
@@ -55,13 +57,15 @@ def run(args: argparse.Namespace) -> int:
     config = _config(args)
     codec = load_codec(args.dbc, args.signal_map)
     check = BusCheck(codec, config)
-    spec = parse_bus_spec(args.bus)
+    spec = fd_spec(parse_bus_spec(args.bus), codec)
     if args.json is not None and not args.json.parent.is_dir():
         raise ConfigError("--json", "file", "a file in an existing folder", str(args.json))
     if spec.interface == "udp_multicast":
         if (code := private_netns(args)) is not None:
             return code
     with StopRequest() as stop, open_bus(spec) as bus:
+        # said once the bus is open: a frame sent from now on is judged (Ctrl-C ends it early, the report still printed)
+        print(f"hil check: listening on {spec} for {config.duration_s:g} s", file=sys.stderr, flush=True)
         listen(bus, check, config.duration_s, time.monotonic, stop.is_set)
     report = check.report(str(spec))
     print(table(report), flush=True)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hil.artefacts.folder import WIRE_DBC
 from hil.bus.dbc import DEFAULT_DBC
 from hil.errors import ConfigError
 
@@ -23,8 +24,9 @@ def add_subparser(sub, common) -> None:
     p.add_argument("run", type=Path, metavar="RUN", help="a run folder (hil run's --out)")
     p.add_argument("--mf4", action="store_true", help="bus.mf4 from bus.log")
     p.add_argument("--parquet", action="store_true", help="timeseries.parquet from timeseries.csv")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC,
-                   help="the DBC to embed in the MF4: the run's (default: the rig's dbc/aog.dbc)")  # fmt: skip
+    p.add_argument("--dbc", type=Path, default=None,
+                   help="the DBC to embed in the MF4: the run's (default: RUN/bus.dbc, which a run under a signal map "
+                        "leaves, else the rig's dbc/aog.dbc)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -42,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
     for name, source in wanted:
         if not (args.run / source).exists():
             raise ConfigError("RUN", source, f"{source} in the run folder, to make {name} from", str(args.run / source))
+    if args.dbc is None:
+        args.dbc = args.run / WIRE_DBC if (args.run / WIRE_DBC).is_file() else DEFAULT_DBC
     if not args.dbc.is_file():
         raise ConfigError("--dbc", "file", "a DBC file", str(args.dbc))
     for name, source in wanted:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from hil.commands._args import add_bus_argument
+from hil.bus.adapters import fd_spec
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
@@ -46,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--duration", "seconds", "a number > 0", args.duration)
     until = end_condition(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
+    if args.signal_map is not None:  # a supplier's CAN FD messages: the tap must see them
+        spec = fd_spec(spec, load_codec(args.dbc, args.signal_map))
     check_out(args.out)  # before the bus opens; the file only once it has
     with StopRequest() as stop:
         with open_bus(spec) as bus:
@@ -70,7 +73,12 @@ def run(args: argparse.Namespace) -> int:
     if live_path(args.out) != args.out:
         from hil.artefacts.mf4 import write_mf4
 
-        write_mf4(live_path(args.out), args.out, args.dbc)
+        dbc = args.dbc
+        if args.signal_map is not None:  # the bus as it runs under the map, beside the file and in it
+            from hil.artefacts.folder import write_text
+
+            dbc = write_text(load_codec(args.dbc, args.signal_map).db.as_dbc_string(), args.out.with_suffix(".dbc"))
+        write_mf4(live_path(args.out), args.out, dbc)
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
           f"{result.seconds:.1f} s, {result.bad} bad frames skipped"
           f"{f', {until.rejected} corrupt PLANT_STATUS not taken as the end' if until is not None and until.rejected else ''})")  # fmt: skip

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+import os
 import shlex
 import sys
 from pathlib import Path
 
 from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
+from hil.bus.adapters import fd_spec
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
+from hil.bus.netns import ENV_MARKER
 from hil.bus.transport import parse_bus_spec
 from hil.commands._args import (MODES, add_bus_argument, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
                                controller_arg, private_netns)  # fmt: skip
@@ -19,6 +22,7 @@ from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
 from hil.nodes.launcher import EXTERNAL, NODES, RunFailed, RunPlan, launch
 from hil.nodes.node import STARTUP_TIMEOUT_S
+from hil.recording.live import Endpoint, announce, check_free, parse_endpoint
 
 
 
@@ -46,6 +50,10 @@ def add_subparser(sub, common) -> None:
                    help="the interface control document (default: the rig's dbc/aog.dbc, shipped with the package)")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE",
                    help="TOML map of the rig's messages onto another DBC, passed to every node (docs/bus.md: signal maps)")  # fmt: skip
+    p.add_argument("--live", nargs="?", const="", default=None, metavar="[HOST:]PORT",
+                   help="watch the run as it goes: serve a live rerun view (default 127.0.0.1:9877, loopback only) and say "
+                   "the viewer's command, rerun --connect rerun+http://127.0.0.1:9877/proxy; a viewer opened late sees the run "
+                   "from its start; the recording files are written as ever (docs/recording.md#watching-a-run-live)")  # fmt: skip
     add_out_arguments(p)
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
@@ -68,14 +76,20 @@ def run(args) -> int:
     check_duration(args.duration)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
-    check_bus_scenario(scenario, load_codec(args.dbc, args.signal_map))
+    codec = load_codec(args.dbc, args.signal_map)
+    check_bus_scenario(scenario, codec)
     check_mode(scenario.faults, args.mode, scenario.source)  # faults a lockstep run cannot take
-    spec = parse_bus_spec(args.bus)
+    spec = fd_spec(parse_bus_spec(args.bus), codec)  # every node opens the bus for CAN FD if the codec has any
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)
+    live = None if args.live is None else parse_endpoint(args.live)
+    if live is not None and not os.environ.get(ENV_MARKER):
+        check_free(live)
     if spec.interface == "udp_multicast":
-        if (code := private_netns(args)) is not None:
+        if (code := private_netns(args, relay=None if live is None else lambda: relay_live(live))) is not None:
             return code
+        if live is not None:  # the hil run outside listens where asked, and forwards into here
+            live = Endpoint("127.0.0.1", live.port, relayed=True)
     bus = str(spec)  # resolved (auto, context:, -i/-c): every node opens this very bus
     if args.controller == EXTERNAL:
         print(f"hil run: --controller external: no controller node; the plant waits {args.startup_timeout:g} s at the start "
@@ -87,7 +101,7 @@ def run(args) -> int:
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
-                   run_id=run_id, lock_fd=held_lock(args.out))  # fmt: skip
+                   run_id=run_id, lock_fd=held_lock(args.out), live=live)  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:
@@ -121,6 +135,15 @@ def report(args, bus: str, result: dict) -> None:
     print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
 
 
+
+
+def relay_live(live: Endpoint):
+    """The host's end of a live view whose run is in a private network namespace."""
+    from hil.bus.netns import PortForward
+
+    relay = PortForward(live.host, live.port)
+    announce(live)
+    return relay
 
 
 def parse_start_delays(items: list[str]) -> tuple[tuple[str, float], ...]:

@@ -43,8 +43,14 @@ Decisions, and why:
   every step. AUTOSAR Profile 1's 0..14 counter is not supported. The sensor, command and
   brake status messages need a counter (they are paired by it); the 100 ms statuses may have none.
 - CRC: "crc8_sae_j1850" (the rig's: poly 0x1D, init and xorout 0xFF, over the 2-byte data id
-  low byte first, then the other 7 bytes in order) at any whole byte, or "none". A message
-  without counter and CRC is supervised for age alone.
+  low byte first, then every other byte of the frame in order: 7 of a classical frame, up to 63
+  of an FD one) at any whole byte, or "none". A message without counter and CRC is supervised
+  for age alone.
+- CAN FD and 29-bit ids: a supplier message may be CAN FD (8 to 64 bytes, the bit-rate switch
+  as its ``CANFD_BRS`` says) and may have an extended id; the rig's own messages stay classical
+  11-bit frames. Frames are known by id *and* id kind (``hil.bus.codec.frame_key``), so a
+  29-bit 0x101 is not the rig's 0x101. A codec with an FD message opens its buses for FD
+  (``hil.bus.adapters.fd_spec``).
 """
 
 from __future__ import annotations
@@ -57,7 +63,7 @@ from pathlib import Path
 from cantools.database.can import Database, Message, Signal
 
 from hil.bus import dbc as dbcmod
-from hil.bus.codec import CRC_ALGORITHMS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme
+from hil.bus.codec import CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, id_text
 from hil.bus.signals import COMMAND_MESSAGES, SENSOR_MESSAGES
 from hil.errors import ConfigError
 
@@ -224,9 +230,9 @@ class _Reader:
         except KeyError:
             names = ", ".join(m.name for m in self.sup.messages)
             raise self.fail(f"{key}.message", f"a message of the DBC ({names})", phys_name) from None
-        if pm.is_extended_frame or pm.is_fd or pm.length != FRAME_BYTES or pm.is_multiplexed():
-            raise self.fail(f"{key}.message", "a classical, 11-bit, 8-byte, non-multiplexed frame",
-                            f"{phys_name}: extended={pm.is_extended_frame} fd={pm.is_fd} length={pm.length}")  # fmt: skip
+        if (pm.length not in FD_LENGTHS if pm.is_fd else pm.length != FRAME_BYTES) or pm.is_multiplexed():
+            raise self.fail(f"{key}.message", "a non-multiplexed frame of 8 bytes, or CAN FD of 8, 12, 16, 20, 24, 32, 48 or 64",
+                            f"{phys_name}: fd={pm.is_fd} length={pm.length} multiplexed={pm.is_multiplexed()}")  # fmt: skip
         if pm.name in self.taken:
             raise self.fail(f"{key}.message", f"a message no other rig message maps to ({self.taken[pm.name]} has it)", pm.name)
         self.taken[pm.name] = logical
@@ -239,7 +245,7 @@ class _Reader:
             if counter_or_crc is not None and counter_or_crc in {p for _, p in sig_map}:
                 raise self.fail(f"{key}.signals", "signals other than the counter and the CRC", counter_or_crc)
         fixed = self._fixed(key, pm, self.table(f"{key}.fixed", entry.get("fixed", {}), "a table of DBC signal = value"), used)
-        return MessageMap(logical, pm.name, pm.frame_id, sig_map, scheme, fixed)
+        return MessageMap(logical, pm.name, _key(pm), sig_map, scheme, fixed)
 
     def _check_sender(self, key: str, rig_msg: Message, pm: Message) -> None:
         back = {sup: rig for rig, sup in self.nodes.items()}
@@ -374,11 +380,11 @@ class _Reader:
     # ------------------------------------------------------------------ the whole
     def _check_ids(self, kept: tuple[str, ...]) -> None:
         # mapped messages are distinct DBC messages (checked as read), so their ids differ
-        sup_ids = {m.frame_id: m.name for m in self.sup.messages}
+        sup_ids = {_key(m): m.name for m in self.sup.messages}
         for name in kept:
-            fid = self.rig.get_message_by_name(name).frame_id
+            fid = _key(self.rig.get_message_by_name(name))
             if fid in sup_ids:
-                raise self.fail(f"messages.{name}", f"a map for {name}: kept from the rig's DBC its id 0x{fid:03X} collides with the DBC's",
+                raise self.fail(f"messages.{name}", f"a map for {name}: kept from the rig's DBC its id {id_text(fid)} collides with the DBC's",
                                 sup_ids[fid])  # fmt: skip
 
     def _database(self, maps: list[MessageMap]) -> Database:
@@ -387,7 +393,22 @@ class _Reader:
         for rig_msg in self.rig.messages:
             m = by_logical.get(rig_msg.name)
             messages.append(rig_msg if m is None else _logical_message(rig_msg, self.sup.get_message_by_name(m.physical), m))
-        return Database(messages=messages, nodes=list(self.rig.nodes), buses=list(self.rig.buses), strict=True)
+        return Database(messages=messages, nodes=list(self.rig.nodes), buses=list(self.rig.buses), strict=True,
+                        dbc_specifics=self._specifics())  # fmt: skip
+
+    def _specifics(self):
+        """The attribute definitions of both DBCs (the supplier's VFrameFormat, CANFD_BRS...), so
+        the logical database writes back as a DBC of the bus as it runs (``wire_dbc``)."""
+        from cantools.database.can.formats.dbc import DbcSpecifics
+
+        rig, sup = self.rig.dbc, self.sup.dbc
+        definitions = dict(rig.attribute_definitions if rig else {})
+        for name, definition in (sup.attribute_definitions if sup else {}).items():
+            definitions.setdefault(name, definition)
+        attributes = dict(rig.attributes if rig else {})
+        if sup and "BaudrateCANFD" in sup.attributes:
+            attributes["BaudrateCANFD"] = sup.attributes["BaudrateCANFD"]
+        return DbcSpecifics(attributes=attributes, attribute_definitions=definitions)
 
 
 def _logical_message(rig_msg: Message, pm: Message, m: MessageMap) -> Message:
@@ -400,8 +421,15 @@ def _logical_message(rig_msg: Message, pm: Message, m: MessageMap) -> Message:
                minimum=s.minimum, maximum=s.maximum, unit=s.unit, comment=s.comment, receivers=list(receivers))  # fmt: skip
         for s in pm.signals
     ]
+    # the supplier's frame format goes along: FD, its bit-rate switch (CANFD_BRS in dbc_specifics), a 29-bit id
     return Message(frame_id=pm.frame_id, name=rig_msg.name, length=pm.length, signals=signals, senders=list(rig_msg.senders),
-                   cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=False, is_fd=False, strict=True)  # fmt: skip
+                   cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
+                   dbc_specifics=pm.dbc, strict=True)  # fmt: skip
+
+
+def _key(msg: Message) -> int:
+    """The frame key of a DBC message (``hil.bus.codec.frame_key``): 29-bit ids marked."""
+    return msg.frame_id | (EFF_FLAG if msg.is_extended_frame else 0)
 
 
 def load_signal_map(path: str | Path, rig_db: Database) -> SignalMap:

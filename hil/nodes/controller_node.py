@@ -42,7 +42,7 @@ from hil.sil.loop import controller_context
 class ControllerNode:
     def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
                  out_dir: Path, stale_after_s: float | None = None, startup_timeout_s: float = STARTUP_TIMEOUT_S,
-                 recording: tuple[Path, str] | None = None):  # fmt: skip
+                 recording: tuple[Path | None, str, str | None] | None = None):  # fmt: skip
         self.scenario = scenario
         self.controller_name = controller
         ctx = dataclasses.replace(controller_context(scenario), realtime=realtime)

@@ -32,7 +32,7 @@ _IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first c
 
 class BrakeEcuNode:
     def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
-                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path, str] | None = None):  # fmt: skip
+                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path | None, str, str | None] | None = None):  # fmt: skip
         self.aircraft = scenario.plant.aircraft
         self.ecu = BrakeEcu(self.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))

@@ -21,7 +21,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hil.artefacts.folder import read_timeseries
@@ -33,12 +33,12 @@ from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
 from hil.nodes.node import STARTUP_TIMEOUT_S
 from hil.nodes.process import NodeProcess, StopRequest, stop_in_order
 from hil.progress import Progress
+from hil.recording.live import Endpoint
 from hil.artefacts import folder
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
 EXTERNAL = "external"  # --controller/--brakes external: no such node; one the user starts speaks only the DBC
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
-RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
 WRITE_GRACE_S = 60.0  # after its END line, the plant has this long to write its files and exit
 SILENT_S = 3.0  # a started node with no heartbeat for this long is silent. Each node's loop
 # turns every 1-200 ms (its poll time-outs), in the micro-VM too; 3 s is 15 heartbeats missed,
@@ -71,6 +71,7 @@ class RunPlan:
     signal_map: Path | None = None  # the rig's messages on another DBC (hil.config.signal_map)
     run_id: str = ""  # stamps every file of the run; the recording id (default: a new one)
     lock_fd: int | None = None  # the run folder's lock (hil.artefacts.folder.lock), held by every node too
+    live: Endpoint | None = None  # serve a live view there (hil.recording.live): the nodes stream to it
 
 
 @dataclass
@@ -113,6 +114,8 @@ def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, 
     argvs["plant"] = ["plant", *common, "--brakes", "ecu" if plan.brakes == EXTERNAL else plan.brakes, "--out", str(out)]
     for name, argv in argvs.items():
         argv += ["--recording", str(out / "recordings" / f"{name}.rrd")]
+        if plan.live is not None:
+            argv += ["--live", plan.live.url]
     if plan.duration_s is not None:
         argvs["plant"] += ["--duration", str(plan.duration_s)]
     recorder = ["record", "--bus", plan.bus, "--dbc", str(plan.dbc), *mapped, "--out", str(out / "bus.log")]
@@ -121,9 +124,31 @@ def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, 
 
 def launch(plan: RunPlan) -> dict:
     """Run the nodes; the result dict (metrics, timing, recording, status...) on a completed
-    run, RunFailed (carrying the same dict) otherwise."""
+    run, RunFailed (carrying the same dict) otherwise. With ``plan.live``, the live view's proxy
+    runs from before the first node to after the merged recording."""
+    plan = replace(plan, run_id=plan.run_id or folder.new_run_id())
+    if plan.live is None:
+        return _launch(plan)
+    from hil.recording import layout
+    from hil.recording.live import LINGER_S, Proxy, announce, send_layout
+
+    (Path(plan.out) / "logs").mkdir(parents=True, exist_ok=True)
+    proxy = Proxy(plan.live, Path(plan.out) / "logs" / "live.log")
+    try:
+        if plan.mode == "realtime":
+            _keep_off_plant_cpu(proxy.proc.pid)
+        if not plan.live.relayed:
+            announce(plan.live)
+        send_layout(plan.live.url, plan.run_id, layout.build(bus=True))
+        return _launch(plan)
+    finally:
+        if early := proxy.stop(linger_s=LINGER_S):
+            print(f"hil run: the live view's proxy: {early}; the run went on without it", file=sys.stderr, flush=True)
+
+
+def _launch(plan: RunPlan) -> dict:
     out = Path(plan.out)
-    run_id = plan.run_id or folder.new_run_id()
+    run_id = plan.run_id
     fds = () if plan.lock_fd is None else (plan.lock_fd,)
     recorder_argv, argvs = _argvs(plan, out, run_id)
     delays = dict(plan.start_delays)
@@ -135,7 +160,7 @@ def launch(plan: RunPlan) -> dict:
         try:
             (out / "logs").mkdir(parents=True, exist_ok=True)
             (out / "recordings").mkdir(exist_ok=True)
-            _reserve(out)
+            folder.reserve(out)
             nodes.append(NodeProcess("record", recorder_argv, out / "logs", pass_fds=fds))
             _wait_ready(nodes[0], plan.startup_timeout_s, stop)
             plant = _supervise(plan, argvs, delays, nodes, losses, stop, out, fds)
@@ -270,7 +295,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
     disk refuses is named in ``status_reason`` (status ``io_error``) and the others are still
     tried; metrics.json is written again if that changed the status."""
     result: dict = {"run_id": run_id}
-    _reserve(out, keep=False)  # the room kept for these files
+    folder.reserve(out, keep=False)  # the room kept for these files
     codec = load_codec(plan.dbc, plan.signal_map)
     result["timing"] = timing = run_timing(out, codec, plan.mode, plan.bus, run_id)
     _write(losses, lambda: folder.write_json(timing, out / "timing.json", run_id))
@@ -305,7 +330,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
             title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
             path=out / "plot.png",
         ))  # fmt: skip
-    result["mf4"] = _mf4(plan, out, losses)
+    result["mf4"] = _mf4(plan, out, losses, codec)
     result["recording"], result["recording_verified"] = None, False
     try:
         result["recording"] = _record(plan, out, run_id, codec)
@@ -324,40 +349,25 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
     return result
 
 
-def _mf4(plan: RunPlan, out: Path, losses: Losses) -> Path | None:
+def _mf4(plan: RunPlan, out: Path, losses: Losses, codec) -> Path | None:
     """bus.mf4 from bus.log (hil.artefacts.mf4): a disk that refuses it is the run's io_error as
-    any other file; asammdf missing is said and the run goes on without it."""
+    any other file; asammdf missing is said and the run goes on without it. Under a signal map
+    the DBC embedded is bus.dbc, the bus as it ran: the supplier's frames under the rig's names."""
     from hil.artefacts.mf4 import write_mf4
 
     if not (out / "bus.log").exists():
         return None
+    dbc = plan.dbc
+    if plan.signal_map is not None:
+        dbc = out / folder.WIRE_DBC
+        if not _write(losses, lambda: folder.write_text(codec.db.as_dbc_string(), dbc)):
+            return None
     try:
-        if _write(losses, lambda: write_mf4(out / "bus.log", out / "bus.mf4", plan.dbc)):
+        if _write(losses, lambda: write_mf4(out / "bus.log", out / "bus.mf4", dbc)):
             return out / "bus.mf4"
     except HilError as exc:
         print(f"hil run: no bus.mf4: {exc}", file=sys.stderr)
     return None
-
-
-def _reserve(out: Path, keep: bool = True) -> None:
-    """Keep RESERVE_BYTES of the disk for the run's own last files (a file made at the start,
-    removed before they are written): a disk that the nodes fill still takes timing.json and
-    metrics.json saying ``io_error`` and why. Where the room is not there, nothing is kept."""
-    path = out / folder.RESERVE
-    try:
-        if not keep:
-            path.unlink(missing_ok=True)
-            return
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        try:
-            os.posix_fallocate(fd, 0, RESERVE_BYTES)
-        finally:
-            os.close(fd)
-    except OSError:
-        try:
-            path.unlink(missing_ok=True)
-        except OSError:
-            pass
 
 
 def _write(losses: Losses, write) -> bool:
@@ -380,7 +390,7 @@ def _record(plan: RunPlan, out: Path, recording_id: str, codec=None) -> Path | N
     parts = out / "recordings"
     codec = codec or load_codec(plan.dbc, plan.signal_map)
     period_s = load_scenario(plan.scenario).control_period_s
-    rec = Recording(parts / "launcher.rrd", recording_id)
+    rec = Recording(parts / "launcher.rrd", recording_id, None if plan.live is None else plan.live.url)  # the bus, live too
     try:
         if (out / "bus.log").exists():
             log_bus(rec, out / "bus.log", codec, period_s=period_s)

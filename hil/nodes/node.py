@@ -28,7 +28,7 @@ from pathlib import Path
 
 import can
 
-from hil.bus.codec import Decoded, RigCodec
+from hil.bus.codec import EFF_FLAG, Decoded, RigCodec, frame_key
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 from hil.bus.sockopts import drop_in_kernel
 from hil.errors import ConfigError
@@ -120,7 +120,7 @@ class Node:
         """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
         sends (``hil.bus.sockopts``); unknown ids still arrive to be counted. True if set."""
         others = self._known_ids - self._rx_ids - self._tx_ids
-        return drop_in_kernel(self.bus, sorted(others))
+        return drop_in_kernel(self.bus, sorted(k for k in others if not k & EFF_FLAG))  # the filters drop 11-bit ids
 
     def reset_supervision(self, messages: tuple[str, ...] | None = None) -> None:
         """Fresh supervision for ``messages`` (default: every received message): the start
@@ -184,7 +184,7 @@ class Node:
                     return False
                 self.tx_retries += 1
                 time.sleep(ENOBUFS_BACKOFF_S)
-        self._sent_data[msg.arbitration_id].append(bytes(msg.data))
+        self._sent_data[frame_key(msg)].append(bytes(msg.data))
         self.frames_sent += 1
         self.last_sent_sim_s = self.sim_time_s
         return True
@@ -224,12 +224,12 @@ class Node:
         if msg.is_error_frame:
             self.error_frames += 1  # the controller's report of a bus error, not data
             return None
-        fid = msg.arbitration_id
-        if fid in self._tx_ids and not msg.is_extended_id:
+        fid = frame_key(msg)  # 29-bit ids marked: a 29-bit 0x110 is not the 11-bit 0x110
+        if fid in self._tx_ids:
             self._own_id(fid, bytes(msg.data))
             return None
         if fid not in self._rx_ids:  # sorted out by id alone: decoding costs tens of us
-            if fid in self._known_ids and not msg.is_extended_id:
+            if fid in self._known_ids:
                 self.not_for_us += 1
             else:
                 self.unknown += 1

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -55,7 +56,7 @@ class PlantNode:
     def __init__(
         self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
         duration_s: float | None = None, command_timeout_s: float | None = None, startup_timeout_s: float = STARTUP_TIMEOUT_S,
-        recording: tuple[Path, str] | None = None,
+        recording: tuple[Path | None, str, str | None] | None = None,
     ):  # fmt: skip
         self.scenario = scenario
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
@@ -74,7 +75,7 @@ class PlantNode:
         self.period = scenario.control_period_s
         self.steps = round(self.period / scenario.plant.physics_dt_s)
         self.rows: list[tuple] = []
-        self.recording = recording  # (file, recording id): this node's share of the run's recording
+        self.recording = recording  # (file, recording id, live URL): this node's share of the run's recording
         self._log = None
         self._next_progress = 1.0
         self.overruns = 0
@@ -176,8 +177,14 @@ class PlantNode:
         from hil.recording.runs import scene
         from hil.recording.stream import Recording
 
-        path, rid = self.recording
-        rec = Recording(path, rid)
+        if realtime and (n := os.cpu_count() or 1) >= 2:
+            # the threads made from here on (the recording's, rerun's writers and gRPC client)
+            # inherit this: none of them on the CPU the loop then takes for itself
+            try:
+                os.sched_setaffinity(0, set(range(n - 1)))
+            except OSError:
+                pass
+        rec = Recording(*self.recording)
         scene(rec, self.scenario)
         width, period = self.scenario.plant.runway.width_m, self.period
         columns = COLUMNS + ("command_timeout",)

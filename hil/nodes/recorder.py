@@ -20,7 +20,7 @@ from pathlib import Path
 
 import can
 
-from hil.bus.codec import RigCodec
+from hil.bus.codec import RigCodec, frame_key
 from hil.bus.signals import Phase
 from hil.bus.transport import BusSpec
 from hil.errors import BusError, ConfigError
@@ -44,7 +44,7 @@ class RunEnded:
         self.rejected = 0  # PLANT_STATUS frames that failed the codec's checks
 
     def __call__(self, msg: can.Message) -> bool:
-        if msg.arbitration_id != self.frame_id or msg.is_error_frame or msg.is_remote_frame:
+        if frame_key(msg) != self.frame_id or msg.is_error_frame or msg.is_remote_frame:
             return False
         dec = self.codec.decode(msg)
         if not dec.ok:

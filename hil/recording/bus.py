@@ -17,7 +17,7 @@ import can
 import numpy as np
 
 from hil.artefacts.timing import latency_samples, read_log
-from hil.bus.codec import RigCodec
+from hil.bus.codec import RigCodec, frame_key, id_text
 from hil.recording.stream import Recording
 
 SENSOR_CLOCK = "WHEEL_SPEEDS"
@@ -27,7 +27,8 @@ def frame_text(msg: can.Message, name: str | None, counter: int | None) -> str:
     data = " ".join(f"{b:02X}" for b in msg.data)
     what = name or "unknown id"
     ctr = f" ctr {counter}" if counter is not None else ""
-    return f"0x{msg.arbitration_id:03X} [{len(msg.data)}] {data}  {what}{ctr}"
+    fd = " FD" if msg.is_fd else ""
+    return f"{id_text(frame_key(msg))} [{len(msg.data)}{fd}] {data}  {what}{ctr}"
 
 
 def sim_times(frames: list[can.Message], codec: RigCodec, period_s: float) -> np.ndarray:
@@ -36,7 +37,7 @@ def sim_times(frames: list[can.Message], codec: RigCodec, period_s: float) -> np
     k, last = -1, None
     out = np.zeros(len(frames))
     for i, m in enumerate(frames):
-        if m.arbitration_id == clock_id and not m.is_extended_id:
+        if frame_key(m) == clock_id:
             c = codec.counter(m)
             if c is not None and c != last:
                 k += 1 if last is None else ((c - last) % 16 or 16)

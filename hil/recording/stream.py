@@ -16,6 +16,10 @@ WALL_TIME = "wall_time"
 PERIOD = "period"
 _SCALARS = "Scalars:scalars"  # the Scalars archetype's component, as rerun names it
 CLOSE_TIMEOUT_S = 10.0  # a recording still not on disk after this long is not going to be
+# rerun holds the interpreter for the whole of a send_record_batch (about 20 us an entity): in
+# groups of this many a real-time node's main thread waits at most a few hundred microseconds
+TABLE_GROUP = 8
+LIVE_FLUSH_S = 3.0  # a live endpoint that has not taken the data by then is a lost view, not a lost run
 
 _rr = None
 
@@ -39,12 +43,25 @@ def new_recording_id() -> str:
 class Recording:
     """One process's share of a run's recording: a file sink under the run's recording id.
     Nodes of one run each write their own file; ``merge`` joins them. ``prefix`` puts every
-    entity under ``prefix/`` (``hil compare``: one per controller)."""
+    entity under ``prefix/`` (``hil compare``: one per controller).
 
-    def __init__(self, path: Path, recording_id: str, *, prefix: str = ""):
+    ``live``, a gRPC proxy's URL (``hil.recording.live``), sends everything there too, on a
+    stream of its own under the same recording id: rerun's sinks of one stream share one flush,
+    whose first gRPC failure would read as the file's, so the file's stream never has a gRPC
+    sink. A live endpoint that goes away is said once and dropped; the file goes on."""
+
+    def __init__(self, path: Path | None, recording_id: str, live: str | None = None, *, prefix: str = ""):
         rr = rerun()
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)  # None: the live view only
         self.prefix = prefix.strip("/")
+        self.live = None
+        if live:
+            self.live = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
+            self.live.connect_grpc(live)
+        self.live_url = live
+        self.stream = None
+        if self.path is None:
+            return
         self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
         try:
             self.stream.save(str(self.path))
@@ -58,7 +75,11 @@ class Recording:
         """The same stream (and file), its entities under ``prefix/``."""
         other = object.__new__(Recording)
         other.path, other.stream, other.prefix = self.path, self.stream, prefix.strip("/")
+        other.live, other.live_url = self.live, self.live_url
         return other
+
+    def _streams(self) -> tuple:
+        return tuple(s for s in (self.stream, self.live) if s is not None)
 
     def entity(self, path: str) -> str:
         return f"{self.prefix}/{path}" if self.prefix else path
@@ -87,14 +108,15 @@ class Recording:
         n = values.size
         offsets = np.arange(n + 1, dtype=np.int32)
         column = rr.ComponentColumn(rr.Scalars.descriptor_scalars(), _ArrowBatch(pa.array(values)), offsets=offsets)
-        rr.send_columns(self.entity(path), indexes=indexes or self._indexes(t_s, wall_s, period), columns=[column],
-                        recording=self.stream)  # fmt: skip
+        indexes = indexes or self._indexes(t_s, wall_s, period)
+        for stream in self._streams():
+            rr.send_columns(self.entity(path), indexes=indexes, columns=[column], recording=stream)
 
     def table(self, paths: dict[str, str], series: dict[str, np.ndarray], t_s, **times) -> None:
         """Every column of ``series`` that ``paths`` names, each under its path, in one call:
         an arrow record batch whose columns carry their entity path, which rerun splits into
         one chunk per entity (a hundred entities in about 5 ms, against 10-15 ms one
-        ``send_columns`` each)."""
+        ``send_columns`` each); sent ``TABLE_GROUP`` entities a batch."""
         import pyarrow as pa
 
         n = len(t_s)
@@ -114,17 +136,18 @@ class Recording:
             fields.append(pa.field(f"{entity}:{_SCALARS}", arrays[-1].type, metadata={
                 b"rerun:kind": b"data", b"rerun:entity_path": entity.encode(), b"rerun:archetype": b"rerun.archetypes.Scalars",
                 b"rerun:component": _SCALARS.encode(), b"rerun:component_type": b"rerun.components.Scalar"}))  # fmt: skip
-        if all(f.metadata[b"rerun:kind"] == b"index" for f in fields):
-            return
-        rerun().send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields)), recording=self.stream)
+        k = len(fields) - sum(1 for f in fields if f.metadata[b"rerun:kind"] == b"data")  # the index columns lead
+        for i in range(k, len(fields), TABLE_GROUP):
+            batch = pa.RecordBatch.from_arrays(arrays[:k] + arrays[i:i + TABLE_GROUP], schema=pa.schema(fields[:k] + fields[i:i + TABLE_GROUP]))
+            for stream in self._streams():
+                rerun().send_record_batch(batch, recording=stream)
 
     def texts(self, path: str, t_s, texts: list[str], levels: list[str] | str = "INFO", *, wall_s=None) -> None:
         if not texts:
             return
         rr = rerun()
         levels = [levels] * len(texts) if isinstance(levels, str) else levels
-        rr.send_columns(self.entity(path), indexes=self._indexes(t_s, wall_s),
-                        columns=rr.TextLog.columns(text=texts, level=levels), recording=self.stream)  # fmt: skip
+        self._send(path, self._indexes(t_s, wall_s), rr.TextLog.columns(text=texts, level=levels))
 
     def strips(self, path: str, t_s, strips: list[np.ndarray], *, color=None, radius: float | None = None) -> None:
         """One line strip per time (e.g. the MPC's prediction at each step). rerun's own column
@@ -142,7 +165,7 @@ class Recording:
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
         batch = _ArrowBatch(pa.ListArray.from_arrays(pa.array(offsets), inner).cast(rr.components.LineStrip2DBatch._ARROW_DATATYPE))
         column = rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), batch)
-        rr.send_columns(self.entity(path), indexes=self._indexes(t_s), columns=[column], recording=self.stream)
+        self._send(path, self._indexes(t_s), [column])
         if color is not None or radius is not None:
             self.static(path, rr.LineStrips2D.from_fields(colors=color, radii=radius))
 
@@ -151,8 +174,7 @@ class Recording:
         if len(xy) == 0:
             return
         rr = rerun()
-        rr.send_columns(self.entity(path), indexes=self._indexes(t_s),
-                        columns=rr.Points2D.columns(positions=np.asarray(xy, dtype=float)), recording=self.stream)  # fmt: skip
+        self._send(path, self._indexes(t_s), rr.Points2D.columns(positions=np.asarray(xy, dtype=float)))
 
     def poses(self, path: str, t_s, x_m, y_m, heading_rad) -> None:
         """A 2-D pose per time, as a transform of ``path``: its children move with it."""
@@ -161,37 +183,63 @@ class Recording:
         translation = np.column_stack([x_m, y_m, np.zeros(n)])
         angles = np.asarray(heading_rad, dtype=float)
         quats = np.column_stack([np.zeros(n), np.zeros(n), np.sin(angles / 2), np.cos(angles / 2)])
-        rr.send_columns(self.entity(path), indexes=self._indexes(t_s),
-                        columns=rr.Transform3D.columns(translation=translation, quaternion=quats), recording=self.stream)  # fmt: skip
+        self._send(path, self._indexes(t_s), rr.Transform3D.columns(translation=translation, quaternion=quats))
+
+    def _send(self, path: str, indexes: list, columns) -> None:
+        for stream in self._streams():
+            rerun().send_columns(self.entity(path), indexes=indexes, columns=columns, recording=stream)
 
     def static(self, path: str, archetype) -> None:
-        self.stream.log(self.entity(path), archetype, static=True)
+        for stream in self._streams():
+            stream.log(self.entity(path), archetype, static=True)
 
     def blueprint(self, blueprint) -> None:
-        self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+        for stream in self._streams():
+            stream.send_blueprint(blueprint, make_active=True, make_default=True)
 
     def flush(self, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
         """Bounded: a sink that cannot write (a full disk) must not hold its process for ever.
-        RunIOError naming the file if rerun's writer gave up."""
+        RunIOError naming the file if rerun's writer gave up. The file first: a live view
+        that stalls must not hold back what a killed node leaves on disk."""
         try:
-            self.stream.flush(timeout_sec=timeout_s)
+            if self.stream is not None:
+                self.stream.flush(timeout_sec=timeout_s)
         except RuntimeError as exc:  # rerun: "File-writer thread shut down prematurely", a time-out
             from hil.errors import RunIOError
 
             _DEAD.append(self.stream)
             raise RunIOError(self.path, f"rerun's file writer stopped ({exc})") from None
+        self._flush_live()
 
     def close(self) -> None:
         # a writer that gave up (the flush raised) is left alone: rerun's disconnect then waits
         # on it for ever (seen on a full disk); the process ends without it (hil.cli.entry, _DEAD)
         self.flush()
-        self.stream.disconnect()
+        if self.stream is not None:
+            self.stream.disconnect()
+        if self.live is not None:
+            self.live.disconnect()  # bounded by rerun: a last connection attempt of at most 5 s
+            self.live = None
+
+    def _flush_live(self) -> None:
+        if self.live is None:
+            return
+        try:
+            self.live.flush(timeout_sec=LIVE_FLUSH_S)
+        except RuntimeError as exc:  # "gRPC connection severed", "unable to connect for 7s": the view only
+            import sys
+
+            goes_on = f"; the recording {self.path} goes on" if self.path else ""
+            print(f"live view: {self.live_url} lost ({str(exc).split(', uri:')[0]}){goes_on}", file=sys.stderr, flush=True)
+            _DEAD.append(self.live)  # not collected mid-run: rerun's __del__ would wait on it
+            self.live = None  # never flushed again; the file's stream has everything
 
 
-# Streams whose file writer gave up (a full disk). rerun's RecordingStream.__del__ flushes and
-# waits on the dead writer for ever, so a collected stream would hang its process wherever the
-# garbage collector happened to drop it: they are kept here until the process ends without
-# them (hil.cli.entry, os._exit once a writer failed).
+# Streams whose file writer gave up (a full disk), and live streams whose endpoint went away.
+# rerun's RecordingStream.__del__ flushes and waits on the dead writer for ever (a lost gRPC
+# endpoint: 5 s more), so a collected stream would hang its process wherever the garbage
+# collector happened to drop it: they are kept here until the process ends without them
+# (hil.cli.entry, os._exit once a writer failed).
 _DEAD: list = []
 
 

@@ -147,7 +147,7 @@ def test_reference_crc_is_sae_j1850():
     assert Crc8SaeJ1850.calc(b"123456789") == 0x4B
 
 
-@given(st.integers(0, 0xFFFF), st.binary(min_size=7, max_size=7))
+@given(st.integers(0, 0xFFFF), st.binary(min_size=7, max_size=63))  # a classical frame's 7 bytes to an FD frame's 63
 def test_crc8_matches_the_bitwise_reference(did, payload):
     expected = crc8_j1850_bitwise(bytes([did & 0xFF, did >> 8]) + payload)
     assert crc8(did, payload) == expected == Crc8SaeJ1850.calc(did.to_bytes(2, "little") + payload)

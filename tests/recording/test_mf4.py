@@ -24,10 +24,10 @@ def from_log(log, db) -> dict[str, dict[str, np.ndarray]]:
     from hil.artefacts.timing import read_log
 
     out: dict[str, dict[str, list]] = {}
+    by_key = {(m.frame_id, m.is_extended_frame): m for m in db.messages}  # a 29-bit id is another frame
     for f in read_log(log):
-        try:
-            m = db.get_message_by_frame_id(f.arbitration_id)
-        except KeyError:
+        m = by_key.get((f.arbitration_id, f.is_extended_id))
+        if m is None:
             continue
         d = out.setdefault(m.name, {"t": []})
         d["t"].append(f.timestamp)
@@ -36,12 +36,12 @@ def from_log(log, db) -> dict[str, dict[str, np.ndarray]]:
     return {m: {k: np.asarray(v, dtype=float) for k, v in d.items()} for m, d in out.items()}
 
 
-def from_mf4(path, db) -> dict[str, dict[str, np.ndarray]]:
+def from_mf4(path, db, dbc=DEFAULT_DBC) -> dict[str, dict[str, np.ndarray]]:
     """The same, by asammdf's own bus-logging decode with the DBC, times on the file's clock."""
     mdf = asammdf.MDF(str(path))
-    assert [a.file_name for a in mdf.attachments] == ["aog.dbc"], "the DBC is not embedded"
+    assert [a.file_name for a in mdf.attachments] == [dbc.name], "the DBC is not embedded"
     start = mdf.header.start_time.timestamp()
-    decoded = mdf.extract_bus_logging({"CAN": [(str(DEFAULT_DBC), 0)]})
+    decoded = mdf.extract_bus_logging({"CAN": [(str(dbc), 0)]})
     out = {}
     for i, group in enumerate(decoded.groups):
         names = [c.name for c in group.channels if c.name != "time"]
@@ -56,9 +56,9 @@ def from_mf4(path, db) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def assert_same(run) -> None:
-    db = cantools.database.load_file(str(DEFAULT_DBC))
-    want, got = from_log(run / "bus.log", db), from_mf4(run / "bus.mf4", db)
+def assert_same(run, dbc=DEFAULT_DBC) -> None:
+    db = cantools.database.load_file(str(dbc))
+    want, got = from_log(run / "bus.log", db), from_mf4(run / "bus.mf4", db, dbc)
     assert sorted(got) == sorted(want), (sorted(got), sorted(want))
     for name, signals in want.items():
         for sig, values in signals.items():
