@@ -17,7 +17,8 @@ Hot paths (why the code is shaped as it is):
   for a bad frame, because a corrupt frame is counted, not fatal. It calls cantools.
 - ``encode`` runs per sent frame (100 Hz per message); it validates through the same checks as
   ``quantise`` (one error text for both), then packs with cantools ``strict=True``.
-- Construction (loading and validating the DBC) is once per process.
+- Construction (loading and validating the DBC, by the ICD's rules in ``hil.bus.icd_rules``)
+  is once per process.
 
 A signal map (``hil.config.signal_map``, ``load_codec``) puts the rig's logical names on another
 DBC: the codec then holds a *logical* cantools Database, the supplier's messages with the rig's
@@ -28,24 +29,20 @@ without a map costs what it did; a mapped scheme pays a few attribute reads per 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
-from cantools.database.can import Database, Message
+from cantools.database.can import Database
 
 from hil.bus import dbc as dbcmod
 from hil.bus.e2e import crc8
+from hil.bus.icd_rules import (CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, Spec, Where,
+                                build_spec, camel_case, rig_scheme)  # fmt: skip
 from hil.errors import ConfigError, HilError, Said
 
-FRAME_BYTES = 8  # the rig's own messages: classical frames, DLC 8
-FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)  # the payload lengths a CAN FD frame can have (ISO 11898-1:2015)
-EFF_FLAG = 0x80000000  # SocketCAN's CAN_EFF_FLAG: in a frame key, the mark of a 29-bit id
-COUNTER_START, COUNTER_LENGTH = 48, 4  # byte 6, low nibble
-CRC_START, CRC_LENGTH = 56, 8  # byte 7
-RIG_COUNTER_MODULO = 16  # the nodes count periods 0..15 and pair frames by that count
-CRC_ALGORITHMS = ("crc8_sae_j1850", "none")
+__all__ = ["CRC_ALGORITHMS", "EFF_FLAG", "FD_LENGTHS", "FRAME_BYTES", "RIG_COUNTER_MODULO", "E2EScheme", "camel_case", "rig_scheme",
+           "RIG_MESSAGES", "CodecError", "Decoded", "RigCodec", "frame_key", "id_text", "load_codec"]  # the ICD's rules re-exported
 
 # The messages the nodes use (hil.nodes: each Node's sends= and receives=, hil.bus.signals):
 # message -> (sender, receivers the nodes need, the value signals hil.bus.signals fills). A DBC
@@ -102,202 +99,6 @@ def id_text(key: int) -> str:
     return f"0x{key & ~EFF_FLAG:08X}x" if key & EFF_FLAG else f"0x{key:03X}"
 
 
-def camel_case(message_name: str) -> str:
-    """WHEEL_SPEEDS -> WheelSpeeds: the prefix of a message's Counter and Crc signals."""
-    return "".join(part.capitalize() for part in message_name.split("_"))
-
-
-@dataclass(frozen=True, slots=True)
-class E2EScheme:
-    """Where one message's alive counter and CRC sit, and how the CRC is made.
-
-    ``counter_signal`` None: no counter (the supervision then judges age only, see
-    ``hil.bus.e2e``). Otherwise an unsigned field within one byte: ``(data[counter_byte] >>
-    counter_shift) & counter_mask``, counting modulo ``counter_modulo`` (a multiple of 16, so
-    its low 4 bits are the rig's period count). ``crc_algorithm`` "crc8_sae_j1850": CRC-8 SAE
-    J1850 over ``data_id`` (low byte first) and the 7 payload bytes other than ``crc_byte``, in
-    order; "none": no CRC (``crc_signal`` None).
-    """
-
-    counter_signal: str | None
-    counter_modulo: int
-    counter_byte: int
-    counter_shift: int
-    counter_mask: int
-    crc_signal: str | None
-    crc_algorithm: str
-    crc_byte: int
-    data_id: int | None
-
-
-def rig_scheme(message: Message, source: str = "DBC") -> E2EScheme:
-    """The rig's ICD scheme: ``<Name>Counter`` at 48|4, ``<Name>Crc`` at 56|8, ``E2EDataId``."""
-    prefix = camel_case(message.name)
-    return E2EScheme(prefix + "Counter", RIG_COUNTER_MODULO, 6, 0, 0x0F, prefix + "Crc", "crc8_sae_j1850", 7,
-                     dbcmod.data_id(message, source))  # fmt: skip
-
-
-@dataclass(frozen=True, slots=True)
-class Where:
-    """Where a logical message lives, for error messages: its DBC file and its name there, and
-    its signals' names there (a signal map renames them; the rig's DBC does not)."""
-
-    source: str
-    physical: str
-    signals: tuple[tuple[str, str], ...] = ()  # (logical, physical) where they differ
-
-    def key(self, message: str, signal: str | None = None) -> str:
-        """``MESSAGE: Signal`` as the file spells them, the rig's names beside where they differ."""
-        phys_sig = dict(self.signals).get(signal, signal)
-        text = self.physical if signal is None else f"{self.physical}: {phys_sig}"
-        if self.physical != message or phys_sig != signal:
-            text += f" (the rig's {message}{'' if signal is None else '.' + signal})"
-        return text
-
-
-@dataclass(frozen=True, slots=True)
-class _Spec:
-    name: str
-    message: Message
-    frame_id: int  # the frame key (frame_key): EFF_FLAG marks a 29-bit id
-    data_id: int | None
-    cycle_s: float
-    counter_signal: str | None
-    crc_signal: str | None
-    value_names: tuple[str, ...]
-    # per value signal: (name, scale, offset, lo, hi, raw_lo, raw_hi, identity, choices)
-    table: tuple[tuple, ...]
-    e2e: E2EScheme
-    rig_e2e: bool  # the ICD's fixed positions: decode and encode take the fast path
-    fixed: tuple[tuple[str, float], ...] = ()  # supplier signals the rig does not drive, and their values
-    physical_name: str = ""  # the message's name in the DBC on the wire
-    length: int = FRAME_BYTES  # payload bytes
-    fd: bool = False  # a CAN FD frame
-    brs: bool = False  # FD with the bit-rate switch: the data phase at the data bit rate
-
-
-def _raw_bounds(sig) -> tuple[int, int]:
-    if sig.is_signed:
-        return -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
-    return 0, (1 << sig.length) - 1
-
-
-def _check_scaling(where: Where, msg: Message, sig) -> None:
-    """Scale, offset and [minimum, maximum] must mean something and fit the raw bits: a scale of
-    0 would divide by zero in the first encode (in the plant, long after start-up), and a range
-    the bits cannot hold fails only once a value near its end is sent, with a message about
-    that value rather than the DBC."""
-    key = where.key(msg.name, sig.name)
-    src = where.source
-    conv = sig.conversion
-    scale, offset = conv.scale, conv.offset
-    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale != 0):
-        raise ConfigError(src, key, "a finite, non-zero scale (factor)", scale)
-    if not (isinstance(offset, (int, float)) and math.isfinite(offset)):
-        raise ConfigError(src, key, "a finite offset", offset)
-    lo, hi = sig.minimum, sig.maximum
-    for bound, value in (("minimum", lo), ("maximum", hi)):
-        if value is not None and not math.isfinite(value):
-            raise ConfigError(src, key, f"a finite {bound}", value)
-    unit = f" {sig.unit}" if sig.unit else ""
-    if lo is not None and hi is not None and lo > hi:
-        raise ConfigError(src, key, "minimum <= maximum", Said(f"[{lo:g}|{hi:g}]{unit}"))
-    raw_lo, raw_hi = _raw_bounds(sig)
-    for value in (lo, hi):
-        # the ends of the range must encode: round() as cantools does, then the bits must hold it
-        if value is not None and not raw_lo <= round((value - offset) / scale) <= raw_hi:
-            a, b = sorted((raw_lo * scale + offset, raw_hi * scale + offset))
-            kind = "signed" if sig.is_signed else "unsigned"
-            raise ConfigError(src, key, f"a range the raw bits can hold ({sig.length} bits {kind} at ({scale:g},{offset:g}) "
-                              f"carry [{a:g}, {b:g}]{unit})", Said(f"[{lo:g}|{hi:g}]{unit}"))  # fmt: skip
-
-
-
-def _signal_row(where: Where, msg: Message, sig) -> tuple:
-    conv = sig.conversion
-    if conv.is_float:  # quantise replays integer rounding; IEEE float signals have none
-        raise ConfigError(where.source, where.key(msg.name, sig.name), "an integer signal", "a float signal")
-    _check_scaling(where, msg, sig)
-    # The same tolerance cantools applies in its strict range check (message.py), so a value
-    # quantise accepts is exactly one encode accepts.
-    tol = abs(conv.scale) * 1e-6
-    lo = -math.inf if sig.minimum is None else sig.minimum - tol
-    hi = math.inf if sig.maximum is None else sig.maximum + tol
-    raw_lo, raw_hi = _raw_bounds(sig)
-    identity = conv.scale == 1 and conv.offset == 0  # cantools then returns the raw int itself
-    choices = frozenset(conv.choices) if conv.choices else None
-    return (sig.name, conv.scale, conv.offset, lo, hi, raw_lo, raw_hi, identity, choices)
-
-
-def _check_e2e_signal(where: Where, msg: Message, name: str, start: int, length: int) -> None:
-    sig = next((s for s in msg.signals if s.name == name), None)
-    got = None
-    if sig is not None:
-        got = f"{sig.start}|{sig.length}@{1 if sig.byte_order == 'little_endian' else 0}{'-' if sig.is_signed else '+'}"
-    if got != f"{start}|{length}@1+":
-        raise ConfigError(where.source, where.key(msg.name, name), f"an unsigned Intel signal at {start}|{length}", got or "no such signal")
-
-
-def _check_e2e_range(where: Where, msg: Message, name: str | None, top: int) -> None:
-    """The codec writes the counter (0..modulo-1) and the CRC (0..255) raw and strictly: their
-    signals must be raw (factor 1, offset 0) and their ranges must let every such value through."""
-    if name is None:
-        return
-    sig = msg.get_signal_by_name(name)
-    key = where.key(msg.name, name)
-    conv = sig.conversion
-    if conv.scale != 1 or conv.offset != 0:
-        raise ConfigError(where.source, key, "a raw field, factor 1 and offset 0 (the codec writes it raw)",
-                          Said(f"({conv.scale:g},{conv.offset:g})"))  # fmt: skip
-    lo = 0 if sig.minimum is None else sig.minimum
-    hi = top if sig.maximum is None else sig.maximum
-    if lo > 0 or hi < top:
-        raise ConfigError(where.source, key, f"a range covering [0, {top}], every value the codec writes there",
-                          Said(f"[{lo:g}|{hi:g}]"))  # fmt: skip
-
-
-def _build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixed: dict | None = None,
-                physical_name: str = "") -> _Spec:  # fmt: skip
-    """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
-    checked against its DBC where the map was read (``hil.config.signal_map``), and only such a
-    message may be CAN FD or have a 29-bit id. ``where`` names the file and the message in every
-    error."""
-    rig = scheme is None
-    mapped_ok = not rig and (msg.length in FD_LENGTHS if msg.is_fd else msg.length == FRAME_BYTES)
-    if (rig and (msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES)) or msg.is_multiplexed() or not (rig or mapped_ok):
-        raise ConfigError(where.source, where.key(msg.name), "a classical, 11-bit, 8-byte (DLC 8), non-multiplexed frame"
-                          + ("" if rig else ", or CAN FD of 8-64 bytes"),
-                          Said(f"extended={msg.is_extended_frame} fd={msg.is_fd} length={msg.length}"))  # fmt: skip
-    if rig:
-        prefix = camel_case(msg.name)
-        _check_e2e_signal(where, msg, prefix + "Counter", COUNTER_START, COUNTER_LENGTH)
-        _check_e2e_signal(where, msg, prefix + "Crc", CRC_START, CRC_LENGTH)
-        scheme = rig_scheme(msg, where.source)
-    _check_e2e_range(where, msg, scheme.counter_signal, scheme.counter_modulo - 1)
-    _check_e2e_range(where, msg, scheme.crc_signal, 0xFF)
-    fixed = dict(fixed or {})
-    own = {scheme.counter_signal, scheme.crc_signal, *fixed}
-    values = [s for s in msg.signals if s.name not in own]
-    return _Spec(
-        name=msg.name,
-        message=msg,
-        frame_id=msg.frame_id | (EFF_FLAG if msg.is_extended_frame else 0),
-        data_id=scheme.data_id,
-        cycle_s=dbcmod.cycle_time_s(msg, where.source),
-        counter_signal=scheme.counter_signal,
-        crc_signal=scheme.crc_signal,
-        value_names=tuple(s.name for s in values),
-        table=tuple(_signal_row(where, msg, s) for s in values),
-        e2e=scheme,
-        rig_e2e=rig,
-        fixed=tuple(fixed.items()),
-        physical_name=physical_name or msg.name,
-        length=msg.length,
-        fd=bool(msg.is_fd),
-        brs=bool(msg.is_fd) and dbcmod.bit_rate_switch(msg),
-    )
-
-
 def load_codec(dbc_path: str | Path | None = None, signal_map_path: str | Path | None = None) -> RigCodec:
     """The codec every command and node uses: the rig's DBC (default ``dbc/aog.dbc``), put onto
     another DBC by ``signal_map_path`` if given (``hil.config.signal_map``). ConfigError on any
@@ -342,12 +143,12 @@ class RigCodec:
                 renamed = tuple((lo, ph) for lo, ph in mm.signals if lo != ph)
                 self._where[mm.logical] = Where(str(signal_map.dbc), mm.physical, renamed)
         self._check_rig_messages()
-        self._specs: dict[str, _Spec] = {
-            m.name: _build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""))
+        self._specs: dict[str, Spec] = {
+            m.name: build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""))
             for m in self.db.messages
         }
         self._check_value_signals()
-        self._by_id: dict[int, _Spec] = {s.frame_id: s for s in self._specs.values()}
+        self._by_id: dict[int, Spec] = {s.frame_id: s for s in self._specs.values()}
         # A supplier counter counting to 256 (say) advances by the rig's 4-bit steps: per
         # message, the last rig count sent and the counter value it became.
         self._tx_counter: dict[str, tuple[int, int]] = {}
@@ -392,7 +193,7 @@ class RigCodec:
 
     # -- lookup ---------------------------------------------------------------------------
 
-    def _spec(self, name: str) -> _Spec:
+    def _spec(self, name: str) -> Spec:
         try:
             return self._specs[name]
         except (KeyError, TypeError):
@@ -494,12 +295,12 @@ class RigCodec:
         except (ValueError, OverflowError):  # NaN, inf
             return None
 
-    def _range_text(self, spec: _Spec, sname: str) -> str:
+    def _range_text(self, spec: Spec, sname: str) -> str:
         sig = spec.message.get_signal_by_name(sname)
         unit = f" {sig.unit}" if sig.unit else ""
         return f"a value in [{sig.minimum}, {sig.maximum}]{unit}"
 
-    def _missing_or_bad(self, spec: _Spec, values) -> CodecError:
+    def _missing_or_bad(self, spec: Spec, values) -> CodecError:
         if not isinstance(values, dict):
             return CodecError(spec.name, "values", "a dict of signal name -> value", type(values).__name__)
         for sname in values:
@@ -543,7 +344,7 @@ class RigCodec:
         return can.Message(arbitration_id=spec.frame_id & ~EFF_FLAG, is_extended_id=bool(spec.frame_id & EFF_FLAG), is_fd=spec.fd,
                            bitrate_switch=spec.brs, dlc=spec.length, data=payload)  # fmt: skip
 
-    def _wire_counter(self, spec: _Spec, counter: int) -> int:
+    def _wire_counter(self, spec: Spec, counter: int) -> int:
         modulo = spec.e2e.counter_modulo
         if modulo == RIG_COUNTER_MODULO:
             return counter & 0xF

@@ -129,6 +129,10 @@ def test_lockstep_rig_on_an_fd_supplier_dbc_equals_sil_through_the_map(tmp_path,
         assert (ident, extended, True, brs, length) in kinds, sorted(kinds)
     # bus.mf4 carries the FD frames, with the bus's own DBC (bus.dbc) embedded, asammdf decodes them
     assert_same(run_out, run_out / "bus.dbc")
+    (run_out / "bus.mf4").unlink()  # as after a kill: hil export remakes it, finding bus.dbc itself
+    p = hil("export", str(run_out), "--mf4")
+    assert p.returncode == 0 and "bus.dbc embedded" in p.stdout, (p.stdout, p.stderr)
+    assert_same(run_out, run_out / "bus.dbc")
     # hil check's judge on the run's frames: every FD message named as such, every frame sound (a
     # lockstep run is faster than the DBC's cycle, so its rates are not judged here)
     check = BusCheck(codec, CheckConfig(duration_s=frames[-1].timestamp - frames[0].timestamp))
