@@ -51,6 +51,14 @@ def _bulk(writer, frames: list) -> list:
     return [f for f in frames if f.is_remote_frame]
 
 
+def write_wire_dbc(codec, path: Path) -> Path:
+    """The bus as a codec under a signal map runs it (the supplier's frames under the rig's
+    names, both DBCs' attributes kept) as a DBC file: the one ``write_mf4`` embeds for it."""
+    from hil.artefacts.folder import write_text
+
+    return write_text(codec.db.as_dbc_string(), path)
+
+
 def available() -> bool:
     try:
         import asammdf  # noqa: F401

@@ -189,24 +189,16 @@ def rig_once(scenario_arg: str, duration_s: float, out: Path, *, controller: str
 def _watch(cmd: list[str], out: Path) -> tuple[int, str]:
     """``cmd --live PORT`` with rerun's viewer (headless, saving beside the run folder) connected
     as soon as the run says where; the run's exit status and stderr."""
-    import os
-    import socket
+    from hil.recording.live import free_port, saving_viewer
 
-    from hil.recording.render import viewer_binary
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     run = subprocess.Popen([*cmd, "--live", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines, viewer = [], None
     try:
         for line in run.stderr:
             lines.append(line)
             if viewer is None and "live view on" in line:
-                viewer = subprocess.Popen([viewer_binary(), "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--save",
-                                           str(out.with_name(out.name + "-live.rrd")), "--bind", "127.0.0.1", "--port", "auto"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                          env={**os.environ, "RERUN_ANALYTICS": "false"})  # fmt: skip
+                viewer = saving_viewer(f"rerun+http://127.0.0.1:{port}/proxy", out.with_name(out.name + "-live.rrd"))
         run.wait()
     finally:
         for p in (run, viewer):

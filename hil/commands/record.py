@@ -45,10 +45,11 @@ def add_subparser(sub, common) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "seconds", "a number > 0", args.duration)
-    until = end_condition(args.until, args.until_id, lambda: load_codec(args.dbc, args.signal_map))
+    mapped = None if args.signal_map is None else load_codec(args.dbc, args.signal_map)
+    until = end_condition(args.until, args.until_id, lambda: mapped if mapped is not None else load_codec(args.dbc, args.signal_map))
     spec = parse_bus_spec(args.bus)
-    if args.signal_map is not None:  # a supplier's CAN FD messages: the tap must see them
-        spec = fd_spec(spec, load_codec(args.dbc, args.signal_map))
+    if mapped is not None:  # a supplier's CAN FD messages: the tap must see them
+        spec = fd_spec(spec, mapped)
     check_out(args.out)  # before the bus opens; the file only once it has
     with StopRequest() as stop:
         with open_bus(spec) as bus:
@@ -71,13 +72,10 @@ def run(args: argparse.Namespace) -> int:
                 except OSError as exc:  # its last buffer, on a disk that is full
                     raise RunIOError(live_path(args.out), exc) from None
     if live_path(args.out) != args.out:
-        from hil.artefacts.mf4 import write_mf4
+        from hil.artefacts.mf4 import write_mf4, write_wire_dbc
 
-        dbc = args.dbc
-        if args.signal_map is not None:  # the bus as it runs under the map, beside the file and in it
-            from hil.artefacts.folder import write_text
-
-            dbc = write_text(load_codec(args.dbc, args.signal_map).db.as_dbc_string(), args.out.with_suffix(".dbc"))
+        # under a map, the bus as it ran: beside the file and in it
+        dbc = args.dbc if mapped is None else write_wire_dbc(mapped, args.out.with_suffix(".dbc"))
         write_mf4(live_path(args.out), args.out, dbc)
     print(f"hil record: {result.frames} frames written to {args.out} ({result.reason} after "
           f"{result.seconds:.1f} s, {result.bad} bad frames skipped"

@@ -353,14 +353,14 @@ def _mf4(plan: RunPlan, out: Path, losses: Losses, codec) -> Path | None:
     """bus.mf4 from bus.log (hil.artefacts.mf4): a disk that refuses it is the run's io_error as
     any other file; asammdf missing is said and the run goes on without it. Under a signal map
     the DBC embedded is bus.dbc, the bus as it ran: the supplier's frames under the rig's names."""
-    from hil.artefacts.mf4 import write_mf4
+    from hil.artefacts.mf4 import write_mf4, write_wire_dbc
 
     if not (out / "bus.log").exists():
         return None
     dbc = plan.dbc
     if plan.signal_map is not None:
         dbc = out / folder.WIRE_DBC
-        if not _write(losses, lambda: folder.write_text(codec.db.as_dbc_string(), dbc)):
+        if not _write(losses, lambda: write_wire_dbc(codec, dbc)):
             return None
     try:
         if _write(losses, lambda: write_mf4(out / "bus.log", out / "bus.mf4", dbc)):

@@ -153,6 +153,21 @@ class Proxy:
         return early
 
 
+def free_port(host: str = DEFAULT_HOST) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def saving_viewer(url: str, path: Path) -> subprocess.Popen:
+    """rerun's viewer, headless, connected to ``url`` and saving what it gets to ``path`` (a
+    stand-in for a user's viewer: the bench and the tests); it stops when its stream ends."""
+    from hil.recording.render import viewer_binary
+
+    return subprocess.Popen([viewer_binary(), "--connect", url, "--save", str(path), "--bind", DEFAULT_HOST, "--port", "auto"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "RERUN_ANALYTICS": "false"})  # fmt: skip
+
+
 def announce(ep: Endpoint) -> None:
     """Said once the endpoint listens: a viewer started on it from now on connects."""
     print(f"hil run: live view on {ep}: watch with  {ep.viewer_command()}  (a viewer opened late sees the run from its "

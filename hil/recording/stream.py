@@ -108,9 +108,7 @@ class Recording:
         n = values.size
         offsets = np.arange(n + 1, dtype=np.int32)
         column = rr.ComponentColumn(rr.Scalars.descriptor_scalars(), _ArrowBatch(pa.array(values)), offsets=offsets)
-        indexes = indexes or self._indexes(t_s, wall_s, period)
-        for stream in self._streams():
-            rr.send_columns(self.entity(path), indexes=indexes, columns=[column], recording=stream)
+        self._send(path, indexes or self._indexes(t_s, wall_s, period), [column])
 
     def table(self, paths: dict[str, str], series: dict[str, np.ndarray], t_s, **times) -> None:
         """Every column of ``series`` that ``paths`` names, each under its path, in one call:

@@ -18,26 +18,11 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ConfigError
-from hil.recording.live import Endpoint, node_url, parse_endpoint
+from hil.recording.live import Endpoint, free_port, node_url, parse_endpoint, saving_viewer
 from hil.recording.read import entity_rows, verify
-from hil.recording.render import viewer_binary
 from tests.conftest import REPO, hil, hil_start
 
 pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a viewer's file, saved as it streamed
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def viewer(url: str, path: Path) -> subprocess.Popen:
-    """A headless rerun viewer connected to ``url``, saving what it gets; it stops by itself
-    when the stream it reads ends."""
-    env = {**os.environ, "RERUN_ANALYTICS": "false"}
-    return subprocess.Popen([viewer_binary(), "--connect", url, "--save", str(path), "--bind", "127.0.0.1", "--port", "auto"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)  # fmt: skip
 
 
 def wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -> list[str]:
@@ -126,7 +111,7 @@ def test_a_realtime_run_streams_every_nodes_data_to_a_viewer_as_it_goes(tmp_path
     try:
         said = wait_for_line(run, "live view on")
         assert f"rerun --connect {url}" in said[-1], said[-1]
-        watcher, leaver = viewer(url, tmp_path / "live.rrd"), viewer(url, tmp_path / "gone.rrd")
+        watcher, leaver = saving_viewer(url, tmp_path / "live.rrd"), saving_viewer(url, tmp_path / "gone.rrd")
         deadline = time.monotonic() + 120
         while run.poll() is None and time.monotonic() < deadline:
             got = rows(tmp_path / "live.rrd")
