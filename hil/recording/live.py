@@ -30,7 +30,7 @@ from hil.errors import ConfigError, HilError
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 9877  # rerun's own viewer listens on 9876: a viewer already open there does not clash
 MEMORY_LIMIT = "1GiB"  # what the proxy keeps for late viewers (a run's recording is 5-50 MB); then the oldest goes
-START_TIMEOUT_S = 20.0
+START_TIMEOUT_S = 60.0  # a loaded 2-core machine can take tens of seconds to page in the 100 MB binary
 LINGER_S = 2.0  # after the last send, for the proxy to pass it on to the viewers before it goes
 _ANY = ("0.0.0.0", "::", "")
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")  # rerun's log colours
@@ -161,11 +161,21 @@ def free_port(host: str = DEFAULT_HOST) -> int:
 
 def saving_viewer(url: str, path: Path) -> subprocess.Popen:
     """rerun's viewer, headless, connected to ``url`` and saving what it gets to ``path`` (a
-    stand-in for a user's viewer: the bench and the tests); it stops when its stream ends."""
+    stand-in for a user's viewer: the bench and the tests); it stops when its stream ends, and
+    says what it did in ``path`` + ``.log``. ``--port 0``: a viewer also listens for SDKs, and
+    rerun's default of 9876 (``auto``: 9876 unless taken) races with any other viewer started
+    at the same moment, or with a user's own viewer."""
     from hil.recording.render import viewer_binary
 
-    return subprocess.Popen([viewer_binary(), "--connect", url, "--save", str(path), "--bind", DEFAULT_HOST, "--port", "auto"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "RERUN_ANALYTICS": "false"})  # fmt: skip
+    with open(log_of(path), "w") as log:
+        return subprocess.Popen([viewer_binary(), "--connect", url, "--save", str(path), "--bind", DEFAULT_HOST, "--port", "0"],
+                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                env={**os.environ, "RERUN_ANALYTICS": "false", "RUST_LOG": "info"})  # fmt: skip
+
+
+def log_of(path: Path) -> Path:
+    """Where a saving viewer's output goes."""
+    return Path(path).with_name(Path(path).name + ".log")
 
 
 def announce(ep: Endpoint) -> None:

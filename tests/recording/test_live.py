@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -18,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ConfigError
-from hil.recording.live import Endpoint, free_port, node_url, parse_endpoint, saving_viewer
+from hil.recording.live import Endpoint, free_port, log_of, node_url, parse_endpoint, saving_viewer
 from hil.recording.read import entity_rows, verify
 from tests.conftest import REPO, hil, hil_start
 
@@ -36,6 +37,14 @@ def wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -
         if text in line:
             return lines
     raise AssertionError(f"no {text!r} from hil run within {timeout_s} s: {''.join(lines)[-2000:]}")
+
+
+def said_by(viewer: Path) -> str:
+    try:
+        text = re.sub(r"\x1b\[[0-9;]*m", "", log_of(viewer).read_text(errors="replace"))  # rerun's log colours
+        return " | ".join(text.strip().splitlines()[-6:])[-1500:]
+    except OSError:
+        return "no log"
 
 
 def rows(path: Path) -> dict[str, int]:
@@ -76,6 +85,40 @@ def test_a_live_port_in_use_is_refused_before_anything_runs(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and lines[0].startswith("hil run: error: --live: endpoint:"), (p.returncode, p.stderr)
     assert "in use" in lines[0] and not (tmp_path / "run").exists(), lines[0]
+
+
+def test_a_saving_viewer_stays_up_when_reruns_default_port_is_taken(tmp_path):
+    # rerun's viewer also serves SDKs, on 9876 by default; bound there but not listening (what a
+    # viewer started a moment earlier looks like) sent "--port auto" out at once with an empty file
+    from hil.recording.live import Proxy
+    from hil.recording.stream import Recording
+
+    held = socket.socket()
+    try:
+        held.bind(("127.0.0.1", 9876))
+    except OSError:
+        held.close()
+        held = None  # someone listens there already: the same race cannot be made, the rest still runs
+    proxy = Proxy(Endpoint("127.0.0.1", free_port()), tmp_path / "proxy.log")
+    viewer = saving_viewer(proxy.endpoint.url, tmp_path / "seen.rrd")
+    try:
+        rec = Recording(None, "r1", proxy.endpoint.url)
+        rec.scalars("plant/state/speed_mps", [0.1 * k for k in range(50)], list(range(50)))
+        rec.close()
+        time.sleep(2.0)
+        alive = viewer.poll() is None
+    finally:
+        proxy.stop(linger_s=1.0)
+        try:
+            viewer.wait(30)
+        finally:
+            if viewer.poll() is None:
+                viewer.kill()
+                viewer.wait()
+            if held is not None:
+                held.close()
+    assert alive, f"the viewer ended (exit {viewer.returncode}) while the proxy was up: {said_by(tmp_path / 'seen.rrd')}"
+    assert rows(tmp_path / "seen.rrd") == {"plant/state/speed_mps": 50}, said_by(tmp_path / "seen.rrd")
 
 
 def test_a_live_endpoint_that_never_answers_costs_a_node_seconds_and_the_file_nothing(tmp_path):
@@ -127,10 +170,12 @@ def test_a_realtime_run_streams_every_nodes_data_to_a_viewer_as_it_goes(tmp_path
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
-    assert seen_during, f"the viewer had no node's data while the run went on ({sorted(rows(tmp_path / 'live.rrd'))[:20]})"
     assert run.returncode == 0, (run.returncode, stdout[-1500:], stderr[-2000:])
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed", metrics["status_reason"]
+    live_rrd = tmp_path / "live.rrd"
+    assert seen_during, (f"the viewer had no node's data while the run went on (at the end: {sorted(rows(live_rrd))[:20]}); "
+                         f"the viewer said: {said_by(live_rrd)}; the run: {stderr[-1500:]}")  # fmt: skip
     assert "recording.rrd" in stdout and "verified by rerun rrd verify" in stdout, stdout[-1500:]
     # the viewer got what the recording holds: every entity, every row, the statics, the layout
     live, file = entity_rows(tmp_path / "live.rrd"), entity_rows(out / "recording.rrd")
