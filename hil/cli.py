@@ -13,11 +13,11 @@ NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes 
 
 
 def _commands():
-    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, export, faults, plant, record, results,
-                              review, run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
+    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, export, faults, oracle, plant, record,
+                              results, review, run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
 
     return [run, sil, compare, sweep, sweep_m, test, review, snapshot, export, plant, controller, brake_ecu, record, check, busload,
-            bench, faults, results]
+            bench, faults, results, oracle]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,6 +60,17 @@ class AircraftPlant:
         """A copy of the state now."""
         return AircraftState(*self._s.tolist())
 
+    def state_array(self) -> np.ndarray:
+        """A copy of the state now as the kernel's numbers (``plant.kernel``'s ``S_*`` order)."""
+        return self._s.copy()
+
+    def restart_from(self, state: np.ndarray) -> None:
+        """Put the plant in ``state`` (the kernel's ``N_STATE`` numbers): the next step starts
+        there. The loads of that step come from the state's own last accelerations, so the
+        state alone decides it (an optimiser's trajectory is checked period by period so)."""
+        self._s[:] = state
+        K.derive(self._p, self._s, self._o)
+
     # ------------------------------------------------------------------ public
     def step(self, t_s: float, inputs: PlantInputs) -> PlantOutputs:
         """Advance from ``t_s`` by ``steps_per_call`` physics steps; return the outputs at the end."""

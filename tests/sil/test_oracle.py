@@ -1,0 +1,89 @@
+"""``hil oracle``: the optimal-control limit of a scenario, solved by IPOPT over the symbolic
+plant, written as a run folder and judged against physics the test works out itself: a stop
+that even braking can make is made straight, a stop that the runway's friction cannot make is
+not keepable, and the re-flown trajectory is the rig's own kernel's."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hil.recording.read import entity_rows
+from tests.conftest import hil, scenario, scenario_file
+
+pytest.importorskip("casadi")
+G = 9.80665
+
+
+def _main_load_per_side_N(sc, decel_mps2: float) -> float:
+    """Static main-gear load per side less the load braking at ``decel`` moves to the nose."""
+    ac = sc.plant.aircraft
+    wheelbase = ac.nose_to_cg_m + ac.main_to_cg_m
+    return 0.5 * (ac.mass_kg * ac.gravity_mps2 * ac.nose_to_cg_m - ac.mass_kg * decel_mps2 * ac.cg_height_m) / wheelbase
+
+
+def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_kernel(tmp_path):
+    over = {"initial.speed_mps": 30.0}
+    sc = scenario(**over)
+    decel = sc.target_decel_mps2
+    low_side_N = min(sc.plant.runway.mu_left, sc.plant.runway.mu_right) * _main_load_per_side_N(sc, decel)
+    half_force_N = 0.5 * sc.plant.aircraft.mass_kg * decel
+    assert low_side_N > 1.2 * half_force_N, f"the case must allow even braking: low side {low_side_N:.0f} N, half the force {half_force_N:.0f} N"
+    out = tmp_path / "oracle"
+    p = hil("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **over)), "--out", str(out), "--no-plot", ok=True, timeout=900)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["oracle_verdict"] == "keepable" and m["oracle_status"] == "Solve_Succeeded", (m["oracle_status"], p.stdout)
+    # even braking makes no yaw moment: the least max |y| is none at all, below what lqr leaves
+    assert m["oracle_objective"] < 0.01, f"least max |y| {m['oracle_objective']:.4f} m, where even braking gives 0"
+    assert m["oracle_objective"] <= m["oracle_warm_max_lateral_m"] + 1e-3, (m["oracle_objective"], m["oracle_warm_max_lateral_m"])
+    # the stop asked, made: below 1 m/s within (v0 - 1) / decel
+    assert m["end_reason"] == "stopped" and m["stop_time_s"] <= m["oracle_horizon_s"] + 0.01, (m["end_reason"], m["stop_time_s"])
+    assert m["mean_decel_mps2"] >= 0.97 * decel, f"mean deceleration {m['mean_decel_mps2']:.3f} m/s^2, asked {decel}"
+    # the kernel, started at each of the optimiser's states, ends each period at the next one
+    assert m["oracle_defect"] < 1e-5, f"kernel against optimiser, largest scaled difference {m['oracle_defect']:.2e}"
+    assert abs(m["max_abs_lateral_m"] - m["oracle_objective"]) < 1e-3, (m["max_abs_lateral_m"], m["oracle_objective"])
+    assert m["oracle_margin_m"] > 0.5 * sc.plant.runway.width_m - 2 * sc.plant.aircraft.half_track_m, m["oracle_margin_m"]
+    assert "keepable (Solve_Succeeded" in p.stdout and m["controller"] == "oracle", p.stdout
+    rows = entity_rows(out / "recording.rrd")
+    assert any(k.startswith("plant/") and n > 1000 for k, n in rows.items()), sorted(rows)[:10]
+
+
+def test_a_stop_the_runways_friction_cannot_make_is_not_keepable(tmp_path):
+    over = {"initial.speed_mps": 20.0, "surface.mu_left": 0.05, "surface.mu_right": 0.05}
+    sc = scenario(**over)
+    decel = sc.target_decel_mps2
+    assert 0.05 * G < 0.5 * decel, f"friction alone ({0.05 * G:.2f} m/s^2) must be far below the stop asked ({decel} m/s^2)"
+    out = tmp_path / "oracle"
+    p = hil("oracle", "--scenario", str(scenario_file(tmp_path, name="ice20", **over)), "--out", str(out), "--no-plot", timeout=900)
+    assert p.returncode == 0, (p.returncode, p.stdout[-1500:], p.stderr[-1500:])
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["oracle_verdict"] == "not_keepable", (m["oracle_verdict"], m["oracle_status"], m["oracle_iterations"])
+    # decided by the bound, before any solve (IPOPT alone ran 400 iterations, 380 s, to no verdict here)
+    assert m["oracle_status"].startswith("Deceleration_Bound") and m["oracle_iterations"] == 0, m["oracle_status"]
+    assert 0.05 * G < m["oracle_decel_bound_mps2"] < decel, m["oracle_decel_bound_mps2"]
+    assert m["oracle_objective"] is None and "no solve" in m["oracle_trajectory"], m["oracle_trajectory"]
+    assert m["mean_decel_mps2"] <= m["oracle_decel_bound_mps2"], (m["mean_decel_mps2"], m["oracle_decel_bound_mps2"])
+
+
+@pytest.mark.parametrize("mu", [0.05, 0.2])
+def test_no_run_decelerates_faster_than_the_bound(mu):
+    # the braking function asked for far more than the runway gives: it brakes at the tyres' peak
+    from hil.oracle.problem import deceleration_bound_mps2
+    from hil.sil.loop import run_sil
+
+    sc = scenario(**{"surface.mu_left": mu, "surface.mu_right": mu, "braking.target_decel_mps2": 6.0, "sim.max_time_s": 6.0})
+    bound = deceleration_bound_mps2(sc)
+    run = run_sil(sc, "none", wire=False)
+    hardest = float(-run.series["ax_mps2"].min())
+    assert 0.7 * mu * G < hardest <= bound, f"mu {mu}: hardest deceleration {hardest:.3f} m/s^2, bound {bound:.3f} m/s^2"
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--decel", "-1"], "--decel"), (["--decel", "nan"], "--decel"), (["--warm", "no-such"], "--warm"), (["--max-iter", "0"], "--max-iter"),
+])  # fmt: skip
+def test_bad_oracle_options_are_one_line_and_exit_2(tmp_path, args, key):
+    p = hil("oracle", "--scenario", "paper-0.9-0.3", "--out", str(tmp_path / "o"), *args, timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and key in lines[0], (p.returncode, p.stderr)
+    assert not (tmp_path / "o").exists()
