@@ -67,11 +67,11 @@ def run(args: argparse.Namespace) -> int:
     result = witness_run(scenario, answer, solve_s=solve_s, warm=warm)
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
     m = result.metrics
-    print(f"{scenario.name} / oracle: {answer.verdict} ({answer.status}, {answer.iterations} iterations, {solve_s:.1f} s) -> {args.out}")
+    print(f"{scenario.name} / oracle: {m['oracle_verdict']} ({answer.status}, {answer.iterations} iterations, {solve_s:.1f} s) -> {args.out}")
     for key in ("oracle_objective", "oracle_margin_m", "oracle_decel_mps2", "oracle_decel_bound_mps2", "oracle_defect",
                 "oracle_warm_max_lateral_m", "max_abs_lateral_m", "stop_distance_m", "mean_decel_mps2"):  # fmt: skip
         v = m.get(key)
         print(f"  {key:26s} {v:.4g}" if isinstance(v, float) else f"  {key:26s} {v}")
     for kind, path in files.items():
         print(f"  {kind:26s} {path}")
-    return 1 if answer.verdict == "not_converged" else 0
+    return 1 if m["oracle_verdict"] == "not_converged" else 0

@@ -35,6 +35,7 @@ from plant.records import PlantInputs
 
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 INFEASIBLE = ("Infeasible_Problem_Detected",)
+DEFECT_TOL = 1e-4  # the kernel's end of a period against the optimiser's, scaled: beyond it, no witness
 SMOOTHING = 1e-3  # weight of the commands' period-to-period changes (scaled), against metres of |y|: picks one of many optima
 _SCALE = {  # typical magnitudes, so that every unknown and every defect is of order one for IPOPT
     K.S_X: 1000.0, K.S_Y: 1.0, K.S_PSI: 0.05, K.S_VX: 50.0, K.S_VY: 0.5, K.S_R: 0.05, K.S_WN: 100.0, K.S_WL: 100.0,
@@ -196,6 +197,8 @@ def solve(scenario: Scenario, options: OracleOptions = OracleOptions()) -> Oracl
     ng = K.N_STATE * n
     lbg = np.concatenate([np.zeros(ng), np.full(2 * (n + 1), -np.inf)])
     ubg = np.zeros(ng + 2 * (n + 1))
+    # IPOPT's own constraint tolerances (1e-4, 1e-2 where it stops at an acceptable point) are not what makes a
+    # witness: the kernel's re-flight is (hil.oracle.witness, DEFECT_TOL); 1e-8 here took 132 iterations for 19
     opts = {"ipopt.max_iter": options.max_iter, "ipopt.tol": options.tol, "ipopt.acceptable_tol": 1e-4,
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.mu_init": 1e-3,
             "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,

@@ -14,7 +14,7 @@ import numpy as np
 
 from controllers.types import Command
 from hil.artefacts.metrics import STOP_SPEED_MPS, compute_metrics, trade_metrics
-from hil.oracle.problem import OracleAnswer, gear_margin_m, scale, steps_per_period
+from hil.oracle.problem import DEFECT_TOL, OracleAnswer, gear_margin_m, scale, steps_per_period
 from hil.sil.loop import COLUMNS, RunResult, row
 from hil.config.scenario import Scenario
 from plant.aircraft import AircraftPlant
@@ -43,9 +43,12 @@ def witness_run(scenario: Scenario, answer: OracleAnswer, *, solve_s: float, war
     metrics = compute_metrics(series, scenario=scenario.name, controller=NAME, runway_width_m=cfg.runway.width_m, wall_time_s=solve_s)
     metrics.update(trade_metrics(metrics, series, target_decel_mps2=scenario.target_decel_mps2, mass_kg=cfg.aircraft.mass_kg))
     reason = "stopped" if out.speed_mps < STOP_SPEED_MPS else "horizon"
+    verdict = answer.verdict
+    if verdict == "keepable" and defect > DEFECT_TOL:  # the optimiser's trajectory is not one the kernel flies
+        verdict = "not_converged"
     metrics.update(
         end_reason=reason, status="completed", status_reason=None, controller_failed_at_s=None,
-        oracle_verdict=answer.verdict, oracle_objective=answer.objective_m, oracle_solve_s=solve_s,
+        oracle_verdict=verdict, oracle_objective=answer.objective_m, oracle_solve_s=solve_s,
         oracle_status=answer.status, oracle_iterations=answer.iterations, oracle_decel_mps2=answer.decel_mps2,
         oracle_horizon_s=answer.horizon_s, oracle_margin_m=gear_margin_m(scenario, answer.states) if answer.solved else None,
         oracle_defect=defect, oracle_decel_bound_mps2=answer.decel_bound_mps2, oracle_warm=warm,

@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from hil.oracle.problem import DEFECT_TOL, SOLVED
 from hil.recording.read import entity_rows
 from tests.conftest import hil, scenario, scenario_file
 
@@ -33,7 +34,7 @@ def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_
     out = tmp_path / "oracle"
     p = hil("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **over)), "--out", str(out), "--no-plot", ok=True, timeout=900)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["oracle_verdict"] == "keepable" and m["oracle_status"] == "Solve_Succeeded", (m["oracle_status"], p.stdout)
+    assert m["oracle_verdict"] == "keepable" and m["oracle_status"] in SOLVED, (m["oracle_status"], p.stdout)
     # even braking makes no yaw moment: the least max |y| is none at all, below what lqr leaves
     assert m["oracle_objective"] < 0.01, f"least max |y| {m['oracle_objective']:.4f} m, where even braking gives 0"
     assert m["oracle_objective"] <= m["oracle_warm_max_lateral_m"] + 1e-3, (m["oracle_objective"], m["oracle_warm_max_lateral_m"])
@@ -41,10 +42,10 @@ def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_
     assert m["end_reason"] == "stopped" and m["stop_time_s"] <= m["oracle_horizon_s"] + 0.01, (m["end_reason"], m["stop_time_s"])
     assert m["mean_decel_mps2"] >= 0.97 * decel, f"mean deceleration {m['mean_decel_mps2']:.3f} m/s^2, asked {decel}"
     # the kernel, started at each of the optimiser's states, ends each period at the next one
-    assert m["oracle_defect"] < 1e-5, f"kernel against optimiser, largest scaled difference {m['oracle_defect']:.2e}"
+    assert m["oracle_defect"] < DEFECT_TOL, f"kernel against optimiser, largest scaled difference {m['oracle_defect']:.2e}"
     assert abs(m["max_abs_lateral_m"] - m["oracle_objective"]) < 1e-3, (m["max_abs_lateral_m"], m["oracle_objective"])
     assert m["oracle_margin_m"] > 0.5 * sc.plant.runway.width_m - 2 * sc.plant.aircraft.half_track_m, m["oracle_margin_m"]
-    assert "keepable (Solve_Succeeded" in p.stdout and m["controller"] == "oracle", p.stdout
+    assert f"keepable ({m['oracle_status']}" in p.stdout and m["controller"] == "oracle", p.stdout
     rows = entity_rows(out / "recording.rrd")
     assert any(k.startswith("plant/") and n > 1000 for k, n in rows.items()), sorted(rows)[:10]
 
@@ -87,3 +88,23 @@ def test_bad_oracle_options_are_one_line_and_exit_2(tmp_path, args, key):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and key in lines[0], (p.returncode, p.stderr)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_trajectory_the_kernel_does_not_fly_is_no_witness():
+    # the kernel's own flight is a witness (defect 0); the same with 1 cm moved at one period is not
+    import dataclasses
+
+    from hil.oracle.problem import OracleAnswer, warm_start
+    from hil.oracle.witness import witness_run
+    from plant import kernel as K
+
+    sc = scenario(**{"initial.speed_mps": 20.0})
+    states, inputs, _ = warm_start(sc, "lqr", 200)
+    flown = OracleAnswer(verdict="keepable", status="Solve_Succeeded", iterations=1, objective_m=float(abs(states[:, K.S_Y]).max()),
+                         decel_mps2=2.0, horizon_s=2.0, states=states, inputs=inputs, warm_max_lateral_m=0.0)  # fmt: skip
+    m = witness_run(sc, flown, solve_s=1.0, warm="lqr").metrics
+    assert m["oracle_verdict"] == "keepable" and m["oracle_defect"] < 1e-12, (m["oracle_verdict"], m["oracle_defect"])
+    moved = states.copy()
+    moved[100, K.S_Y] += 0.01
+    m = witness_run(sc, dataclasses.replace(flown, states=moved), solve_s=1.0, warm="lqr").metrics
+    assert m["oracle_verdict"] == "not_converged" and abs(m["oracle_defect"] - 0.01) < 1e-3, (m["oracle_verdict"], m["oracle_defect"])
