@@ -210,6 +210,8 @@ def solve(scenario: Scenario, options: OracleOptions = OracleOptions()) -> Oracl
     states = wopt[:nx].reshape(n + 1, K.N_STATE) * ds
     inputs = wopt[nx : nx + 3 * n].reshape(n, 3) * du
     status = str(stats.get("return_status", "unknown"))
+    if status == "NonIpopt_Exception_Thrown":  # casadi turns Ctrl-C into this (the problem has no Python callbacks)
+        raise KeyboardInterrupt
     return OracleAnswer(verdict=_verdict(status, states, scenario), status=status, iterations=int(stats.get("iter_count", 0)),
                         objective_m=float(np.abs(states[:, K.S_Y]).max()), decel_mps2=decel,
                         horizon_s=n * scenario.control_period_s, states=states, inputs=inputs, warm_max_lateral_m=warm_y,

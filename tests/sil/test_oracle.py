@@ -108,3 +108,25 @@ def test_a_trajectory_the_kernel_does_not_fly_is_no_witness():
     moved[100, K.S_Y] += 0.01
     m = witness_run(sc, dataclasses.replace(flown, states=moved), solve_s=1.0, warm="lqr").metrics
     assert m["oracle_verdict"] == "not_converged" and abs(m["oracle_defect"] - 0.01) < 1e-3, (m["oracle_verdict"], m["oracle_defect"])
+
+
+def test_ctrl_c_stops_the_oracle_with_130_and_writes_no_answer(tmp_path):
+    import signal
+    import time
+
+    from tests.conftest import hil_start
+
+    out = tmp_path / "oracle"
+    run = hil_start("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **{"initial.speed_mps": 30.0})), "--out", str(out))
+    try:
+        said = run.stderr.readline()
+        assert said.startswith("hil oracle:"), said
+        time.sleep(8.0)  # into the warm start or IPOPT: either way a stop, not an answer
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode == 130, (run.returncode, stdout[-1000:], stderr[-1000:])
+    assert not (out / "metrics.json").exists() and "oracle:" not in stdout, stdout[-1000:]
