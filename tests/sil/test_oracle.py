@@ -117,7 +117,9 @@ def test_ctrl_c_stops_the_oracle_with_130_and_writes_no_answer(tmp_path):
     from tests.conftest import hil_start
 
     out = tmp_path / "oracle"
-    run = hil_start("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **{"initial.speed_mps": 30.0})), "--out", str(out))
+    # as from a terminal: a child of a background job (a CI runner's) inherits SIGINT ignored, and keeps it so
+    run = hil_start("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **{"initial.speed_mps": 30.0})), "--out", str(out),
+                    preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
         said = run.stderr.readline()
         assert said.startswith("hil oracle:"), said
