@@ -14,9 +14,6 @@ from hil.config.scenario import builtin_names, load_scenario
 from hil.errors import ConfigError
 from hil.plugins import resolve
 
-VERDICTS = ("keepable", "not_keepable", "not_converged")
-
-
 def add_subparser(sub, common) -> None:
     p = sub.add_parser(
         "oracle",
@@ -25,8 +22,9 @@ def add_subparser(sub, common) -> None:
         description="Solve an optimal-control problem over the plant's own equations (docs/oracle.md) with "
         "full knowledge of the runway, wind and aircraft: the least max |y| of the centre of gravity while "
         "stopping at --decel. Says keepable (the main gears stay on the runway; the trajectory is re-flown "
-        "on the rig's kernel, period by period), not_keepable (IPOPT finds the stop locally infeasible, or "
-        "its optimum leaves the runway) or not_converged. Writes a run folder as hil sil does "
+        "on the rig's kernel, period by period), not_keepable (faster than any trajectory can decelerate, "
+        "decided before any solve; or IPOPT finds the stop locally infeasible, or its optimum leaves the "
+        "runway) or not_converged. Writes a run folder as hil sil does "
         "(metrics.json with oracle_* keys, timeseries.csv, recording.rrd, plot.png). Exit 0 with a "
         "verdict, 1 if the solver did not converge.",
         epilog=f"built-in scenarios: {', '.join(builtin_names())}",
