@@ -5,7 +5,9 @@
 - a name an installed package registers in the entry-point group ``aog_hil.controllers``
   (``template-pd = "my_pkg.law:PdLaw"`` in its ``pyproject.toml``);
 - ``module:Class``, a module on the path (``my_pkg.law:PdLaw``);
-- ``path/to/file.py:Class``, a file loaded as it is, nothing installed.
+- ``path/to/file.py:Class``, a file loaded as it is, nothing installed;
+- ``track:DIR``, the full-state tracker of the trajectory ``hil oracle`` wrote in DIR
+  (``controllers.track``; SIL only).
 
 A spec that does not give a controller is one ``ConfigError`` naming it and why (the module
 does not import, no such class, not a controller, a constructor or ``step`` that cannot be
@@ -28,6 +30,7 @@ from controllers.guard import GuardedController, last_line
 from hil.errors import ConfigError, Said
 
 ENTRY_POINT_GROUP = "aog_hil.controllers"
+TRACK_PREFIX = "track:"
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,8 @@ def resolve(spec, key: str = "--controller") -> ControllerSpec:
     spec = str(spec).strip()
     if spec in CONTROLLERS:
         return ControllerSpec(spec, spec, controller_class(spec), True)
+    if spec.startswith(TRACK_PREFIX):
+        return _tracker(spec, key)
     eps = {ep.name: ep for ep in _entry_points()}
     if spec in eps:
         try:
@@ -100,6 +105,16 @@ def build_controller(spec: str, ctx: ControllerContext, key: str = "--controller
     guarded = GuardedController(inner, ctx.aircraft.rudder.angle_limit_rad, ctx.aircraft.main_gear.max_brake_torque_Nm)
     guarded.name = found.name
     return guarded
+
+
+def _tracker(spec: str, key: str) -> ControllerSpec:
+    folder = spec[len(TRACK_PREFIX):]
+    if not folder:
+        raise ConfigError(key, "controller", "track:DIR, DIR a hil oracle run folder", spec)
+    from hil.oracle.tracking import tracker_class  # numpy only; casadi is not needed to follow
+
+    path = Path(folder).expanduser().resolve()
+    return ControllerSpec(f"{TRACK_PREFIX}{path}", "track", tracker_class(str(path), key), False)
 
 
 def _load_file(path: Path, spec: str, key: str):

@@ -19,7 +19,8 @@ from hil.nodes.node import STARTUP_TIMEOUT_S
 from hil.plugins import ControllerSpec, registered, resolve
 
 MODES = ("lockstep", "realtime")
-CONTROLLER_FORMS = "a built-in or installed name, module:Class, or path/to/file.py:Class (docs/controllers.md)"
+CONTROLLER_FORMS = ("a built-in or installed name, module:Class, path/to/file.py:Class (docs/controllers.md), or in hil sil "
+                    "track:DIR (the oracle's trajectory in DIR, docs/oracle.md)")
 
 
 BUS_FORMS = ("socketcan:CHANNEL, udp_multicast[:GROUP], virtual:NAME, INTERFACE:CHANNEL[,key=value...] for any python-can "
@@ -75,10 +76,14 @@ def add_controller_argument(p, default: str, external: bool = False) -> None:
                    help=f"{CONTROLLER_FORMS}; here: {names}{outside} (default: {default})")  # fmt: skip
 
 
-def controller_arg(args) -> ControllerSpec:
+def controller_arg(args, bus: bool = True) -> ControllerSpec:
     """``--controller``, resolved (one line and exit 2 if it names no controller); ``args.controller``
-    becomes the form another process resolves the same way (a file's absolute path)."""
+    becomes the form another process resolves the same way (a file's absolute path). On a ``bus``,
+    a controller that reads the plant's own state (``full_state``: ``track:DIR``) is refused."""
     found = resolve(args.controller)
+    if bus and getattr(found.cls, "full_state", False):
+        raise ConfigError("--controller", "controller", "a controller that reads the bus (track:DIR reads the plant's "
+                          "state, which no frame carries: run it with hil sil)", args.controller)  # fmt: skip
     args.controller = found.spec
     return found
 

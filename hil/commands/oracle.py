@@ -45,6 +45,7 @@ def add_subparser(sub, common) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.oracle.problem import OracleOptions, horizon_periods, required_decel, solve
+    from hil.oracle.tracking import reference, write_reference
     from hil.oracle.witness import witness_run
 
     if args.decel is not None and not 0.0 < args.decel < math.inf:
@@ -64,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     solve_s = time.perf_counter() - t0
     result = witness_run(scenario, answer, solve_s=solve_s, warm=warm)
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
+    # the trajectory and its tracking gains, for --controller track:DIR (docs/oracle.md, "Following it")
+    files["reference"] = write_reference(reference(scenario, answer.states, answer.inputs, source=str(args.out)), args.out)
     m = result.metrics
     print(f"{scenario.name} / oracle: {m['oracle_verdict']} ({answer.status}, {answer.iterations} iterations, {solve_s:.1f} s) -> {args.out}")
     for key in ("oracle_objective", "oracle_margin_m", "oracle_decel_mps2", "oracle_decel_bound_mps2", "oracle_defect",

@@ -52,7 +52,7 @@ def print_headline(metrics: dict, stream=sys.stdout) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ctrl = controller_arg(args)
+    ctrl = controller_arg(args, bus=False)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)

@@ -165,6 +165,8 @@ def run_sil(
     # for the recording (a few us a step); a controller without an estimator has nothing to say
     diagnose = ctrl.diagnostics
     diags: list | None = [] if diagnostics and getattr(ctrl.inner, "diagnostics", None) is not None else None
+    # a full-state law (controllers.track, the oracle's check) reads the plant itself, beside the measurement
+    observe = getattr(ctrl.inner, "observe_plant_state", None) if getattr(ctrl.inner, "full_state", False) else None
     out = plant.outputs(0.0)
     period = scenario.control_period_s
     k = 0
@@ -178,6 +180,8 @@ def run_sil(
     try:
         while True:
             meas = measure(out.sensors)
+            if observe is not None:
+                observe(plant.state_array())
             t0 = clock()
             cmd = ctrl.step(k * period, meas)  # as the controller node counts it
             solve = clock() - t0

@@ -12,6 +12,7 @@ import pytest
 from hil.oracle.problem import DEFECT_TOL, SOLVED
 from hil.recording.read import entity_rows
 from tests.conftest import hil, scenario, scenario_file
+from tests.sil.conftest import PAPER30
 
 pytest.importorskip("casadi")
 G = 9.80665
@@ -24,17 +25,15 @@ def _main_load_per_side_N(sc, decel_mps2: float) -> float:
     return 0.5 * (ac.mass_kg * ac.gravity_mps2 * ac.nose_to_cg_m - ac.mass_kg * decel_mps2 * ac.cg_height_m) / wheelbase
 
 
-def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_kernel(tmp_path):
-    over = {"initial.speed_mps": 30.0}
-    sc = scenario(**over)
+def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_kernel(paper30):
+    sc = scenario(**PAPER30)
     decel = sc.target_decel_mps2
     low_side_N = min(sc.plant.runway.mu_left, sc.plant.runway.mu_right) * _main_load_per_side_N(sc, decel)
     half_force_N = 0.5 * sc.plant.aircraft.mass_kg * decel
     assert low_side_N > 1.2 * half_force_N, f"the case must allow even braking: low side {low_side_N:.0f} N, half the force {half_force_N:.0f} N"
-    out = tmp_path / "oracle"
-    p = hil("oracle", "--scenario", str(scenario_file(tmp_path, name="paper30", **over)), "--out", str(out), "--no-plot", ok=True, timeout=900)
+    out, stdout, _ = paper30
     m = json.loads((out / "metrics.json").read_text())
-    assert m["oracle_verdict"] == "keepable" and m["oracle_status"] in SOLVED, (m["oracle_status"], p.stdout)
+    assert m["oracle_verdict"] == "keepable" and m["oracle_status"] in SOLVED, (m["oracle_status"], stdout)
     # even braking makes no yaw moment: the least max |y| is none at all, below what lqr leaves
     assert m["oracle_objective"] < 0.01, f"least max |y| {m['oracle_objective']:.4f} m, where even braking gives 0"
     assert m["oracle_objective"] <= m["oracle_warm_max_lateral_m"] + 1e-3, (m["oracle_objective"], m["oracle_warm_max_lateral_m"])
@@ -45,7 +44,7 @@ def test_a_stop_that_even_braking_can_make_is_made_straight_and_re_flown_on_the_
     assert m["oracle_defect"] < DEFECT_TOL, f"kernel against optimiser, largest scaled difference {m['oracle_defect']:.2e}"
     assert abs(m["max_abs_lateral_m"] - m["oracle_objective"]) < 1e-3, (m["max_abs_lateral_m"], m["oracle_objective"])
     assert m["oracle_margin_m"] > 0.5 * sc.plant.runway.width_m - 2 * sc.plant.aircraft.half_track_m, m["oracle_margin_m"]
-    assert f"keepable ({m['oracle_status']}" in p.stdout and m["controller"] == "oracle", p.stdout
+    assert f"keepable ({m['oracle_status']}" in stdout and m["controller"] == "oracle", stdout
     rows = entity_rows(out / "recording.rrd")
     assert any(k.startswith("plant/") and n > 1000 for k, n in rows.items()), sorted(rows)[:10]
 
