@@ -33,6 +33,13 @@ START_SPEED_MPS = 72.0
 STOP_SPEED_MPS = 1.0
 MAX_TIME_S = 120.0
 GROUND_TRIM = 2  # JSBSim's FGTrim mode tGround
+IO_PERIOD_S = 0.01  # a user's closed loop around JSBSim at the rig's 100 Hz
+# what the rig's DBC carries to a controller, as JSBSim's properties: three wheel speeds, yaw rate, two
+# accelerations, lateral position, heading, ground speed; and what comes back: rudder and both brakes
+IO_READS = ("gear/unit[0]/wheel-speed-fps", "gear/unit[1]/wheel-speed-fps", "gear/unit[2]/wheel-speed-fps",
+            "velocities/r-rad_sec", "accelerations/udot-ft_sec2", "accelerations/vdot-ft_sec2",
+            "position/distance-from-start-lat-mt", "attitude/psi-rad", "velocities/vg-fps")  # fmt: skip
+IO_WRITES = ("fcs/rudder-cmd-norm", "fcs/left-brake-cmd-norm", "fcs/right-brake-cmd-norm")
 _INPUT_WITH_PORT = re.compile(r"<input\b[^>]*\bport=[^>]*/>|<input\b[^>]*\bport=[^>]*[^/]>.*?</input>", re.DOTALL)
 
 
@@ -105,8 +112,10 @@ def _state(fdm) -> dict:
             "distance_m": fdm["position/distance-from-start-mag-mt"]}  # fmt: skip
 
 
-def rollout() -> dict:
-    """One ground roll from 72 m/s to below 1 m/s; wall time of the run loop only."""
+def rollout(io: bool = False) -> dict:
+    """One ground roll from 72 m/s to below 1 m/s; wall time of the run loop only. ``io``: every
+    ``IO_PERIOD_S`` of simulated time the loop also reads ``IO_READS`` and writes ``IO_WRITES``
+    (the same commands it holds: rudder neutral, brakes full), as a user's controller would."""
     import jsbsim
 
     with tempfile.TemporaryDirectory(prefix="hil-bench-jsbsim-") as tmp, _quiet():
@@ -117,10 +126,20 @@ def rollout() -> dict:
         start = _state(fdm)
         dt = fdm.get_delta_t()
         max_steps, stop_fps = round(MAX_TIME_S / dt), STOP_SPEED_MPS / FT
-        run, get = fdm.run, fdm.get_property_value
-        steps = 0
+        run, get, put, now = fdm.run, fdm.get_property_value, fdm.set_property_value, fdm.get_sim_time
+        missing = [p for p in IO_READS + IO_WRITES if not fdm.get_property_manager().hasNode(p)] if io else []
+        if missing:
+            raise RuntimeError(f"JSBSim's {MODEL} has no {', '.join(missing)}")
+        writes = tuple(zip(IO_WRITES, (0.0, 1.0, 1.0)))
+        steps, next_io, exchanges = 0, now(), 0
         t0 = time.perf_counter()
         while steps < max_steps and get("velocities/vg-fps") >= stop_fps:
+            if io and now() >= next_io:
+                values = [get(p) for p in IO_READS]  # noqa: F841 - what a controller would be given
+                for p, v in writes:
+                    put(p, v)
+                next_io += IO_PERIOD_S
+                exchanges += 1
             run()
             steps += 1
         wall = time.perf_counter() - t0
@@ -130,6 +149,7 @@ def rollout() -> dict:
     sim = end["sim_time_s"] - start["sim_time_s"]
     return {"model": MODEL, "dt_s": dt, "steps": steps, "sim_time_s": sim, "wall_s": wall,
             "realtime_factor": sim / wall if wall > 0 else float("inf"), "setup_s": setup_s,
+            "io": f"{len(IO_READS)} reads and {len(IO_WRITES)} writes every {IO_PERIOD_S * 1e3:g} ms, {exchanges} times" if io else None,
             "start": start, "end": end}  # fmt: skip
 
 

@@ -19,7 +19,7 @@ from distributed.diagnostics.plugin import SchedulerPlugin
 from hil.config.scenario import Scenario
 from hil.errors import HilError
 from plant.aircraft import AircraftPlant
-from plant.records import PlantInputs
+from plant.records import PlantInputs, Sensors
 
 DEG = 0.017453292519943295
 CODEC_FRAMES = 500  # per message and operation: about 10 ms of encoding each
@@ -80,6 +80,56 @@ def plant_step_cost_us(scenario: Scenario, series) -> float:
     return (time.perf_counter() - t0) / max(len(inputs) * steps, 1) * 1e6
 
 
+def floor_once(scenario: Scenario, name: str) -> dict:
+    """The floor of one control period, in microseconds, beside which ``sil_once``'s loop is
+    judged: the controller's numerical core (a lateral controller's ``law``: for ``mpc`` the QP's
+    build and OSQP's solve; a controller without one, its ``step``), timed around each call in
+    a run of its own; the plant's physics steps of a period, replayed alone on that run's
+    commands; and the wire (the DBC's saturation and quantisation of the period's sensor and
+    command frames), replayed alone on that run's values."""
+    from hil.bus.codec import RigCodec
+    from hil.bus.signals import WireQuantiser
+    from hil.plugins import resolve
+    from hil.sil.loop import run_sil
+
+    cls = resolve(name).cls
+    clock = time.perf_counter
+    core_s, exchanged = [], []
+    core = "law" if callable(getattr(cls, "law", None)) else "step"
+
+    class Timed(cls):  # the same controller, its core timed where the loop calls it
+        def step(self, t_s, meas):
+            if core == "step":
+                t0 = clock()
+                cmd = super().step(t_s, meas)
+                core_s.append(clock() - t0)
+            else:
+                cmd = super().step(t_s, meas)
+            exchanged.append((dataclasses.replace(meas), dataclasses.replace(cmd)))
+            return cmd
+
+        if core == "law":
+            def law(self, x, vx_mps, est):
+                t0 = clock()
+                out = super().law(x, vx_mps, est)
+                core_s.append(clock() - t0)
+                return out
+
+    Timed.__name__ = Timed.__qualname__ = cls.__name__
+    res = run_sil(scenario, Timed)
+    quantiser = WireQuantiser(RigCodec())
+    sensors = [Sensors(**{f.name: getattr(m, f.name) for f in dataclasses.fields(Sensors)}) for m, _ in exchanged]
+    t0 = clock()
+    for sen, (_, cmd) in zip(sensors, exchanged):
+        quantiser.measure(sen)
+        quantiser.actuate(cmd)
+    wire_us = (clock() - t0) / max(len(exchanged), 1) * 1e6
+    steps = round(scenario.control_period_s / scenario.plant.physics_dt_s)
+    plant_us = plant_step_cost_us(scenario, res.series) * steps
+    core_us = sum(core_s) / max(len(exchanged), 1) * 1e6  # per period (a law not called in a period costs nothing there)
+    return {"core": core, "core_us": core_us, "plant_us": plant_us, "wire_us": wire_us, "floor_us": core_us + plant_us + wire_us}
+
+
 # -- codec --------------------------------------------------------------------------------
 
 
@@ -130,12 +180,13 @@ def codec_costs(codec, frames: int = CODEC_FRAMES) -> dict:
 # -- JSBSim -------------------------------------------------------------------------------
 
 
-def jsbsim_once(rollouts: int = 5) -> dict:
+def jsbsim_once(rollouts: int = 5, io: bool = False) -> dict:
     """``rollouts`` ground rolls of JSBSim's 737 (each about 10 ms of wall time here, too short
-    alone to time well): their summed simulated time over their summed loop time."""
+    alone to time well): their summed simulated time over their summed loop time. ``io``: with
+    the reads and writes a user's own 100 Hz closed loop would make (``jsbsim.IO_READS``)."""
     from hil.bench.jsbsim import rollout
 
-    runs = [rollout() for _ in range(rollouts)]
+    runs = [rollout(io=io) for _ in range(rollouts)]
     sim = sum(r["sim_time_s"] for r in runs)
     wall = sum(r["wall_s"] for r in runs)
     return {**runs[-1], "rollouts": rollouts, "wall_s": wall, "realtime_factor": sim / wall}

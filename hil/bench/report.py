@@ -53,15 +53,18 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
         say("JSBSim is not installed (pip install '.[bench]'): its row stays empty")
     codec = RigCodec()
     sil = {n: [] for n in names}
-    jsb, cod = [], []
+    floor = {n: [] for n in names}
+    jsb, jsb_io, cod = [], [], []
     for i in range(args.repeat):
         if version:
             jsb.append(bm.jsbsim_once())
+            jsb_io.append(bm.jsbsim_once(io=True))
         for name in names:
             sil[name].append(bm.sil_once(scenario, name))
+            floor[name].append(bm.floor_once(scenario, name))
         cod.append(bm.codec_costs(codec))
         say(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{n} RTF {sil[n][-1]['rtf']:.1f}" for n in names)
-            + (f", JSBSim RTF {jsb[-1]['realtime_factor']:.0f}" if jsb else "")
+            + (f", JSBSim RTF {jsb[-1]['realtime_factor']:.0f} ({jsb_io[-1]['realtime_factor']:.0f} with I/O)" if jsb else "")
             + f", codec {cod[-1]['encode_us']:.1f}/{cod[-1]['decode_us']:.1f} us")  # fmt: skip
     report: dict = {
         "scenario": scenario.name,
@@ -71,8 +74,10 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
     }
     jrtf = [r["realtime_factor"] for r in jsb]
     controllers = {}
+    period_us = scenario.control_period_s * 1e6
     for name, runs in sil.items():
         rtf = [r["rtf"] for r in runs]
+        floors = floor[name]
         controllers[name] = {
             "realtime_factor_median": med(rtf),
             "realtime_factor_min": min(rtf),
@@ -88,16 +93,28 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
             "plant_us_per_physics_step_median": med(r["plant_us"] for r in runs),
             "controller_solve_p50_us_median": med(r["solve_p50_us"] for r in runs),
             "controller_solve_p99_us_median": med(r["solve_p99_us"] for r in runs),
+            # the loop against its floor (measure.floor_once), repeat by repeat: what the loop adds to the
+            # controller's core, the plant's physics and the wire
+            "loop_us_median": med(period_us / r for r in rtf),
+            "floor_core": floors[-1]["core"],
+            **{f"floor_{k}_median": med(f[k] for f in floors) for k in ("core_us", "plant_us", "wire_us", "floor_us")},
+            "floor_ratio_median": med((period_us / r) / f["floor_us"] for r, f in zip(rtf, floors)),
             "sim_time_s": runs[-1]["sim_time_s"],
             "end_reason": runs[-1]["end_reason"],
         }
     report["controllers"] = controllers
     for name in controller_names():
         report[f"sil_rtf_{name.replace('-', '_')}"] = controllers.get(name, {}).get("realtime_factor_median")
+    for name, c in controllers.items():
+        key = name.replace("-", "_")
+        report[f"floor_us_{key}"], report[f"loop_us_{key}"] = c["floor_floor_us_median"], c["loop_us_median"]
+        report[f"floor_ratio_{key}"] = c["floor_ratio_median"]
     report["jsbsim_rtf"] = med(jrtf)
+    report["jsbsim_io_rtf"] = med(r["realtime_factor"] for r in jsb_io)
     report["jsbsim"] = None if not jsb else {
         "version": version, "model": jsb[-1]["model"], "dt_s": jsb[-1]["dt_s"],
         "realtime_factor_median": med(jrtf), "realtime_factor_min": min(jrtf), "realtime_factor_max": max(jrtf),
+        "io_realtime_factor_median": report["jsbsim_io_rtf"], "io": jsb_io[-1]["io"],
         "rollouts_per_repeat": jsb[-1]["rollouts"], "steps": jsb[-1]["steps"], "sim_time_s": jsb[-1]["sim_time_s"],
         "loop_wall_s_median": med(r["wall_s"] / r["rollouts"] for r in jsb), "setup_s_median": med(r["setup_s"] for r in jsb),
         "start": jsb[-1]["start"], "end": jsb[-1]["end"], "ground_check": ground,
@@ -218,9 +235,17 @@ def table(rep: dict) -> str:
                      f"simulated, {e['distance_m']:.0f} m, mean {g['mean_decel_mps2']:.2f} m/s^2; weight on all three "
                      f"wheels every step: {'yes' if g['wow_every_step'] else 'NO'}; height AGL "
                      f"{g['h_agl_min_m']:.3f}-{g['h_agl_max_m']:.3f} m")  # fmt: skip
+        lines.append(f"{'  with 100 Hz Python I/O':28s} {j['io_realtime_factor_median']:7.0f} {'':>11s} "
+                     f"{j['io_realtime_factor_median'] / j['realtime_factor_median']:8.3f}  ({j['io']})")  # fmt: skip
     else:
         lines.append(f"{'JSBSim 737':28s} {'-':>7s}  not installed (pip install '.[bench]')")
     lines.append("-" * len(head))
+    lines.append(f"{'loop against its floor':28s} us a control period: the SIL loop / (the controller's core + the plant's "
+                 "physics steps + the wire)")  # fmt: skip
+    for name, r in rep["controllers"].items():
+        lines.append(f"{'  ' + name:28s} loop {r['loop_us_median']:7.1f} = {r['floor_ratio_median']:.2f} x floor "
+                     f"{r['floor_floor_us_median']:7.1f} (its {r['floor_core']} {r['floor_core_us_median']:.1f} + plant "
+                     f"{r['floor_plant_us_median']:.1f} + wire {r['floor_wire_us_median']:.1f})")  # fmt: skip
     c = rep["codec"]
     lines.append(f"{'codec per frame':28s} encode {c['encode_us_per_frame']:.1f} us, decode {c['decode_us_per_frame']:.1f} us, "
                  f"quantise (the SIL's wire) {c['quantise_us_per_frame']:.1f} us  (mean over the {len(c['messages'])} rig messages)")  # fmt: skip

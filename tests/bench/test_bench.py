@@ -11,7 +11,8 @@ from tests.conftest import hil
 
 pytestmark = [pytest.mark.slow, pytest.mark.bus]  # the table's rig run is a real hil run on the bus
 
-TOP_KEYS = ("sil_rtf_none", "sil_rtf_mpc", "jsbsim_rtf", "sweep_cases_per_min_1", "sweep_cases_per_min_2")
+TOP_KEYS = ("sil_rtf_none", "sil_rtf_mpc", "jsbsim_rtf", "jsbsim_io_rtf", "sweep_cases_per_min_1", "sweep_cases_per_min_2",
+            "floor_us_none", "loop_us_none", "floor_ratio_none")
 
 
 
@@ -29,7 +30,7 @@ def bench(tmp_path_factory):
 
 def test_the_table_prints_every_section(bench):
     p, _ = bench
-    for row in ("SIL none", "JSBSim 1.3", "ground roll", "codec per frame", "rig in real time", "period jitter",
+    for row in ("SIL none", "JSBSim 1.3", "ground roll", "with 100 Hz Python I/O", "loop against its floor", "codec per frame", "rig in real time", "period jitter",
                 "sensor-to-command latency", "campaign throughput", "cluster start-up"):  # fmt: skip
         assert row in p.stdout, f"no {row!r} in the table:\n{p.stdout}"
     assert "FAILED" not in p.stdout and "not installed" not in p.stdout, p.stdout
@@ -56,6 +57,18 @@ def test_sil_and_per_step_figures_are_sane(bench):
     codec = r["codec"]
     assert len(codec["messages"]) == 8
     assert 0 < codec["encode_us_per_frame"] < 10_000 and 0 < codec["decode_us_per_frame"] < 10_000
+
+
+def test_the_loops_floor_is_its_parts_and_below_the_loop(bench):
+    _, r = bench
+    c = r["controllers"]["none"]
+    parts = c["floor_core_us_median"] + c["floor_plant_us_median"] + c["floor_wire_us_median"]
+    assert c["floor_core"] == "step" and min(c["floor_core_us_median"], c["floor_plant_us_median"], c["floor_wire_us_median"]) > 0, c
+    assert abs(parts - r["floor_us_none"]) <= 0.05 * parts, (parts, r["floor_us_none"])  # medians of sums against sums of medians
+    # the loop does the floor's work and more: a ratio below one would be a floor that is not one
+    assert r["floor_ratio_none"] > 1.0 and r["loop_us_none"] == pytest.approx(1e4 / r["sil_rtf_none"]), (r["floor_ratio_none"], r["loop_us_none"])
+    # JSBSim with a period's reads and writes does more than without them, in the same rollout
+    assert 1.0 < r["jsbsim_io_rtf"] < r["jsbsim_rtf"] and "9 reads and 3 writes" in r["jsbsim"]["io"], (r["jsbsim_io_rtf"], r["jsbsim"]["io"])
 
 
 def test_jsbsim_really_rolls_out_on_the_ground(bench):
