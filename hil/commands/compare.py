@@ -31,6 +31,9 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--study-brakes", action="store_true",
                    help="every controller on the study's eq. (20) brakes, as the study compared them (default: "
                         "none and pilot on them, lqr, mpc-paper and mpc on the rig's, which deliver Mt*)")  # fmt: skip
+    p.add_argument("--oracle", metavar="DIR", default=None,
+                   help="also the oracle's answer in DIR (hil oracle --out DIR on the same scenario): its line in every "
+                        "panel, its row in the table and the recording, and each controller's gap to its max |y|")  # fmt: skip
     add_out_arguments(p, out_help="folder to write")
     add_dask_argument(p)
     p.set_defaults(func=run)
@@ -41,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     parse_dask(args.dask)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
+    oracle = oracle_run(args.oracle, scenario) if args.oracle else None
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     study = {"study_brakes": True} if args.study_brakes else {}
     results = run_sil_cases([SilCase(s.name, scenario, s.spec, study if s.spec not in ("none", "pilot") and s.builtin else {},
@@ -49,11 +53,15 @@ def run(args: argparse.Namespace) -> int:
     for name, res in results.items():
         sub = prepare(out / name, run_id=run_id, command=f"part of hil compare {run_id}")
         write_run(res, sub, run_id=run_id, plot=False, record=False)  # one recording holds them all
+    gaps = ""
+    if oracle is not None:  # its folder stays where it is; here it is one more line and row
+        gaps = oracle_gaps(oracle.metrics, {n: r.metrics for n, r in results.items()})
+        results = {**results, "oracle": oracle}
     from hil.recording.runs import write_compare
 
     recording = write_compare(list(results.values()), out, recording_id=run_id)
     table = metrics_table({n: r.metrics for n, r in results.items()})
-    write_text(f"# {scenario.name}\n\n{table}", out / "compare.md")
+    write_text(f"# {scenario.name}\n\n{table}{gaps}", out / "compare.md")
     write_json({n: r.metrics for n, r in results.items()}, out / "metrics.json", run_id)
     plot_runs(
         [(n, r.series) for n, r in results.items()],
@@ -62,6 +70,39 @@ def run(args: argparse.Namespace) -> int:
         path=out / "compare.png",
     )
     print(f"{scenario.name}: {len(specs)} controllers -> {out}")
-    print(table, end="")
+    print(table + gaps, end="")
     print(f"figure: {out / 'compare.png'}\ntable:  {out / 'compare.md'}\nrecording: {recording}")
     return 0
+
+
+def oracle_run(folder: str, scenario):
+    """The run folder ``hil oracle`` wrote in ``folder``, as a run of ``scenario``; ConfigError
+    (``--oracle``) if it is none, or is another scenario's."""
+    import json
+
+    from hil.artefacts.folder import read_timeseries
+    from hil.errors import ConfigError, Said
+    from hil.sil.loop import RunResult
+
+    path = Path(folder)
+    try:
+        metrics = json.loads((path / "metrics.json").read_text())
+        series = read_timeseries(path / "timeseries.csv")
+    except (OSError, ValueError) as exc:
+        raise ConfigError("--oracle", "oracle", f"a hil oracle run folder ({path})", Said(str(exc).splitlines()[0])) from None
+    if "oracle_verdict" not in metrics:
+        raise ConfigError("--oracle", "oracle", f"a hil oracle run folder ({path})", Said("metrics.json has no oracle_verdict"))
+    if metrics.get("scenario") != scenario.name:
+        raise ConfigError("--oracle", "oracle", f"the oracle of scenario {scenario.name!r}", Said(f"{path} is {metrics.get('scenario')!r}'s"))
+    return RunResult(scenario=scenario, controller="oracle", series=series, metrics=metrics, end_reason=metrics.get("end_reason", ""))
+
+
+def oracle_gaps(oracle: dict, runs: dict) -> str:
+    """Each controller's max |y| against the oracle's, as the lines under the table."""
+    best = oracle["max_abs_lateral_m"]
+    lines = [f"\nThe oracle: {oracle['oracle_verdict']} ({oracle['oracle_status']}), least max |y| {best:.3f} m. "
+             "Each controller's max |y| beyond it:\n"]  # fmt: skip
+    for name, m in runs.items():
+        left = " (left the runway)" if m.get("left_runway") else ""
+        lines.append(f"- {name}: {m['max_abs_lateral_m']:.3f} m, {m['max_abs_lateral_m'] - best:+.3f} m{left}")
+    return "\n".join(lines) + "\n"

@@ -68,3 +68,27 @@ def test_track_is_refused_where_it_cannot_be_what_it_says(paper30, tmp_path):
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1 and named in lines[0], (argv[0], p.returncode, p.stderr[-1500:])
         assert not any((tmp_path / d / "metrics.json").exists() for d in "rsd"), argv
+
+
+def test_compare_overlays_the_oracle_and_gives_each_controllers_gap(paper30, tmp_path):
+    from hil.recording.read import entity_rows
+
+    folder, _, file = paper30
+    out = tmp_path / "cmp"
+    p = hil("compare", "--scenario", str(file), "--controllers", f"lqr,track:{folder}", "--oracle", str(folder), "--dask", "local:1",
+            "--out", str(out), ok=True, timeout=600)  # fmt: skip
+    best = json.loads((folder / "metrics.json").read_text())["max_abs_lateral_m"]
+    runs = json.loads((out / "metrics.json").read_text())
+    assert set(runs) >= {"lqr", "track", "oracle"} and runs["oracle"]["oracle_verdict"] == "keepable", sorted(runs)
+    page = (out / "compare.md").read_text()
+    for name in ("lqr", "track"):
+        gap = runs[name]["max_abs_lateral_m"] - best
+        assert f"- {name}: {runs[name]['max_abs_lateral_m']:.3f} m, {gap:+.3f} m" in page, page[-800:]
+    assert runs["track"]["max_abs_lateral_m"] - best <= MAX_Y_M and "oracle" in p.stdout, p.stdout[-800:]
+    rows = entity_rows(out / "recording.rrd")
+    assert any(k.startswith("oracle/") for k in rows) and any(k.startswith("lqr/") for k in rows), sorted(rows)[:20]
+    for bad, named in ((out / "lqr", "no oracle_verdict"), (tmp_path / "none", "metrics.json")):
+        q = hil("compare", "--scenario", str(file), "--controllers", "none", "--oracle", str(bad), "--out", str(tmp_path / "c2"), timeout=120)
+        assert q.returncode == 2 and len(q.stderr.strip().splitlines()) == 1 and named in q.stderr and "--oracle" in q.stderr, q.stderr
+    q = hil("compare", "--controllers", "none", "--oracle", str(folder), "--out", str(tmp_path / "c3"), timeout=120)
+    assert q.returncode == 2 and "paper30" in q.stderr and not (tmp_path / "c3" / "metrics.json").exists(), q.stderr
