@@ -130,7 +130,7 @@ def rollout(io: bool = False) -> dict:
         missing = [p for p in IO_READS + IO_WRITES if not fdm.get_property_manager().hasNode(p)] if io else []
         if missing:
             raise RuntimeError(f"JSBSim's {MODEL} has no {', '.join(missing)}")
-        writes = tuple(zip(IO_WRITES, (0.0, 1.0, 1.0)))
+        writes = tuple(zip(IO_WRITES, (0.0, 1.0, 1.0), strict=True))
         steps, next_io, exchanges = 0, now(), 0
         t0 = time.perf_counter()
         while steps < max_steps and get("velocities/vg-fps") >= stop_fps:

@@ -120,7 +120,7 @@ def floor_once(scenario: Scenario, name: str) -> dict:
     quantiser = WireQuantiser(RigCodec())
     sensors = [Sensors(**{f.name: getattr(m, f.name) for f in dataclasses.fields(Sensors)}) for m, _ in exchanged]
     t0 = clock()
-    for sen, (_, cmd) in zip(sensors, exchanged):
+    for sen, (_, cmd) in zip(sensors, exchanged, strict=True):
         quantiser.measure(sen)
         quantiser.actuate(cmd)
     wire_us = (clock() - t0) / max(len(exchanged), 1) * 1e6

@@ -98,7 +98,7 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
             "loop_us_median": med(period_us / r for r in rtf),
             "floor_core": floors[-1]["core"],
             **{f"floor_{k}_median": med(f[k] for f in floors) for k in ("core_us", "plant_us", "wire_us", "floor_us")},
-            "floor_ratio_median": med((period_us / r) / f["floor_us"] for r, f in zip(rtf, floors)),
+            "floor_ratio_median": med((period_us / r) / f["floor_us"] for r, f in zip(rtf, floors, strict=True)),
             "sim_time_s": runs[-1]["sim_time_s"],
             "end_reason": runs[-1]["end_reason"],
         }
