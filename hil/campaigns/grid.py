@@ -46,8 +46,13 @@ def run_case(case: Case) -> dict:
     record = {"case_id": case.case_id, "controller": case.controller, "point": case.point, "sample": case.sample,
               "params": dict(case.params)}  # fmt: skip
     try:
-        result = run_sil(case.scenario, case.controller)
-        record.update(status="ok", error=None, metrics=_plain(result.metrics))
+        if case.controller == "oracle":  # hil sweep --oracle (hil.campaigns.limit)
+            from hil.campaigns.limit import run_oracle_case
+
+            metrics = run_oracle_case(case)
+        else:
+            metrics = run_sil(case.scenario, case.controller).metrics
+        record.update(status="ok", error=None, metrics=_plain(metrics))
     except Exception as exc:  # noqa: BLE001 - recorded with its traceback's last line
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
         record.update(status="error", error=tb, metrics={})
@@ -71,7 +76,8 @@ def _describe(case: Case, record: dict) -> tuple[str, bool]:
         return f"{case.case_id} {case.controller}: {record['error']}", True
     m = record["metrics"]
     y = "-" if m.get("max_abs_lateral_m") is None else f"{m['max_abs_lateral_m']:.2f}"
-    return f"{case.case_id} {case.controller}: {m.get('end_reason')}, max |y| {y} m", False
+    said = f"{m['oracle_verdict']} ({m.get('oracle_status')}), " if "oracle_verdict" in m else ""
+    return f"{case.case_id} {case.controller}: {said}{m.get('end_reason')}, max |y| {y} m", False
 
 
 def open_campaign_folder(out: Path, campaign: Campaign, *, force: bool, command: str) -> bool:
@@ -408,7 +414,14 @@ def _failed_how(row: dict) -> str:
 
 
 def write_outputs(campaign: Campaign, report: SweepReport, out: Path) -> dict[str, Path]:
+    from hil.campaigns import limit
+
+    rows, oracle = limit.split(report.rows)  # the oracle's cases (--oracle) are no controller's
+    extra = []
+    if oracle:
+        limit.annotate(rows, oracle)
+        extra = limit.section(campaign, rows, oracle, campaign.grid_keys + campaign.mc_keys)
     parquet, csv_path = write_table(report.rows, out)
-    plots = write_plots(campaign, report.rows, out)
-    md = write_text(summary(campaign, report.rows), out / "summary.md")
+    plots = write_plots(campaign, rows, out)
+    md = write_text(summary(campaign, rows) + "\n".join(extra) + ("\n" if extra else ""), out / "summary.md")
     return {"parquet": parquet, "csv": csv_path, "summary": md, **{p.stem: p for p in plots}}

@@ -6,7 +6,6 @@ import argparse
 import math
 import shlex
 import sys
-import time
 
 from hil.artefacts.folder import check_writable, write_run
 from hil.commands._args import add_out_arguments, prepare_out
@@ -44,9 +43,9 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.oracle.problem import OracleOptions, horizon_periods, required_decel, solve
+    from hil.oracle.problem import OracleOptions, horizon_periods, required_decel
     from hil.oracle.tracking import reference, write_reference
-    from hil.oracle.witness import witness_run
+    from hil.oracle.witness import solve_and_witness
 
     if args.decel is not None and not 0.0 < args.decel < math.inf:
         raise ConfigError("--decel", "mps2", "a deceleration > 0 m/s^2", args.decel)
@@ -60,10 +59,9 @@ def run(args: argparse.Namespace) -> int:
     n = horizon_periods(scenario, decel)
     print(f"hil oracle: {scenario.name}: stop at {decel:g} m/s^2 within {n} periods ({n * scenario.control_period_s:.2f} s); "
           f"first guess from {warm}; IPOPT, {args.hessian} Hessian, at most {args.max_iter} iterations", file=sys.stderr, flush=True)  # fmt: skip
-    t0 = time.perf_counter()
-    answer = solve(scenario, OracleOptions(decel_mps2=args.decel, warm=warm, max_iter=args.max_iter, hessian=args.hessian))
-    solve_s = time.perf_counter() - t0
-    result = witness_run(scenario, answer, solve_s=solve_s, warm=warm)
+    result, answer = solve_and_witness(scenario, OracleOptions(decel_mps2=args.decel, warm=warm, max_iter=args.max_iter,
+                                                               hessian=args.hessian))  # fmt: skip
+    solve_s = result.metrics["oracle_solve_s"]
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
     # the trajectory and its tracking gains, for --controller track:DIR (docs/oracle.md, "Following it")
     files["reference"] = write_reference(reference(scenario, answer.states, answer.inputs, source=str(args.out)), args.out)

@@ -11,6 +11,7 @@ from pathlib import Path
 from hil.artefacts.folder import check_writable
 from hil.commands._args import add_dask_argument, add_out_arguments
 from hil.config.campaign import load_campaign
+from hil.errors import ConfigError
 
 
 def add_subparser(sub, common) -> None:
@@ -24,6 +25,11 @@ def add_subparser(sub, common) -> None:
     )
     p.add_argument("campaign", help="campaign TOML file or builtin name")
     add_out_arguments(p, out_help="campaign folder (resumed if it holds the same campaign)")
+    p.add_argument("--oracle", action="store_true",
+                   help="also solve hil oracle at every point (one more case a point, reused on resume): each "
+                        "controller's gap to the physical limit, and why no controller keeps a point (docs/oracle.md)")  # fmt: skip
+    p.add_argument("--oracle-max-iter", type=int, default=None, metavar="N",
+                   help="with --oracle: IPOPT's iteration limit a point (default: 150)")
     add_dask_argument(p)
     p.set_defaults(func=run)
 
@@ -34,6 +40,15 @@ def run(args: argparse.Namespace) -> int:
 
     parse_dask(args.dask)  # a bad spec is refused before the campaign is expanded
     campaign = load_campaign(args.campaign)  # every case's scenario validated before anything runs
+    if args.oracle_max_iter is not None and not args.oracle:
+        raise ConfigError("--oracle-max-iter", "oracle_max_iter", "--oracle with it", args.oracle_max_iter)
+    if args.oracle:
+        from hil.campaigns.limit import MAX_ITER, with_oracle
+
+        n = MAX_ITER if args.oracle_max_iter is None else args.oracle_max_iter
+        if n < 1:
+            raise ConfigError("--oracle-max-iter", "oracle_max_iter", "a whole number >= 1", n)
+        campaign = with_oracle(campaign, n)
     out = check_writable(Path(args.out))
     resumed = open_campaign_folder(out, campaign, force=args.force, command=shlex.join(["hil", *args.argv]))
 
@@ -57,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
           f"errors {report.errors} -> {out}")  # fmt: skip
     for name, path in paths.items():
         print(f"{name}: {path}")
-    d = dominance(report.rows)
+    d = dominance([r for r in report.rows if r["controller"] != "oracle"])
     if d is not None:  # the envelope's check of mpc against the others (summary.md lists the points)
         verb = "point breaks" if d.broken == 1 else "points break"
         print(f"mpc against the others: {d.broken} {verb} a rule (rule 1: {len(d.lost)} lost where another "

@@ -78,6 +78,8 @@ class Case:
     sample: int | None  # Monte-Carlo sample index, None without [montecarlo]
     params: tuple[tuple[str, Any], ...]  # (scenario key, value) of every axis, grid first
     scenario: Scenario
+    physics: str = ""  # digest of the scenario alone: the same for every controller of the point
+    options: tuple[tuple[str, Any], ...] = ()  # what the case's runner takes besides (the oracle's iteration limit)
 
 
 @dataclass(frozen=True)
@@ -224,9 +226,10 @@ def parse_campaign(data: dict, source: str) -> Campaign:
             where = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in params)
             scenario = _build(doc, source, base_source, seen, where, s)
             canon = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+            physics = hashlib.sha256(canon.encode()).hexdigest()[:16]
             for c in ctrls:
                 digest = hashlib.sha256(f"{canon}|{c}".encode()).hexdigest()[:16]
-                cases.append(Case(digest, c, p_index, s, params, scenario))
+                cases.append(Case(digest, c, p_index, s, params, scenario, physics))
 
     content = json.dumps({"campaign": data, "base": base_doc}, sort_keys=True, default=str)
     return Campaign(

@@ -23,6 +23,17 @@ from plant.records import PlantInputs
 NAME = "oracle"
 
 
+def solve_and_witness(scenario: Scenario, options) -> tuple[RunResult, OracleAnswer]:
+    """``hil oracle``'s work without its files: the solve, timed, and its witness run."""
+    import time
+
+    from hil.oracle.problem import solve
+
+    t0 = time.perf_counter()
+    answer = solve(scenario, options)
+    return witness_run(scenario, answer, solve_s=time.perf_counter() - t0, warm=options.warm), answer
+
+
 def witness_run(scenario: Scenario, answer: OracleAnswer, *, solve_s: float, warm: str) -> RunResult:
     cfg = scenario.plant
     plant = AircraftPlant(cfg, steps_per_call=steps_per_period(scenario))
