@@ -73,7 +73,10 @@ class MpcTuning:
     taylor_order: int = 4
     squarings: int = 5  # exp(M) = exp(M / 32)^32: |M / 32| < 0.25, error < 1e-6 at any speed
     time_limit_s: float = 0.8e-3  # OSQP's own clock, update included; only with ctx.realtime
-    max_iter: int = 1000  # a backstop: at about 1 us an iteration the time limit comes first
+    # in real time a backstop (at about 1 us an iteration the time limit comes first); in SIL and lockstep the
+    # limit itself: at 1000 the envelope's hardest programmes (an edge row and the grip rows active at once) fell
+    # back to the LQR law in 217 periods of 66 runs, one of them then leaving the runway; 20000 leaves none there
+    max_iter: int = 20000
     eps: float = 1e-5  # in the scaled variables: 2e-4 deg of rudder, 3 N m of Mt
 
 
