@@ -24,7 +24,8 @@ def add_subparser(sub, common) -> None:
         "on the rig's kernel, period by period), not_keepable (faster than any trajectory can decelerate, "
         "decided before any solve; or IPOPT finds the stop locally infeasible, or its optimum leaves the "
         "runway) or not_converged. Writes a run folder as hil sil does "
-        "(metrics.json with oracle_* keys, timeseries.csv, recording.rrd, plot.png). Exit 0 with a "
+        "(metrics.json with oracle_* keys, timeseries.csv, recording.rrd, plot.png) and oracle.npz, the trajectory "
+        "and its tracking gains, which hil sil --controller track:DIR follows in the rig's plant. Exit 0 with a "
         "verdict, 1 if the solver did not converge.",
         epilog=f"built-in scenarios: {', '.join(builtin_names())}",
     )
@@ -62,9 +63,11 @@ def run(args: argparse.Namespace) -> int:
     result, answer = solve_and_witness(scenario, OracleOptions(decel_mps2=args.decel, warm=warm, max_iter=args.max_iter,
                                                                hessian=args.hessian))  # fmt: skip
     solve_s = result.metrics["oracle_solve_s"]
+    # the trajectory and its tracking gains, for --controller track:DIR (docs/oracle.md, "Following it"): worked out
+    # before any file is written, so that a Ctrl-C leaves no answer at all rather than half of one
+    ref = reference(scenario, answer.states, answer.inputs, source=str(args.out))
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
-    # the trajectory and its tracking gains, for --controller track:DIR (docs/oracle.md, "Following it")
-    files["reference"] = write_reference(reference(scenario, answer.states, answer.inputs, source=str(args.out)), args.out)
+    files["reference"] = write_reference(ref, args.out)
     m = result.metrics
     print(f"{scenario.name} / oracle: {m['oracle_verdict']} ({answer.status}, {answer.iterations} iterations, {solve_s:.1f} s) -> {args.out}")
     for key in ("oracle_objective", "oracle_margin_m", "oracle_decel_mps2", "oracle_decel_bound_mps2", "oracle_defect",
