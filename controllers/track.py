@@ -57,7 +57,6 @@ class TrajectoryTracker:
         self._rudder_lim = ctx.aircraft.rudder.angle_limit_rad
         self._brake_max = ctx.aircraft.main_gear.max_brake_torque_Nm
         self._x: np.ndarray | None = None
-        self._deviation = np.zeros(ref.states.shape[1])
 
     def observe_plant_state(self, state: np.ndarray) -> None:
         """The plant's state (plant.kernel's order) at the start of this period."""
@@ -68,8 +67,7 @@ class TrajectoryTracker:
             raise RuntimeError("track: the plant's state was not given; it runs only in hil sil (no bus carries the full state)")
         ref = self._ref
         k = min(int(round(t_s / self._period)), len(ref.inputs) - 1)  # past the horizon: the last period's law
-        self._deviation = self._x - ref.states[k]
-        u = ref.inputs[k] - ref.gains[k] @ self._deviation
+        u = ref.inputs[k] - ref.gains[k] @ (self._x - ref.states[k])
         rudder = float(np.clip(u[0], -self._rudder_lim, self._rudder_lim))
         left, right = (float(np.clip(v, 0.0, self._brake_max)) for v in u[1:])
         return Command(rudder_cmd_rad=rudder, brake_left_Nm=left, brake_right_Nm=right, yaw_moment_cmd_Nm=0.0)

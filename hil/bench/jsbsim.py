@@ -150,6 +150,7 @@ def rollout(io: bool = False) -> dict:
     return {"model": MODEL, "dt_s": dt, "steps": steps, "sim_time_s": sim, "wall_s": wall,
             "realtime_factor": sim / wall if wall > 0 else float("inf"), "setup_s": setup_s,
             "io": f"{len(IO_READS)} reads and {len(IO_WRITES)} writes every {IO_PERIOD_S * 1e3:g} ms, {exchanges} times" if io else None,
+            "io_exchanges": exchanges,
             "start": start, "end": end}  # fmt: skip
 
 

@@ -115,6 +115,7 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
         "version": version, "model": jsb[-1]["model"], "dt_s": jsb[-1]["dt_s"],
         "realtime_factor_median": med(jrtf), "realtime_factor_min": min(jrtf), "realtime_factor_max": max(jrtf),
         "io_realtime_factor_median": report["jsbsim_io_rtf"], "io": jsb_io[-1]["io"],
+        "io_exchanges": jsb_io[-1]["io_exchanges"], "io_steps": jsb_io[-1]["steps"], "io_end": jsb_io[-1]["end"],
         "rollouts_per_repeat": jsb[-1]["rollouts"], "steps": jsb[-1]["steps"], "sim_time_s": jsb[-1]["sim_time_s"],
         "loop_wall_s_median": med(r["wall_s"] / r["rollouts"] for r in jsb), "setup_s_median": med(r["setup_s"] for r in jsb),
         "start": jsb[-1]["start"], "end": jsb[-1]["end"], "ground_check": ground,

@@ -131,8 +131,9 @@ def warm_start(scenario: Scenario, controller: str, n: int) -> tuple[np.ndarray,
     return fly(scenario, u), u, float(run.metrics["max_abs_lateral_m"])
 
 
-def _transcription(scenario: Scenario, n: int):
-    """The NLP in scaled unknowns w = [X (N_STATE x n+1, by column), U (3 x n), z]."""
+def period_expression(scenario: Scenario):
+    """(s, u, x): SX symbols of a period's start state and commands, and its end state, the
+    symbolic plant's physics steps of one control period."""
     import casadi as ca
 
     from plant.symbolic import N_CONTROLS, step_function
@@ -143,6 +144,17 @@ def _transcription(scenario: Scenario, n: int):
     x = s
     for _ in range(steps_per_period(scenario)):
         x = step(x, u)
+    return s, u, x
+
+
+def _transcription(scenario: Scenario, n: int):
+    """The NLP in scaled unknowns w = [X (N_STATE x n+1, by column), U (3 x n), z]."""
+    import casadi as ca
+
+    from plant.symbolic import N_CONTROLS
+
+    cfg = scenario.plant
+    s, u, x = period_expression(scenario)
     period = ca.Function("period", [s, u], [x])
     ac = cfg.aircraft
     ds = scale()

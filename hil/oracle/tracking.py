@@ -35,14 +35,10 @@ def period_jacobians(scenario: Scenario, states: np.ndarray, inputs: np.ndarray)
     of one control period of the symbolic plant, at each period of the trajectory."""
     import casadi as ca
 
-    from plant.symbolic import N_CONTROLS, step_function
+    from hil.oracle.problem import period_expression
+    from plant.symbolic import N_CONTROLS
 
-    cfg = scenario.plant
-    step = step_function(K.pack_parameters(cfg), K.pack_patches(cfg))
-    s, u = ca.SX.sym("s", K.N_STATE), ca.SX.sym("u", N_CONTROLS)
-    x = s
-    for _ in range(round(scenario.control_period_s / cfg.physics_dt_s)):
-        x = step(x, u)
+    s, u, x = period_expression(scenario)
     jac = ca.Function("period_jacobians", [s, u], [ca.jacobian(x, s), ca.jacobian(x, u)])
     n = len(inputs)
     a, b = jac.map(n, "serial")(states[:n].T, inputs.T)

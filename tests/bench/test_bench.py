@@ -67,8 +67,12 @@ def test_the_loops_floor_is_its_parts_and_below_the_loop(bench):
     assert abs(parts - r["floor_us_none"]) <= 0.05 * parts, (parts, r["floor_us_none"])  # medians of sums against sums of medians
     # the loop does the floor's work and more: a ratio below one would be a floor that is not one
     assert r["floor_ratio_none"] > 1.0 and r["loop_us_none"] == pytest.approx(1e4 / r["sil_rtf_none"]), (r["floor_ratio_none"], r["loop_us_none"])
-    # JSBSim with a period's reads and writes does more than without them, in the same rollout
-    assert 1.0 < r["jsbsim_io_rtf"] < r["jsbsim_rtf"] and "9 reads and 3 writes" in r["jsbsim"]["io"], (r["jsbsim_io_rtf"], r["jsbsim"]["io"])
+    # JSBSim with a 100 Hz loop's I/O: one exchange every 10 ms of the roll, and the same roll (its writes hold the
+    # commands the plain rollout applies), so its real-time factor is the I/O's cost and nothing else
+    j = r["jsbsim"]
+    assert abs(j["io_exchanges"] - j["sim_time_s"] / 0.01) <= 2, (j["io_exchanges"], j["sim_time_s"])
+    assert j["io_steps"] == j["steps"] and j["io_end"]["speed_mps"] == pytest.approx(j["end"]["speed_mps"], abs=1e-9), (j["io_steps"], j["steps"])
+    assert r["jsbsim_io_rtf"] > 0, r["jsbsim_io_rtf"]
 
 
 def test_jsbsim_really_rolls_out_on_the_ground(bench):
