@@ -1,6 +1,9 @@
-"""Every controller behind one guard: a step that raises, or a command that is not a number or
-lies outside what the aircraft can do, puts the aircraft in the safe state for the rest of the
-run, and the guard says when and why.
+"""Every controller behind one guard: a step that raises, or a command that is not a finite
+number, puts the aircraft in the safe state for the rest of the run, and the guard says when and
+why. A finite command past what the aircraft can do (rudder beyond its stop, a brake torque below
+zero or above the gear's maximum) is sent clamped to that limit with the fault bit
+COMMAND_LIMITED, for that period alone, and counted per command (``limited``): a law that asks
+for more than the actuators give is a law at saturation, not a broken one.
 
 The rig runs controllers it did not write (plugins, ``controllers.base``); whatever they do, the
 loop around them (SIL, the controller node) must go on and end the run with the failure named,
@@ -11,6 +14,7 @@ Mt* = 0, Mode SAFE.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -38,6 +42,7 @@ class GuardedController:
         self._brake_max = max_brake_torque_Nm
         self._last_left = self._last_right = 0.0
         self.failure: ControllerFailure | None = None
+        self.limited: dict[str, int] = {}  # command field -> periods it was sent clamped to the aircraft's limit
         self._t_s = 0.0  # the last step's time, for a failure of diagnostics()
 
     def step(self, t_s: float, meas: Measurement) -> Command:
@@ -46,6 +51,8 @@ class GuardedController:
             try:
                 cmd = _as_command(self.inner.step(t_s, meas))
                 problem = self._problem(cmd)
+                if problem is None:
+                    cmd = self._clamped(cmd)
             except Exception as exc:  # noqa: BLE001 - a plugin may raise anything; the run goes on safe
                 cmd, problem = None, last_line(exc)
             if problem is None:
@@ -57,12 +64,14 @@ class GuardedController:
                        faults=Fault.CONTROLLER_ERROR)  # fmt: skip
 
     def report(self) -> dict:
-        """What a run's files say of it: ``controller_error`` ("" while it runs) and
-        ``controller_failed_at_s`` (None)."""
+        """What a run's files say of it: ``controller_error`` ("" while it runs),
+        ``controller_failed_at_s`` (None) and ``commands_limited`` (field -> periods clamped)."""
         f = self.failure
+        limited = dict(sorted(self.limited.items()))
         if f is None:
-            return {"controller_error": "", "controller_failed_at_s": None}
-        return {"controller_error": f"controller {self.name} at t = {f.t_s:.2f} s: {f.reason}", "controller_failed_at_s": f.t_s}
+            return {"controller_error": "", "controller_failed_at_s": None, "commands_limited": limited}
+        return {"controller_error": f"controller {self.name} at t = {f.t_s:.2f} s: {f.reason}", "controller_failed_at_s": f.t_s,
+                "commands_limited": limited}  # fmt: skip
 
     def diagnostics(self) -> Diagnostics | None:
         """The inner controller's (None if it has none); once it failed, empty ones."""
@@ -87,15 +96,23 @@ class GuardedController:
             v = getattr(cmd, field)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 return f"step() returned {field} = {v!r}, expected a finite number"
-        lim = self._rudder_limit * (1 + LIMIT_TOLERANCE)
-        if abs(cmd.rudder_cmd_rad) > lim:
-            return f"step() returned rudder_cmd_rad = {cmd.rudder_cmd_rad:.6g}, expected within +-{self._rudder_limit:.6g} rad"
-        hi, lo = self._brake_max * (1 + LIMIT_TOLERANCE), -self._brake_max * LIMIT_TOLERANCE
-        for field in ("brake_left_Nm", "brake_right_Nm"):
-            v = getattr(cmd, field)
-            if not lo <= v <= hi:
-                return f"step() returned {field} = {v:.6g}, expected within [0, {self._brake_max:.6g}] N*m"
         return None
+
+    def _clamped(self, cmd: Command) -> Command:
+        """``cmd`` within the aircraft's limits, flagged and counted where it was not; a command
+        within ``LIMIT_TOLERANCE`` of a limit is clamped silently (an ulp past it is not a request)."""
+        lim, top = self._rudder_limit, self._brake_max
+        bounds = (("rudder_cmd_rad", -lim, lim, lim), ("brake_left_Nm", 0.0, top, top), ("brake_right_Nm", 0.0, top, top))
+        changed = {}
+        for field, lo, hi, size in bounds:
+            v = getattr(cmd, field)
+            if lo <= v <= hi:
+                continue
+            changed[field] = lo if v < lo else hi
+            if v < lo - size * LIMIT_TOLERANCE or v > hi + size * LIMIT_TOLERANCE:
+                self.limited[field] = self.limited.get(field, 0) + 1
+                changed["faults"] = Fault(cmd.faults | Fault.COMMAND_LIMITED)
+        return dataclasses.replace(cmd, **changed) if changed else cmd
 
 
 def _as_command(got):

@@ -25,6 +25,7 @@ class Fault(IntFlag):
     SOLVER_FALLBACK = 4  # the optimiser missed its answer; a fallback law gave this command
     BRAKE_STATUS_LOST = 8
     CONTROLLER_ERROR = 16  # the controller raised or gave a command that is not one (controllers/guard.py): SAFE to the end
+    COMMAND_LIMITED = 32  # a command past the aircraft's limits, sent clamped to them (controllers/guard.py); this period only
 
 
 # not frozen, as PlantInputs (plant/aircraft.py): built every control period

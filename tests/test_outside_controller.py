@@ -19,6 +19,9 @@ OUTSIDE = Path(__file__).resolve().parents[1] / "examples" / "outside-controller
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
+# what only the rig's own controller node reports: an outside controller keeps its own account
+OUTSIDE_OWN = {"controller_failed_at_s", "commands_limited"}
+
 
 def pair(out: str, scenario: str, mode: str, bus: str = "udp_multicast") -> dict:
     """``hil run --controller external`` and the outside controller, side by side on ``bus``
@@ -69,7 +72,7 @@ def test_an_outside_controller_runs_the_rig_and_lockstep_equals_sil(tmp_path, mo
         assert answered >= 0.9 * plant["periods"], f"{answered} of {plant['periods']} periods answered; {plant['command_timeouts']}"
         return
     sil = run_sil(load_scenario(str(scenario)), f"{OUTSIDE}:OutsideLaw").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and k != "controller_failed_at_s" and sil[k] != bus.get(k)}
+    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED | OUTSIDE_OWN and sil[k] != bus.get(k)}
     assert not diff, f"lockstep with the outside controller differs from SIL in {diff}"
 
 

@@ -42,6 +42,15 @@ class NanAt3(NoControl):
         return cmd
 
 
+class TwiceTheYawMoment(NoControl):
+    name = "twice-the-yaw-moment"
+
+    def step(self, t_s, meas):
+        cmd = super().step(t_s, meas)
+        cmd.yaw_moment_cmd_Nm = -2 * 655360.0  # twice CTRL_STATUS.YawMomentCmd's range
+        return cmd
+
+
 class PastTheStop(NoControl):
     def step(self, t_s, meas):
         cmd = super().step(t_s, meas)
@@ -117,7 +126,6 @@ def test_bad_plugins_exit_2_with_one_line_and_run_nothing(bad, tmp_path):
 @pytest.mark.parametrize("attr, at_s, words", [
     ("RaisesAt5", 5.0, "RuntimeError: at row 42"),
     ("NanAt3", 3.0, "rudder_cmd_rad = nan, expected a finite number"),
-    ("PastTheStop", 2.0, "rudder_cmd_rad = 0.7, expected within +-0.349066 rad"),
 ])  # fmt: skip
 def test_a_plugin_that_fails_mid_run_leaves_the_aircraft_safe_from_the_next_period(bad, attr, at_s, words):
     r = run_sil(load_scenario("paper-0.9-0.3"), f"{bad}:{attr}")
@@ -129,6 +137,19 @@ def test_a_plugin_that_fails_mid_run_leaves_the_aircraft_safe_from_the_next_peri
     assert (s["mode"][after] == 2).all() and (s["faults"][after].astype(int) & 16).all(), set(s["mode"][after])
     assert np.abs(s["rudder_cmd_deg"][after]).max() == 0.0
     assert np.abs(s["brake_cmd_left_Nm"][after] - s["brake_cmd_right_Nm"][after]).max() < 1e-6, "symmetric braking"
+
+
+def test_a_command_past_the_stop_is_sent_clamped_and_flagged_not_failed(bad):
+    """A law at saturation is not a broken one: 0.7 rad asked of a rudder that stops at 20 deg
+    goes out at 20 deg with COMMAND_LIMITED, each of those periods counted, and the run completes."""
+    r = run_sil(load_scenario("paper-0.9-0.3"), f"{bad}:PastTheStop")
+    m, s = r.metrics, r.series
+    after = s["t_s"] >= 2.0 - 1e-9
+    assert m["status"] == "completed" and m["controller_failed_at_s"] is None, m["status_reason"]
+    assert m["commands_limited"] == {"rudder_cmd_rad": int(after.sum())}, (m["commands_limited"], int(after.sum()))
+    assert np.abs(s["rudder_cmd_deg"][after] - 20.0).max() < 1e-3, s["rudder_cmd_deg"][after].min()
+    flags = s["faults"].astype(int)
+    assert (flags[after] & 32).all() and not (flags[~after] & 32).any() and not (flags & 16).any(), set(flags)
 
 
 def test_hil_sil_exits_1_with_the_folder_complete(bad, tmp_path):
@@ -163,3 +184,32 @@ def test_the_templates_own_tests_pass(tmp_path):
     p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(TEMPLATE / "tests")],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path, env={**__import__("os").environ, "PYTHONPATH": env_path})  # fmt: skip
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_a_yaw_moment_twice_the_dbcs_range_is_sent_saturated_and_counted(bad, tmp_path):
+    """Issue 22's crash: ``CTRL_STATUS: YawMomentCmd: expected a value in [-655360, 655340]`` killed
+    the controller node. Now the run completes, exit 0, every CTRL_STATUS of the run carries the
+    range's end, and timing.json counts exactly those frames."""
+    import can
+
+    from hil.bus.codec import RigCodec
+
+    out = tmp_path / "run"
+    p = hil("run", "--bus", "udp_multicast", "--mode", "lockstep", "--scenario", str(short_scenario(tmp_path, 3.0)),
+            "--controller", f"{bad}:TwiceTheYawMoment", "--brakes", "internal", "--out", str(out), timeout=600)  # fmt: skip
+    assert p.returncode == 0, f"exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+    assert "saturated values" in p.stdout and "CTRL_STATUS.YawMomentCmd" in p.stdout, p.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "completed" and m["commands_limited"] == {}, m
+    codec = RigCodec()
+    active = []
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            d = codec.decode(msg)
+            if d.ok and d.name == "CTRL_STATUS" and d.values["Mode"] == 1:
+                active.append(d.values["YawMomentCmd"])
+    assert active and set(active) == {-655360.0}, sorted(set(active))[:5]
+    saturated = json.loads((out / "timing.json").read_text())["bus_health"]["ctrl"]["saturated"]
+    assert saturated == {"CTRL_STATUS.YawMomentCmd": len(active)}, (saturated, len(active))

@@ -100,7 +100,7 @@ def node_counts(stats: dict[str, dict], codec: RigCodec) -> dict:
 
 # what each node saw of the bus beyond its messages: a second sender on its ids, stray ids,
 # error frames, and sends the transmit queue refused
-BUS_HEALTH = ("foreign_senders", "unknown_ids", "error_frames", "tx_retries", "tx_dropped", "kernel_filter")
+BUS_HEALTH = ("foreign_senders", "unknown_ids", "error_frames", "tx_retries", "tx_dropped", "kernel_filter", "saturated")
 
 
 def node_stats(out_dir: Path, run_id: str | None) -> dict[str, dict]:
@@ -144,5 +144,5 @@ def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str 
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
                                                      "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
-                                                     "steps_over_period", "controller_error", "controller_failed_at_s")}  # fmt: skip
+                                                     "steps_over_period", "controller_error", "controller_failed_at_s", "commands_limited")}  # fmt: skip
     return timing

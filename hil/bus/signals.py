@@ -48,25 +48,34 @@ _SENSOR_SIGNALS = (
 
 
 class SignalRanges:
-    """Each signal's DBC range, to saturate a physical value the way a sensor would rather than
-    fail the strict encoder (e.g. lateral position past +-32.767 m, far off a runway)."""
+    """Each signal's range on the wire, to saturate a value rather than fail the strict encoder:
+    the DBC's [minimum, maximum] within what the raw field can hold (a supplier DBC may leave a
+    limit unset). Every value a node sends goes through ``clamp`` (``hil.nodes.node.Node.send``,
+    and ``WireQuantiser`` in SIL): a lateral position past +-32.767 m far off a runway, a yaw
+    moment past CTRL_STATUS's range, a NaN in a status value."""
 
     def __init__(self, db):
         self._ranges = {}
         for msg in db.messages:
             for sig in msg.signals:
-                lo = sig.minimum if sig.minimum is not None else -math.inf
-                hi = sig.maximum if sig.maximum is not None else math.inf
+                scale, offset = sig.conversion.scale, sig.conversion.offset
+                raw_lo = -(1 << (sig.length - 1)) if sig.is_signed else 0
+                raw_hi = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
+                ends = sorted((raw_lo * scale + offset, raw_hi * scale + offset))
+                lo = ends[0] if sig.minimum is None else max(sig.minimum, ends[0])
+                hi = ends[1] if sig.maximum is None else min(sig.maximum, ends[1])
                 self._ranges[(msg.name, sig.name)] = (lo, hi)
 
-    def clamp(self, message: str, values: dict[str, float]) -> tuple[dict[str, float], int]:
-        """(values within range, how many were saturated)."""
-        out, clipped = {}, 0
+    def clamp(self, message: str, values: dict[str, float]) -> tuple[dict[str, float], list[str]]:
+        """(values within range, the signals that were not). A NaN becomes the value of the range
+        nearest zero: it says nothing of a side. A value that is no number is left to the codec,
+        which names it."""
+        out, clipped = {}, []
         for name, v in values.items():
-            lo, hi = self._ranges[(message, name)]
-            if v < lo or v > hi:
-                clipped += 1
-                v = lo if v < lo else hi
+            r = self._ranges.get((message, name))
+            if r is not None and isinstance(v, (int, float)) and not r[0] <= v <= r[1]:  # NaN too
+                clipped.append(name)
+                v = r[0] if v < r[0] else r[1] if v > r[1] else min(max(0.0, r[0]), r[1])
             out[name] = v
         return out, clipped
 
@@ -188,7 +197,7 @@ class WireQuantiser:
         out = {}
         for msg, values in frames.items():
             values, clipped = self.ranges.clamp(msg, values)
-            self.saturated += clipped
+            self.saturated += len(clipped)
             out[msg] = self.codec.quantise(msg, values)
         return out
 

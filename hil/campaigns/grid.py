@@ -148,7 +148,8 @@ def _row(campaign: Campaign, case: Case, record: dict) -> dict:
     metrics = dict(record.get("metrics", {}))
     # the run's own status (completed, controller_error) beside the case's (ok: it ran; error: it raised)
     row["run_status"] = metrics.pop("status", None)
-    row.update(metrics)
+    # a table cell holds a scalar: a per-name count (commands_limited) as its JSON text
+    row.update({k: json.dumps(v, sort_keys=True) if isinstance(v, dict) else v for k, v in metrics.items()})
     row["status"] = record["status"]
     row["error"] = record["error"]
     row["controller"] = case.controller  # the metrics carry it too; the case's name is the one

@@ -125,6 +125,12 @@ def report(args, bus: str, result: dict) -> None:
     print(f"  {'deadline misses':22s} {misses}")
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
+    saturated = {f"{n}: {sig}": c for n, h in t.get("bus_health", {}).items() for sig, c in (h.get("saturated") or {}).items()}
+    if saturated:
+        print(f"  {'saturated values':22s} {saturated} (frames sent with a value at its DBC range)")
+    limited = m.get("commands_limited") or {}
+    if limited:
+        print(f"  {'commands limited':22s} {limited} (periods sent clamped to the aircraft's limits, COMMAND_LIMITED)")
     foreign = {n: h["foreign_senders"] for n, h in t.get("bus_health", {}).items() if h.get("foreign_senders")}
     if foreign:
         print(f"  {'FOREIGN SENDERS':22s} {foreign} (another node sends on a rig id)")

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     codec = load_codec(args.dbc, args.signal_map)
     if not ctrl.builtin:
         build_controller(ctrl.spec, controller_context(scenario))  # a plugin that cannot be built: before the folder
-    check_ranges(codec, scenario)  # SIL saturates where a bus node would stop: name the DBC instead
+    check_ranges(codec, scenario)  # a DBC too narrow for this scenario's physics is named, not run wrongly
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     # a stop takes v0 / decel (the run may end sooner, off the runway)
     expected = min(scenario.max_time_s, scenario.plant.initial_speed_mps / scenario.target_decel_mps2)
@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
     print(f"{scenario.name} / {ctrl.name}: {result.end_reason} -> {args.out}")
     print_headline(result.metrics)
+    if result.metrics.get("commands_limited"):
+        print(f"  {'commands limited':22s} {result.metrics['commands_limited']} (periods sent clamped to the aircraft's limits)")
     for kind, path in files.items():
         print(f"  {kind:22s} {path}")
     if result.metrics["status"] != "completed":

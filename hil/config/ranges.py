@@ -14,10 +14,12 @@ the DBC and names the file, the message, the signal, its range and the value nee
   scenario and codec meet (``hil sil``, ``hil run`` and the node commands, before any process
   or loop starts).
 
-Sensor values beyond a range are saturated by the plant, as a sensor would (docs/bus.md), so they
-do not crash a node; they are still checked against what the scenario needs, because a lateral
-position or a wheel speed stuck at a bound inside the runway would feed the controller a
-wrong value without any error.
+Every value a node sends saturates at its DBC range and is counted (``hil.nodes.node.Node.send``,
+docs/bus.md), so none crashes a node; sensors and commands are still checked against what the
+scenario needs, because a lateral position or a wheel speed stuck at a bound inside the runway,
+or a brake torque the DBC cannot carry to the gear's maximum, would run without any error and
+wrongly. Status and diagnostic values (CTRL_STATUS's yaw moment Mt*) have no such need: a
+controller may ask for any Mt*, and a saturated one is counted, not refused.
 """
 
 from __future__ import annotations
@@ -61,17 +63,11 @@ FIXED_NEEDS: tuple[Need, ...] = (
 
 def scenario_needs(scenario) -> tuple[Need, ...]:
     """What one scenario's physics puts on the bus, each with the scenario key it comes from."""
-    from controllers.braking import BrakingConfig, BrakingFunction
-
     src = scenario.source
     p = scenario.plant
     ac = p.aircraft
     torque = ac.main_gear.max_brake_torque_Nm
     rudder_deg = math.degrees(ac.rudder.angle_limit_rad)
-    # Mt* is clipped to what the split of the braking force gives (controllers.lateral), at most
-    # c times the whole force the target deceleration needs, which is largest at standstill
-    braking = BrakingFunction(ac, BrakingConfig(scenario.target_decel_mps2, p.runway.mu_left, p.runway.mu_right))
-    yaw_moment = ac.half_track_m * braking.needed_force_N(0.0)
     half_width = 0.5 * p.runway.width_m
     speed = p.initial_speed_mps
     heading = abs(p.initial_heading_rad)
@@ -82,8 +78,6 @@ def scenario_needs(scenario) -> tuple[Need, ...]:
         Need("BRAKE_STATUS", "LeftBrakeTorqueApplied", 0.0, torque, f"{ac_name}: the brake ECU applies up to the max brake torque per main gear"),
         Need("BRAKE_STATUS", "RightBrakeTorqueApplied", 0.0, torque, f"{ac_name}: the brake ECU applies up to the max brake torque per main gear"),
         Need("RUDDER_CMD", "RudderAngleCmd", -rudder_deg, rudder_deg, f"{ac_name}: the controllers command the rudder to its limit"),
-        Need("CTRL_STATUS", "YawMomentCmd", -yaw_moment, yaw_moment,
-             f"{src}: half-track times the force braking.target_decel_mps2 needs, the largest Mt* the controllers send"),
         Need("RUNWAY_POSITION", "LateralPosition", -half_width, half_width, f"{src}: runway.width_m / 2, where the aircraft leaves the runway"),
         Need("RUNWAY_POSITION", "GroundSpeed", 0.0, speed, f"{src}: initial.speed_mps"),
         Need("RUNWAY_POSITION", "Heading", -heading, heading, f"{src}: initial.heading_deg"),

@@ -114,7 +114,7 @@ class FaultInjector:
         # the encoder is strict; a biased value past the DBC's range saturates as a sensor would
         out, clipped = self._ranges.clamp(message, out)
         if clipped:
-            self._count("saturated", message, t_s, clipped)
+            self._count("saturated", message, t_s, len(clipped))
         return out
 
     # ---------------------------------------------------------------- frame faults

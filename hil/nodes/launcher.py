@@ -308,6 +308,8 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
                    silent_nodes=list(losses.silent.values()))  # fmt: skip
     for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
         metrics[key] = timing["controller"].get(key)  # the controller's own measurements, every period
+    if plan.controller != "external":
+        metrics["commands_limited"] = timing["controller"].get("commands_limited") or {}  # as hil sil counts them
 
     def write_metrics() -> tuple[str, str]:
         st, why = losses.status(status) if losses.io_errors else (status, reason)

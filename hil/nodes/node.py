@@ -30,6 +30,7 @@ import can
 
 from hil.bus.codec import EFF_FLAG, Decoded, RigCodec, frame_key
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
+from hil.bus.signals import SignalRanges
 from hil.bus.sockopts import drop_in_kernel
 from hil.errors import ConfigError
 
@@ -101,6 +102,8 @@ class Node:
         self.error_frames = 0
         self.tx_retries = 0
         self.tx_dropped: dict[str, int] = defaultdict(int)
+        self.ranges = SignalRanges(codec.db)
+        self.saturated: dict[str, int] = defaultdict(int)  # "MESSAGE.Signal" -> frames sent with it saturated
         self.stopping = False
         self.kernel_filtered = self.drop_foreign_traffic()
         # fault injection in this node's sending (the scenario's [faults]); see hil.inject.injector.
@@ -155,6 +158,13 @@ class Node:
         faults = self.faults if not announce else None
         if faults is not None:
             values = faults.values(message, values, self.sim_time_s)
+        # one policy for every value a node sends: saturate at the DBC's range and count it, so
+        # nothing a node computes (a plugin's yaw moment, a position far off the runway, a NaN
+        # in a status value) raises in its loop; commands are already within the aircraft's
+        # limits here (controllers.guard), flagged where they were not
+        values, clipped = self.ranges.clamp(message, values) if isinstance(values, dict) else (values, ())
+        for sig in clipped:
+            self.saturated[f"{message}.{sig}"] += 1
         msg = self.codec.encode(message, values, counter)
         frames = [msg] if faults is None else faults.frames(message, msg, self.sim_time_s)
         delivered = [self._transmit(message, frame) for frame in frames]
@@ -287,6 +297,7 @@ class Node:
             "error_frames": self.error_frames,
             "tx_retries": self.tx_retries,
             "tx_dropped": dict(self.tx_dropped),
+            "saturated": dict(sorted(self.saturated.items())),
         }
 
     def write_stats(self, folder: Path, extra: dict | None = None) -> Path:

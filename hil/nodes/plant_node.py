@@ -38,7 +38,7 @@ from controllers.types import Command, Fault, Mode
 from hil.artefacts.folder import write_json, write_timeseries
 from hil.artefacts.metrics import compute_metrics, percentile, trade_metrics
 from hil.bus.codec import RigCodec
-from hil.bus.signals import END_PHASE, Phase, SignalRanges, sensor_frames
+from hil.bus.signals import END_PHASE, Phase, sensor_frames
 from hil.config.scenario import Scenario
 from hil.inject.injector import injector_for
 from hil.nodes.node import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
@@ -62,7 +62,6 @@ class PlantNode:
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
                          receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS"))  # fmt: skip
         self.node.faults = injector_for(scenario.faults, "PLANT", codec)  # the scenario's [faults] in its sending
-        self.ranges = SignalRanges(codec.db)
         self.brakes = brakes
         self.out_dir = Path(out_dir)
         self.duration_s = duration_s
@@ -81,7 +80,6 @@ class PlantNode:
         self.overruns = 0
         self.step_timing: dict = {}
         self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
-        self.saturated = 0
         self.command_timeouts = {"rudder": 0, "brakes": 0}  # entries into each path's safe default
         self.timed_out = (False, False)  # (rudder path, brake path) on their safe default now
         self.phase = Phase.INIT
@@ -97,9 +95,7 @@ class PlantNode:
         self.node.sim_time_s = out.t_s
         self.node.send_due()
         for msg, values in sensor_frames(out.sensors).items():
-            values, clipped = self.ranges.clamp(msg, values)
-            self.saturated += clipped
-            self.node.send(msg, values, counter=k & 0xF)
+            self.node.send(msg, values, counter=k & 0xF)  # saturated at the DBC's range there, as a sensor would
         if k % round(self.node.codec.cycle_time_s("PLANT_STATUS") / self.period) == 0:
             self._status(out)
 
@@ -425,7 +421,7 @@ class PlantNode:
         self.node.write_stats(
             self.out_dir / "nodes",
             {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing,
-             "saturated_values": self.saturated, "command_timeouts": self.command_timeouts,
+             "saturated_values": sum(self.node.saturated.values()), "command_timeouts": self.command_timeouts,
              "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
              "periods": len(self.rows)},
         )  # fmt: skip

@@ -210,6 +210,6 @@ def run_sil(
     metrics["end_reason"] = reason
     failed = ctrl.report()
     metrics.update(status="controller_error" if failed["controller_error"] else "completed", status_reason=failed["controller_error"],
-                   controller_failed_at_s=failed["controller_failed_at_s"])  # fmt: skip
+                   controller_failed_at_s=failed["controller_failed_at_s"], commands_limited=failed["commands_limited"])  # fmt: skip
     return RunResult(scenario=scenario, controller=ctrl.name, series=series, metrics=metrics, end_reason=reason,
                      diagnostics=diags)  # fmt: skip

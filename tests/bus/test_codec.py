@@ -281,7 +281,7 @@ def test_undefined_enum_value_and_flag_are_rejected(codec):
     with pytest.raises(CodecError, match="PLANT_STATUS: Phase"):
         codec.encode("PLANT_STATUS", {"SimTime": 0.0, "Phase": 7, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0)
     with pytest.raises(CodecError, match="CTRL_STATUS: FaultFlags"):
-        codec.encode("CTRL_STATUS", {"Mode": 0, "FaultFlags": 32, "SolveTimeUs": 0, "YawMomentCmd": 0}, 0)
+        codec.encode("CTRL_STATUS", {"Mode": 0, "FaultFlags": 64, "SolveTimeUs": 0, "YawMomentCmd": 0}, 0)
 
 
 def test_unknown_message_and_bad_counter(codec):

@@ -80,8 +80,6 @@ CASES = {
                           ("RUDDER_CMD", "RudderAngleCmd", "reaching -20 deg", "[-10|10] deg")),
     "lateral position too narrow for the runway": ([("[-32.768|32.767] \"m\" CTRL", "[-5|5] \"m\" CTRL")],
                                                    ("RUNWAY_POSITION", "LateralPosition", "reaching -12 m", "runway.width_m / 2", "[-5|5] m")),
-    "yaw moment too narrow": ([("[-655360|655340] \"N*m\" PLANT", "[-100000|100000] \"N*m\" PLANT")],
-                              ("CTRL_STATUS", "YawMomentCmd", "reaching -4", "braking.target_decel_mps2", "[-100000|100000]")),
 }  # fmt: skip
 
 

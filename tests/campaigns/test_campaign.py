@@ -320,7 +320,8 @@ def test_tiny_campaign_on_local_cluster_writes_table_plots_summary_equal_to_run_
             if k in TIMING_METRICS:
                 continue
             col = "run_status" if k == "status" else k  # the row's status is the case's (ok, error)
-            assert got[col] == v, f"{case.case_id} {case.controller} {k}: campaign {got[col]!r}, run_sil {v!r}"
+            cell = json.loads(got[col]) if isinstance(v, dict) else got[col]  # a per-name count is a cell's JSON text
+            assert cell == v, f"{case.case_id} {case.controller} {k}: campaign {got[col]!r}, run_sil {v!r}"
         for k, v in case.params:
             assert got[k] == v, (k, got[k], v)
 

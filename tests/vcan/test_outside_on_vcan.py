@@ -11,7 +11,7 @@ from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
 from tests.conftest import short_scenario
 from tests.nodes.test_rig import NOT_COMPARED
-from tests.test_outside_controller import OUTSIDE, pair
+from tests.test_outside_controller import OUTSIDE, OUTSIDE_OWN, pair
 
 pytestmark = pytest.mark.vcan
 
@@ -25,5 +25,5 @@ def test_the_outside_controller_on_vcan0_gives_sils_metrics(tmp_path):
     bus = json.loads((out / "metrics.json").read_text())
     assert bus["status"] == "completed" and bus["bus"] == "socketcan:vcan0", bus
     sil = run_sil(load_scenario(str(scenario)), f"{OUTSIDE}:OutsideLaw").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and k != "controller_failed_at_s" and sil[k] != bus.get(k)}
+    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED | OUTSIDE_OWN and sil[k] != bus.get(k)}
     assert not diff, f"lockstep on vcan0 with the outside controller differs from SIL in {diff}"
