@@ -155,16 +155,17 @@ class Node:
         if counter is None:
             counter = self._counter[message]
             self._counter[message] = (counter + 1) & 0xF
-        faults = self.faults if not announce else None
-        if faults is not None:
-            values = faults.values(message, values, self.sim_time_s)
         # one policy for every value a node sends: saturate at the DBC's range and count it, so
         # nothing a node computes (a plugin's yaw moment, a position far off the runway, a NaN
         # in a status value) raises in its loop; commands are already within the aircraft's
-        # limits here (controllers.guard), flagged where they were not
+        # limits here (controllers.guard), flagged where they were not. Before the faults, as a
+        # sensor saturates before its wiring fails; the injector saturates what it changes.
         values, clipped = self.ranges.clamp(message, values) if isinstance(values, dict) else (values, ())
         for sig in clipped:
             self.saturated[f"{message}.{sig}"] += 1
+        faults = self.faults if not announce else None
+        if faults is not None:
+            values = faults.values(message, values, self.sim_time_s)
         msg = self.codec.encode(message, values, counter)
         frames = [msg] if faults is None else faults.frames(message, msg, self.sim_time_s)
         delivered = [self._transmit(message, frame) for frame in frames]
