@@ -38,9 +38,11 @@ class GuardedController:
     def __init__(self, inner, rudder_limit_rad: float, max_brake_torque_Nm: float):
         self.inner = inner
         self.name = getattr(inner, "name", type(inner).__name__)
-        self._rudder_limit = rudder_limit_rad
-        self._brake_max = max_brake_torque_Nm
         self._last_left = self._last_right = 0.0
+        # (field, low, high, size): what _clamped holds each command to, built once, not every step
+        self._bounds = (("rudder_cmd_rad", -rudder_limit_rad, rudder_limit_rad, rudder_limit_rad),
+                        ("brake_left_Nm", 0.0, max_brake_torque_Nm, max_brake_torque_Nm),
+                        ("brake_right_Nm", 0.0, max_brake_torque_Nm, max_brake_torque_Nm))  # fmt: skip
         self.failure: ControllerFailure | None = None
         self.limited: dict[str, int] = {}  # command field -> periods it was sent clamped to the aircraft's limit
         self._t_s = 0.0  # the last step's time, for a failure of diagnostics()
@@ -101,10 +103,8 @@ class GuardedController:
     def _clamped(self, cmd: Command) -> Command:
         """``cmd`` within the aircraft's limits, flagged and counted where it was not; a command
         within ``LIMIT_TOLERANCE`` of a limit is clamped silently (an ulp past it is not a request)."""
-        lim, top = self._rudder_limit, self._brake_max
-        bounds = (("rudder_cmd_rad", -lim, lim, lim), ("brake_left_Nm", 0.0, top, top), ("brake_right_Nm", 0.0, top, top))
         changed = {}
-        for field, lo, hi, size in bounds:
+        for field, lo, hi, size in self._bounds:
             v = getattr(cmd, field)
             if lo <= v <= hi:
                 continue

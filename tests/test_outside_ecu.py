@@ -39,16 +39,24 @@ def ecu_command(ecu: str, out: str, scenario: str, mode: str, bus: str) -> list[
             *(["--channel", channel] if channel else []), "--startup-timeout", "900"]  # fmt: skip
 
 
+def start_ecu(command: list[str]) -> tuple[subprocess.Popen, str, dict | None]:
+    """The ECU started, and its first line; with the result to return at once if that line is
+    not READY (the ECU killed, what it said)."""
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ready = proc.stdout.readline().strip()
+    if ready == "READY":
+        return proc, ready, None
+    proc.kill()
+    return proc, ready, {"ready": ready, "ecu_rc": proc.wait(), "ecu": list(proc.communicate(timeout=30))}
+
+
 def pair(out: str, scenario: str, mode: str, ecu: str, bus: str = "udp_multicast") -> dict:
     """The ECU first (its bus open, so none of the plant's frames is lost to it), then ``hil run
     --brakes external``, which meets it at the start barrier; what each said and its exit code."""
-    proc = subprocess.Popen(ecu_command(ecu, out, scenario, mode, bus), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    proc, ready, failed = start_ecu(ecu_command(ecu, out, scenario, mode, bus))
+    if failed:
+        return failed
     try:
-        ready = proc.stdout.readline().strip()
-        if ready != "READY":
-            proc.kill()
-            return {"ready": ready, "ecu_rc": proc.wait(), "ecu": list(proc.communicate(timeout=30))}
         run = subprocess.run([*HIL, "run", "--bus", bus, "--mode", mode, "--controller", "mpc", "--brakes", "external",
                               "--scenario", scenario, "--out", out],
                              capture_output=True, text=True, timeout=900)  # fmt: skip
@@ -65,14 +73,11 @@ def both_outside(out: str, scenario: str, bus: str = "udp_multicast") -> dict:
     from ``hil run --controller external --brakes external`` in lockstep: the rig gives only the
     plant and the recorder. One run for both outside nodes, which is what the slow vcan tier needs."""
     interface, _, channel = bus.partition(":")
-    ecu = subprocess.Popen(ecu_command("outside", out, scenario, "lockstep", bus), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)  # fmt: skip
+    ecu, ready, failed = start_ecu(ecu_command("outside", out, scenario, "lockstep", bus))
+    if failed:
+        return failed
     procs = [ecu]
     try:
-        ready = ecu.stdout.readline().strip()
-        if ready != "READY":
-            ecu.kill()
-            return {"ready": ready, "ecu_rc": ecu.wait(), "ecu": list(ecu.communicate(timeout=30))}
         run = subprocess.Popen([*HIL, "run", "--bus", bus, "--mode", "lockstep", "--controller", "external", "--brakes", "external",
                                 "--scenario", scenario, "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
         ctrl = subprocess.Popen([sys.executable, str(OUTSIDE_PD), "--dbc", str(DBC), "--interface", interface,
@@ -105,8 +110,8 @@ def assert_both_outside_equal_sil(res: dict, out: Path, scenario: str) -> dict:
     bus = json.loads((out / "metrics.json").read_text())
     assert bus["status"] == "completed" and bus["controller"] == "external" and bus["brakes"] == "external", said
     plant = json.loads((out / "nodes" / "plant.json").read_text())
-    answered = int(res["ecu"][0].split("outside-ecu: ")[1].split()[0])
-    assert answered == plant["periods"], (answered, plant["periods"])  # one answer a period
+    sent = answered(res, out, "outside")
+    assert sent == plant["periods"], (sent, plant["periods"])  # one answer a period
     sil = run_sil(load_scenario(scenario), f"{OUTSIDE}:OutsideLaw", brakes="ecu").metrics
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED | OUTSIDE_OWN and sil[k] != bus.get(k)}
     assert not diff, f"both outside nodes ({figures(bus)}) differ from hil sil --brakes ecu ({figures(sil)}) in {diff}"
@@ -116,10 +121,10 @@ def assert_both_outside_equal_sil(res: dict, out: Path, scenario: str) -> dict:
 def check_alone(out: str, bus: str = "udp_multicast") -> dict:
     """The page's ECU powered alone, in real time, and ``hil check --messages BRAKE_STATUS`` beside
     it, as docs/ecu.md says to check a device; then SIGTERM, which must end it cleanly."""
-    proc = subprocess.Popen(ecu_command("outside", out, "paper-0.9-0.3", "realtime", bus), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc, ready, failed = start_ecu(ecu_command("outside", out, "paper-0.9-0.3", "realtime", bus))
+    if failed:
+        return failed
     try:
-        ready = proc.stdout.readline().strip()
         check = subprocess.run([*HIL, "check", "--bus", bus, "--messages", "BRAKE_STATUS", "--duration", "3", "--json", out],
                                capture_output=True, text=True, timeout=300)  # fmt: skip
         proc.send_signal(signal.SIGTERM)
@@ -131,18 +136,15 @@ def check_alone(out: str, bus: str = "udp_multicast") -> dict:
             "ecu": list(ecu_out)}  # fmt: skip
 
 
-def run_pair(out: Path, scenario: str, mode: str, ecu: str, bus: str = "udp_multicast") -> dict:
-    """``pair`` where the bus is: udp_multicast in a private namespace of its own, a SocketCAN
-    channel (the vcan tier) here. The run's metrics, after checking the run and the ECU ended well."""
-    if bus.startswith("udp_multicast"):
-        from hil.bus.netns import run_in_private_netns
+def run_pair(out: Path, scenario: str, mode: str, ecu: str) -> dict:
+    """``pair`` on udp_multicast in a private namespace of its own. The run's metrics, after
+    checking the run and the ECU ended well."""
+    from hil.bus.netns import run_in_private_netns
 
-        p = run_in_private_netns([sys.executable, __file__, "pair", str(out), scenario, mode, ecu, bus], capture_output=True,
-                                 text=True, timeout=1200)  # fmt: skip
-        assert p.returncode == 0, p.stderr[-3000:]
-        res = json.loads(p.stdout.strip().splitlines()[-1])
-    else:
-        res = pair(str(out), scenario, mode, ecu, bus)
+    p = run_in_private_netns([sys.executable, __file__, "pair", str(out), scenario, mode, ecu], capture_output=True, text=True,
+                             timeout=1200)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
     assert res["ready"] == "READY", f"the {ecu} ECU did not start: {res['ecu']}"
     said = (f"{ecu} ECU, {mode}: hil run exit {res['run_rc']}\n{res['run'][0][-2000:]}\n{res['run'][1][-2000:]}\n"
             f"ecu: {res['ecu'][1][-1500:]}")  # fmt: skip
@@ -152,6 +154,10 @@ def run_pair(out: Path, scenario: str, mode: str, ecu: str, bus: str = "udp_mult
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed" and metrics["brakes"] == "external" and not metrics["left_runway"], said
     metrics["_answered"] = answered(res, out, ecu)
+    plant = json.loads((out / "nodes" / "plant.json").read_text())
+    # what the host did to the run, for a failure's message: in real time a frame held past the
+    # plant's time-out puts a path in its safe default, which moves the stop
+    metrics["_host"] = {k: plant.get(k) for k in ("command_timeouts", "deadline_misses")}
     return metrics
 
 
@@ -168,7 +174,8 @@ def figures(m: dict) -> str:
 
 
 def assert_close(outside: dict, rig: dict, what: str) -> None:
-    both = f"{what}: outside ECU {figures(outside)}; hil brake-ecu {figures(rig)}"
+    both = (f"{what}: outside ECU {figures(outside)} (host {outside.get('_host')}); "
+            f"hil brake-ecu {figures(rig)} (host {rig.get('_host')})")  # fmt: skip
     assert abs(outside["stop_distance_m"] - rig["stop_distance_m"]) <= STOP_TOL_M, both
     assert abs(outside["max_abs_lateral_m"] - rig["max_abs_lateral_m"]) <= LATERAL_TOL_M, both
 
@@ -177,7 +184,7 @@ def assert_equal(outside: dict, rig: dict, what: str) -> None:
     """Lockstep: the same frames in the same order, so every metric the bus decides is equal."""
     from tests.nodes.test_rig import NOT_COMPARED
 
-    diff = {k: (outside[k], rig.get(k)) for k in outside if k not in NOT_COMPARED and outside[k] != rig.get(k)}
+    diff = {k: (outside[k], rig.get(k)) for k in outside if k not in NOT_COMPARED | {"_host"} and outside[k] != rig.get(k)}
     assert not diff, f"{what}: the outside ECU's run differs from hil brake-ecu's in {diff}"
 
 
