@@ -12,6 +12,41 @@ from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
 NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes hil run starts
 
 
+# commands that read no MF4 through python-can; those that write one (hil run's bus.mf4) write
+# it through hil.artefacts.mf4, which loads python-can's MF4 module again once it is needed
+NO_MF4 = ("plant", "controller", "brake-ecu", "check", "run", "sil", "compare", "test")
+
+
+def _without_mf4(argv: list[str]) -> bool:
+    """True for a command that starts without asammdf: the nodes, ``hil check``, ``run``, ``sil``,
+    ``compare`` and ``test``, and ``hil record`` but to an .mf4. ``import can`` imports asammdf,
+    and with it pandas, for python-can's MF4 writer: over half of a node's start-up on the host
+    and about 100 s of it in the vcan tier's micro-VM (docs/testing.md), paid by every node of
+    every run for nothing; ``hil run`` pays it at its end, beside its other files, where it
+    writes bus.mf4."""
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command == "record":
+        return not any(a.lower().endswith(".mf4") for a in argv)
+    return command in NO_MF4
+
+
+def _import_can_without_asammdf() -> None:
+    """``import can`` with asammdf hidden (python-can then leaves its MF4 classes unusable), then
+    asammdf visible again; ``hil.artefacts.mf4`` reloads python-can's MF4 module should such a
+    process write an MF4 after all."""
+    if "can" in sys.modules or "asammdf" in sys.modules:
+        return
+    sys.modules["asammdf"] = None  # an import of it raises ImportError, which python-can expects
+    try:
+        import can  # noqa: F401
+    finally:
+        del sys.modules["asammdf"]
+
+
+if _without_mf4(sys.argv[1:]) and __name__ == "__main__":
+    _import_can_without_asammdf()
+
+
 def _commands():
     from hil.commands import (bench, brake_ecu, busload, check, compare, controller, export, faults, oracle, plant, record,
                               results, review, run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip

@@ -13,9 +13,15 @@ from pathlib import Path
 
 import pytest
 
+if os.environ.get("HIL_VCAN_REQUIRED") == "1":  # the micro-VM's tier: nothing in it reads MF4 through python-can
+    from hil.cli import _import_can_without_asammdf
+
+    _import_can_without_asammdf()  # asammdf's import is minutes of that slow guest's start (docs/testing.md)
+
 from hil.config.reader import dump_toml
 from hil.config.scenario import Scenario, load_scenario, parse_scenario, varied
 from hil.sil.loop import RunResult, run_sil
+pytest_plugins = ["tests.suite_policy"]  # the suite's rules: required packages, CI's skips, real time alone, shared runs
 
 
 REPO = Path(__file__).resolve().parents[1]  # the checkout: tests/ sits at its top
@@ -27,6 +33,7 @@ HIL = [sys.executable, "-m", "hil.cli"]  # hil as a user runs it, with this inte
 def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
     """``hil ARGV`` in a child process, run to its end. ``ok``: a non-zero exit fails the test
     with the command, its output and, where ARGV names ``--out``, the tail of each node's log."""
+    _realtime_guard(argv)
     p = subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
     if ok and p.returncode != 0:
         pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{node_logs(argv)}")
@@ -36,9 +43,16 @@ def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = N
 def hil_start(*argv: str, **popen) -> subprocess.Popen:
     """``hil ARGV`` started in the background (text; stdout and stderr piped unless ``popen``
     says otherwise): for the tests that act on a run while it runs."""
+    _realtime_guard(argv)
     popen.setdefault("stdout", subprocess.PIPE)
     popen.setdefault("stderr", subprocess.PIPE)
     return subprocess.Popen([*HIL, *argv], text=True, **popen)
+
+
+def _realtime_guard(argv) -> None:
+    from tests.suite_policy import require_realtime_marker  # loaded by pytest_plugins, first
+
+    require_realtime_marker(argv)
 
 
 def node_logs(argv) -> str:

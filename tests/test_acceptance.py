@@ -101,10 +101,19 @@ def test_a_bad_spec_file_is_one_line_exit_2_and_runs_nothing(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.slow
-def test_the_example_spec_gives_verdicts_junit_and_a_report(tmp_path):
-    out, junit = tmp_path / "out", tmp_path / "junit.xml"
+@pytest.fixture(scope="module")
+def example_spec(tmp_path_factory):
+    """``hil test`` of the example spec, once for the tests that judge it: (its folder, its
+    JUnit file, the completed process)."""
+    tmp = tmp_path_factory.mktemp("example")
+    out, junit = tmp / "out", tmp / "junit.xml"
     p = hil("test", str(EXAMPLE), "--out", str(out), "--junit", str(junit), "--dask", "local:1", timeout=900)
+    return out, junit, p
+
+
+@pytest.mark.slow
+def test_the_example_spec_gives_verdicts_junit_and_a_report(example_spec):
+    out, junit, p = example_spec
     assert p.returncode == 1, f"exit {p.returncode}: REQ-11 fails on purpose\n{p.stdout[-3000:]}\n{p.stderr[-2000:]}"
     xml = JUnitXml.fromfile(str(junit))
     assert (xml.tests, xml.failures, xml.errors, xml.skipped) == (15, 1, 0, 2), (xml.tests, xml.failures, xml.errors, xml.skipped)
@@ -138,6 +147,7 @@ def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
     assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 4} and doc["source"] == "builtin:acceptance", doc["counts"]
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 @pytest.mark.slow
 def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bus(tmp_path):
@@ -194,11 +204,10 @@ text = "SIL only"
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium is not installed (./rig test installs it)")
-def test_the_report_opens_in_a_headless_browser(tmp_path):
+def test_the_report_opens_in_a_headless_browser(example_spec, tmp_path):
     """report.html as a reviewer sees it: chromium renders it to a PNG whose rows are green (pass)
     and red (the failing REQ-11), with the plots below."""
-    out = tmp_path / "out"
-    hil("test", str(EXAMPLE), "--out", str(out), "--dask", "local:1", timeout=900)
+    out = example_spec[0]
     png = tmp_path / "report.png"
     p = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1400,1100",
                         f"--screenshot={png}", (out / "report.html").as_uri()], capture_output=True, text=True, timeout=120)  # fmt: skip

@@ -41,6 +41,8 @@ def bench(spec: str, out: str, bus: str = "udp_multicast") -> dict:
     finally:
         if ecu.poll() is None:
             ecu.kill()
+    # the plant, not the controller, says why: a controller that hears the plant waiting leaves
+    # the start to it (it once gave up first, on its own clock, on a loaded host)
     alone = subprocess.run([*HIL, "run", "--mode", "lockstep", "--bus", bus, "--brakes", "external", "--startup-timeout", "3",
                             "--duration", "1", "--out", str(out_dir / "alone")], capture_output=True, text=True, timeout=300)  # fmt: skip
     return {"ready": ready, "test_rc": test.returncode, "test": [test.stdout, test.stderr], "ecu_rc": ecu.returncode,

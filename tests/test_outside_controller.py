@@ -44,7 +44,7 @@ def pair(out: str, scenario: str, mode: str, bus: str = "udp_multicast") -> dict
     return {"run_rc": run.returncode, "run": run_out, "ctrl_rc": ctrl.returncode, "ctrl": ctrl_out}
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_an_outside_controller_runs_the_rig_and_lockstep_equals_sil(tmp_path, mode):
     from hil.bus.netns import run_in_private_netns
     from hil.config.scenario import load_scenario

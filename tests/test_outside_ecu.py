@@ -188,12 +188,17 @@ def assert_equal(outside: dict, rig: dict, what: str) -> None:
     assert not diff, f"{what}: the outside ECU's run differs from hil brake-ecu's in {diff}"
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_an_ecu_from_the_page_brakes_as_the_rigs_own(tmp_path, mode):
-    runs = {ecu: run_pair(tmp_path / ecu, "paper-0.9-0.3", mode, ecu) for ecu in ECUS}
+    """The study's runway; in real time from 50 m/s, a whole stop in 25 s of the wall clock
+    instead of 36 (two of them, and nothing else may run meanwhile)."""
+    from tests.conftest import scenario_file
+
+    scenario = "paper-0.9-0.3" if mode == "lockstep" else str(scenario_file(tmp_path, name="paper-50", **{"initial.speed_mps": 50.0}))
+    runs = {ecu: run_pair(tmp_path / ecu, scenario, mode, ecu) for ecu in ECUS}
     outside, rig = runs["outside"], runs["rig"]
     print(f"{mode}: outside ECU {figures(outside)}; hil brake-ecu {figures(rig)}")
-    assert_close(outside, rig, f"paper-0.9-0.3, {mode}")
+    assert_close(outside, rig, f"{Path(scenario).stem}, {mode}")
     plant = json.loads((tmp_path / "outside" / "nodes" / "plant.json").read_text())
     if mode == "lockstep":
         # one answer per period, for exactly the periods the plant ran
@@ -215,6 +220,7 @@ def test_the_pages_ecu_and_the_outside_controller_together_give_sils_metrics(tmp
     assert_both_outside_equal_sil(json.loads(p.stdout.strip().splitlines()[-1]), out, scenario)
 
 
+@pytest.mark.realtime
 def test_hil_check_finds_the_pages_ecu_healthy_on_its_own(tmp_path):
     from hil.bus.netns import run_in_private_netns
 

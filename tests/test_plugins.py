@@ -204,12 +204,18 @@ def test_a_yaw_moment_twice_the_dbcs_range_is_sent_saturated_and_counted(bad, tm
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "completed" and m["commands_limited"] == {}, m
     codec = RigCodec()
-    active = []
+    active, at_the_end = [], 0
     with can.LogReader(str(out / "bus.log")) as reader:
         for msg in reader:
             d = codec.decode(msg)
             if d.ok and d.name == "CTRL_STATUS" and d.values["Mode"] == 1:
                 active.append(d.values["YawMomentCmd"])
+            elif d.ok and d.name == "CTRL_STATUS" and d.values["YawMomentCmd"] == -655360.0:
+                at_the_end += 1  # FINISHED, with the last command's value
     assert active and set(active) == {-655360.0}, sorted(set(active))[:5]
-    saturated = json.loads((out / "timing.json").read_text())["bus_health"]["ctrl"]["saturated"]
-    assert saturated == {"CTRL_STATUS.YawMomentCmd": len(active)}, (saturated, len(active))
+    (counted,) = json.loads((out / "timing.json").read_text())["bus_health"]["ctrl"]["saturated"].items()
+    # the controller counts every frame it saturated: those bus.log holds, and its FINISHED
+    # CTRL_STATUS, sent as the plant ends the run, which the recorder (gone at the end-of-run
+    # frame) catches or not as the two processes race (seen both ways on a loaded host)
+    recorded = len(active) + at_the_end
+    assert counted[0] == "CTRL_STATUS.YawMomentCmd" and recorded <= counted[1] <= len(active) + 1, (counted, len(active), at_the_end)

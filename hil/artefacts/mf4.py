@@ -26,9 +26,9 @@ def _bulk(writer, frames: list) -> list:
     of them where python-can's writer is not laid out as 4.6's: group 0, ``_mdf``). Per frame,
     python-can's own path costs 130-210 us: 3-4 s at the end of a full run."""
     import numpy as np
-    from can.io import mf4
     from can.util import channel2int, len2dlc
 
+    mf4 = _mf4_module()
     data = [f for f in frames if not f.is_remote_frame]
     dtype = getattr(mf4, "STD_DTYPE", None)
     if not data or dtype is None:
@@ -67,19 +67,30 @@ def available() -> bool:
     return True
 
 
+def _mf4_module():
+    """python-can's MF4 module, usable: a node imports python-can with asammdf hidden
+    (hil.cli), which leaves the module without it; it is loaded again once asammdf is there."""
+    import importlib
+
+    from can.io import mf4
+
+    if getattr(mf4, "asammdf", None) is None and available():
+        mf4 = importlib.reload(mf4)
+    return mf4
+
+
 def write_mf4(log: Path, out: Path, dbc: Path | None) -> int:
     """``out`` (MDF 4.1, raw CAN frames in the bus-logging layout) from the frames of the candump
     ``log`` up to a line cut short; ``dbc`` embedded as an attachment, so asammdf and CANape decode
     the signals without being told where it is. Returns the frames written; RunIOError (from
     ``replace_with``) if the disk refuses, the file named and nothing half-written left behind."""
-    import can
-
     if not available():
         raise HilError(f"cannot write {out}: {MISSING}")
+    mf4 = _mf4_module()
     frames = read_log(Path(log))
 
     def write(tmp: Path) -> None:
-        writer = can.io.MF4Writer(tmp, database=None if dbc is None else str(dbc))
+        writer = mf4.MF4Writer(tmp, database=None if dbc is None else str(dbc))
         try:
             rest = frames
             if frames and hasattr(writer, "_start_time") and hasattr(writer, "_mdf"):  # python-can 4.6's layout

@@ -31,8 +31,10 @@ _PANELS = (
 def plot_runs(runs: list[tuple[str, dict[str, np.ndarray]]], *, runway_width_m: float, title: str, path: Path) -> Path:
     """Write one figure overlaying ``runs`` (label, time series) and return its path."""
     plt = pyplot()
-    fig = plt.figure(figsize=(13, 11), constrained_layout=True)
-    grid = fig.add_gridspec(4, 2)
+    # fixed margins, not matplotlib's constrained layout: that measured every label's extent at
+    # every save, about half of the plot's time, which every bus run pays at its end
+    fig = plt.figure(figsize=(13, 11))
+    grid = fig.add_gridspec(4, 2, left=0.065, right=0.985, bottom=0.05, top=0.925, hspace=0.55, wspace=0.17)
     ax_traj = fig.add_subplot(grid[0, :])
     half = 0.5 * runway_width_m
     x_end = max(float(s["x_m"][-1]) for _, s in runs)

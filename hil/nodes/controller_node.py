@@ -38,6 +38,8 @@ from hil.nodes.warmup import controller_first_step
 from hil.plugins import build_controller
 from hil.sil.loop import controller_context
 
+PLANT_SILENT_S = 10 * ANNOUNCE_PERIOD_S  # ten of the plant's start-barrier announcements missed: it is not there
+
 
 class ControllerNode:
     def __init__(self, scenario: Scenario, controller: str, bus, codec: RigCodec, *, realtime: bool,
@@ -94,11 +96,17 @@ class ControllerNode:
         last_meas = None
         ended = False
         going = False  # the run has started: the plant said go, or its sensor frames came
+        plant_heard_wall = float("-inf")  # the plant's last start-barrier announcement
         while not node.stopping and not ended:
             dec = node.poll(0.005, None if self.realtime else self._t())
             now = time.monotonic()
+            if dec is not None and dec.name == "PLANT_STATUS":
+                plant_heard_wall = now
             if not going:
-                if now - started_wall > self.startup_timeout_s:
+                # a plant still announcing decides the start (it waits for every peer on a start-up
+                # limit of its own, and says why the run does not start); the controller's limit
+                # is for a plant it does not hear
+                if now - started_wall > self.startup_timeout_s and now - plant_heard_wall > PLANT_SILENT_S:
                     self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
                     log("controller", self.abort_cause)
                     break

@@ -20,11 +20,13 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hil.artefacts.folder import read_timeseries
+from hil.artefacts.phases import Phases
 from hil.artefacts.plot import plot_runs
 from hil.artefacts.timing import run_timing
 from hil.bus.codec import load_codec
@@ -156,6 +158,8 @@ def _launch(plan: RunPlan) -> dict:
     losses = Losses()
     status = "completed"
     reason = ""
+    phases = Phases()
+    plant = None
     with StopRequest() as stop:
         try:
             (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -182,12 +186,18 @@ def _launch(plan: RunPlan) -> dict:
         finally:
             for n in nodes:
                 n.close()  # reaped, whatever happened
+    recorder_ready = nodes[0].ready_at if nodes else None
+    phases.span("recorder_start_s", phases.t0, recorder_ready)
+    if plant is not None:
+        phases.span("nodes_start_and_barrier_s", recorder_ready, plant.first_progress_at)
+        phases.span("run_s", plant.first_progress_at, plant.ended_at)
+        phases.span("nodes_exit_s", plant.ended_at, time.monotonic())
     for n in nodes:  # an exit the loop did not catch (the recorder dying at the very end, a node's disk)
         if not n.reported and (n.proc.returncode == IO_ERROR_EXIT or n.name != "plant" and n.proc.returncode not in (0, None)):
             losses.account(n, after_end=True)
     if status in ("completed", "aborted") and (losses.lost or losses.io_errors):
         status, reason = losses.status(status)
-    result = _gather(plan, out, run_id, status, reason, losses)
+    result = _gather(plan, out, run_id, status, reason, losses, phases)
     result["exit_codes"] = {n.name: n.proc.returncode for n in nodes}
     if result["status"] != "completed":
         code = 128 + stop.signum if stop.signum else 1
@@ -287,18 +297,21 @@ def _keep_off_plant_cpu(pid: int) -> None:
             pass  # not permitted, or the process is gone: the run goes on, misses will show it
 
 
-def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, losses: Losses) -> dict:
+def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, losses: Losses, phases: Phases) -> dict:
     """What the nodes left, put together: timing.json and metrics.json (with the controller's
     solve times and the run's status) first, in the room the run kept for them, then plot.png and
     the merged recording; each from what exists, so a run that lost a node still leaves
     everything its survivors wrote. Only files stamped with this run's id are read. A file the
     disk refuses is named in ``status_reason`` (status ``io_error``) and the others are still
-    tried; metrics.json is written again if that changed the status."""
+    tried; metrics.json is written again if that changed the status. The merged recording and
+    its check are made beside the plot and the MF4 (rerun's merge and ``rerun rrd verify`` run
+    outside Python's lock); ``timing.json`` gets where the run's wall time went at the end."""
     result: dict = {"run_id": run_id}
+    end_started = time.monotonic()
     folder.reserve(out, keep=False)  # the room kept for these files
     codec = load_codec(plan.dbc, plan.signal_map)
     result["timing"] = timing = run_timing(out, codec, plan.mode, plan.bus, run_id)
-    _write(losses, lambda: folder.write_json(timing, out / "timing.json", run_id))
+    timing_written = _write(losses, lambda: folder.write_json(timing, out / "timing.json", run_id))
     metrics = {}
     if (out / "metrics.json").exists():
         metrics = json.loads((out / "metrics.json").read_text())
@@ -324,26 +337,25 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
         status, reason = "controller_error", failed
         metrics["controller_failed_at_s"] = timing["controller"].get("controller_failed_at_s")
     written = write_metrics()
+    phases.span("timing_and_metrics_s", end_started, time.monotonic())
+    merging = threading.Thread(target=_recording, args=(plan, out, run_id, codec, result, phases), name="recording", daemon=True)
+    merging.start()
     if (out / "timeseries.csv").exists():
         scenario = load_scenario(plan.scenario)
-        _write(losses, lambda: plot_runs(
-            [(f"{plan.controller} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
-            runway_width_m=scenario.plant.runway.width_m,
-            title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
-            path=out / "plot.png",
-        ))  # fmt: skip
-    result["mf4"] = _mf4(plan, out, losses, codec)
-    result["recording"], result["recording_verified"] = None, False
-    try:
-        result["recording"] = _record(plan, out, run_id, codec)
-    except (HilError, OSError, RuntimeError) as exc:  # the run's other files stand; say what is missing
-        print(f"hil run: no merged recording: {exc}", file=sys.stderr)
-    if result["recording"] is not None:
-        from hil.recording.read import verify
-
-        result["recording_verified"], said = verify(result["recording"])
-        if not result["recording_verified"]:
-            print(f"hil run: rerun rrd verify {result['recording']} failed: {said}", file=sys.stderr)
+        with phases.timed("plot_s"):
+            _write(losses, lambda: plot_runs(
+                [(f"{plan.controller} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
+                runway_width_m=scenario.plant.runway.width_m,
+                title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
+                path=out / "plot.png",
+            ))  # fmt: skip
+    with phases.timed("mf4_s"):
+        result["mf4"] = _mf4(plan, out, losses, codec)
+    merging.join()
+    phases.span("artefacts_s", end_started, time.monotonic())
+    timing["launcher_phases_s"] = phases.as_dict()
+    if timing_written:  # once more, with where the wall time went (a disk that refused it is named once)
+        _write(losses, lambda: folder.write_json(timing, out / "timing.json", run_id))
     final = losses.status(status) if losses.io_errors else (status, reason)
     if final != written:
         final = write_metrics()
@@ -381,6 +393,23 @@ def _write(losses: Losses, write) -> bool:
         losses.io_errors.append(f"hil run: {exc}")
         print(f"hil run: {exc}", file=sys.stderr, flush=True)
         return False
+
+
+def _recording(plan: RunPlan, out: Path, run_id: str, codec, result: dict, phases: Phases) -> None:
+    """recording.rrd merged and checked by ``rerun rrd verify``, into ``result`` (a thread of its own)."""
+    result["recording"], result["recording_verified"] = None, False
+    try:
+        with phases.timed("recording_merge_s"):
+            result["recording"] = _record(plan, out, run_id, codec)
+    except (HilError, OSError, RuntimeError) as exc:  # the run's other files stand; say what is missing
+        print(f"hil run: no merged recording: {exc}", file=sys.stderr)
+    if result["recording"] is not None:
+        from hil.recording.read import verify
+
+        with phases.timed("recording_verify_s"):
+            result["recording_verified"], said = verify(result["recording"])
+        if not result["recording_verified"]:
+            print(f"hil run: rerun rrd verify {result['recording']} failed: {said}", file=sys.stderr)
 
 
 def _record(plan: RunPlan, out: Path, recording_id: str, codec=None) -> Path | None:

@@ -72,6 +72,8 @@ class NodeProcess:
         self._pending = b""
         self.ready = False
         self.progress_s: float | None = None  # PROGRESS: the last simulated time it reported
+        self.ready_at: float | None = None  # monotonic times of its READY and first PROGRESS lines
+        self.first_progress_at: float | None = None
         self.alive_at: float | None = None  # monotonic time of its last heartbeat
         self.frames_sent = 0
         self.sent_at: float | None = None  # monotonic time its count of frames sent last grew
@@ -107,9 +109,10 @@ class NodeProcess:
         now = time.monotonic()
         try:
             if word == "READY":
-                self.ready = True
+                self.ready, self.ready_at = True, now
             elif word == "PROGRESS":
                 self.progress_s = float(rest)
+                self.first_progress_at = self.first_progress_at or now
             elif word == "ALIVE":
                 sent, sim = rest.split()
                 self.alive_at = now

@@ -178,6 +178,7 @@ def _judge_healthy(report: dict, res: dict) -> None:
             f"{name}: period jitter p99 {m['jitter_p99_ms']:.2f} ms, at or past {JITTER_P99_CYCLES} cycles ({JITTER_P99_CYCLES * m['cycle_ms']:g} ms)"  # fmt: skip
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 @pytest.mark.slow
 def test_check_passes_on_a_healthy_realtime_rig(tmp_path):
@@ -204,6 +205,7 @@ def _sender_bound_pct(res: dict, m: dict) -> float:
     return 100 * res["sender"]["max_late_s"] / max(m["frames"] - 1, 1) / (m["cycle_ms"] * 1e-3)
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 @pytest.mark.parametrize("fault, message, expected", [
     ("--skip", "BRAKE_STATUS", r"missing"),
@@ -229,6 +231,7 @@ def test_check_fails_on_a_faulty_bus_and_names_the_message(tmp_path, fault, mess
         assert abs(m["rate_error_pct"] - 50.0) <= allowed, (m["rate_error_pct"], allowed, res["sender"])
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 def test_check_passes_on_a_supplier_bus_through_the_signal_map(tmp_path):
     res = _in_netns("sender", str(tmp_path), "--signal-map", str(MAP))

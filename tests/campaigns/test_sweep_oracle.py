@@ -10,14 +10,15 @@ import pytest
 
 from tests.conftest import hil
 
-pytest.importorskip("casadi")
+pytestmark = pytest.mark.slow  # IPOPT solves of whole stops: tens of seconds each
+
 
 CAMPAIGN = """
 name = "limit"
 base = "paper-0.9-0.3"
 controllers = ["none", "mpc"]
 [set]
-"initial.speed_mps" = 25.0
+"initial.speed_mps" = 15.0  # a short stop: the solve is what is tested, not its length
 [grid]
 "surface.mu_left,surface.mu_right" = [[0.9, 0.3], [0.05, 0.05]]
 """

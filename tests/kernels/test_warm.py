@@ -24,8 +24,6 @@ from tests.conftest import hil
 pytestmark = [pytest.mark.slow, pytest.mark.bus]
 
 
-
-
 def _index_files() -> dict[str, str]:
     """Every index file of the cache this checkout's processes use, by its content's hash (a
     newly compiled kernel adds a file or rewrites the index of its function)."""
@@ -33,19 +31,14 @@ def _index_files() -> dict[str, str]:
     return {str(p.relative_to(root)): hashlib.sha1(p.read_bytes()).hexdigest() for p in root.rglob("*.nbi")}
 
 
-def test_after_the_warm_up_no_run_compiles_anything(tmp_path):
+def _compiled_by(runs: list[tuple[str, ...]]) -> list[tuple[str, list[str]]]:
+    """After the warm-up, each of ``runs`` in turn: (the run, the index files it changed) for
+    every run that compiled something."""
     if os.environ.get("NUMBA_DISABLE_JIT") == "1":
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
     subprocess.run([sys.executable, "-m", "hil.kernels.warm"], check=True, capture_output=True, timeout=600)
     before = _index_files()
     assert before, f"the warm-up left no index file in {numba.config.CACHE_DIR}"
-    runs = []
-    for name in controller_names():
-        runs.append(("sil", "--scenario", "paper-0.9-0.3", "--controller", name, "--no-plot", "--out", str(tmp_path / f"sil-{name}")))
-        runs.append(("run", "--mode", "lockstep", "--duration", "1", "--controller", name, "--out", str(tmp_path / f"run-{name}")))
-    runs.append(("sil", "--scenario", "paper-0.9-0.7", "--controller", "mpc", "--brakes", "ecu", "--no-plot", "--out", str(tmp_path / "sil-ecu")))
-    runs.append(("run", "--mode", "realtime", "--duration", "1", "--controller", "mpc", "--out", str(tmp_path / "rt-mpc")))
-    runs.append(("run", "--mode", "lockstep", "--duration", "1", "--brakes", "internal", "--controller", "lqr", "--out", str(tmp_path / "int-lqr")))
     changed = []
     for argv in runs:
         hil(*argv, timeout=300, ok=True)
@@ -53,6 +46,29 @@ def test_after_the_warm_up_no_run_compiles_anything(tmp_path):
         if after != before:
             changed.append((" ".join(argv[:5]), sorted(k for k in after.keys() | before.keys() if after.get(k) != before.get(k))))
             before = after
-    assert not changed, "kernels compiled after the warm-up (run -> index files it changed):\n" + "\n".join(
+    return changed
+
+
+def _said(changed) -> str:
+    return "kernels compiled after the warm-up (run -> index files it changed):\n" + "\n".join(
         f"  hil {run}: {files}" for run, files in changed)
+
+
+def test_after_the_warm_up_no_run_compiles_anything(tmp_path):
+    runs = []
+    for name in controller_names():
+        runs.append(("sil", "--scenario", "paper-0.9-0.3", "--controller", name, "--no-plot", "--out", str(tmp_path / f"sil-{name}")))
+        runs.append(("run", "--mode", "lockstep", "--duration", "1", "--controller", name, "--out", str(tmp_path / f"run-{name}")))
+    runs.append(("sil", "--scenario", "paper-0.9-0.7", "--controller", "mpc", "--brakes", "ecu", "--no-plot", "--out", str(tmp_path / "sil-ecu")))
+    runs.append(("run", "--mode", "lockstep", "--duration", "1", "--brakes", "internal", "--controller", "lqr", "--out", str(tmp_path / "int-lqr")))
+    changed = _compiled_by(runs)
+    assert not changed, _said(changed)
     assert (tmp_path / "sil-mpc" / "recording.rrd").stat().st_size > 0, "hil sil recorded nothing: its diagnostics were not exercised"
+
+
+@pytest.mark.realtime
+def test_after_the_warm_up_a_realtime_run_compiles_nothing(tmp_path):
+    """The real-time node paths (one physics step a call, the controller's real-time context),
+    apart from the lockstep ones above so that they run in the real-time pass."""
+    changed = _compiled_by([("run", "--mode", "realtime", "--duration", "1", "--controller", "mpc", "--out", str(tmp_path / "rt-mpc"))])
+    assert not changed, _said(changed)

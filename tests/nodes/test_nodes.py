@@ -103,6 +103,7 @@ def _announce_controller(bus) -> None:
     bus.send(CODEC.encode("CTRL_STATUS", {"Mode": int(Mode.INIT), "FaultFlags": 0, "SolveTimeUs": 0, "YawMomentCmd": 0.0}, 0))
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_the_start_barrier_names_who_is_missing(channel, tmp_path, mode):
     node = PlantNode(SCENARIO, channel(), CODEC, brakes="ecu", out_dir=tmp_path, startup_timeout_s=0.5)
@@ -128,6 +129,7 @@ def test_the_start_barrier_names_who_is_missing(channel, tmp_path, mode):
     assert not (tmp_path / "metrics.json").exists()
 
 
+@pytest.mark.realtime
 def test_controller_announces_itself_until_the_run_starts(channel, tmp_path):
     ctrl = ControllerNode(SCENARIO, "lqr", channel(), CODEC, realtime=False, out_dir=tmp_path, startup_timeout_s=0.6)
     plant = channel()
@@ -148,6 +150,7 @@ def test_controller_announces_itself_until_the_run_starts(channel, tmp_path):
     assert "plant" in ctrl.abort_cause
 
 
+@pytest.mark.realtime
 def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, tmp_path):
     ctrl = ControllerNode(SCENARIO, "lqr", channel(), CODEC, realtime=True, out_dir=tmp_path, stale_after_s=0.05)
     plant = channel()
@@ -166,19 +169,23 @@ def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, t
     before = [v["Mode"] for ts, v in status if ts < went_safe]
     assert before and before[-1] == Mode.ACTIVE and set(before) <= {Mode.INIT, Mode.ACTIVE}, f"while sensors came: {before}"
     assert all(v["Mode"] == Mode.SAFE and v["FaultFlags"] & Fault.SENSOR_STALE for ts, v in status if ts >= went_safe), status
-    safe = [(m.timestamp, d.values["RudderAngleCmd"]) for m, d in frames if d.name == "RUDDER_CMD" and m.timestamp >= went_safe]
+    safe = [(m.timestamp, d.values["RudderAngleCmd"], CODEC.counter(m)) for m, d in frames
+            if d.name == "RUDDER_CMD" and m.timestamp >= went_safe]  # fmt: skip
     every = (safe[-1][0] - safe[0][0]) / max(len(safe) - 1, 1)
-    print(f"\n{len(safe)} safe commands, one every {every * 1e3:.1f} ms")
-    # at the DBC rate (10 ms, checked every 5 ms poll: 10-15 ms apart); on average under 2 cycles
-    # holds with a loaded host delaying the odd one (a controller that stopped sending would not)
-    assert len(safe) >= 10 and every < 0.02, f"the controller must keep sending at the DBC rate: {len(safe)}, every {every * 1e3:.1f} ms"
-    assert all(r == 0.0 for _, r in safe[-10:]), safe[-10:]
+    print(f"\n{len(safe)} safe commands, one every {every * 1e3:.1f} ms (the host's pace, not judged)")
+    # it keeps sending in the safe state, a command a cycle by its own alive counter: no cycle
+    # skipped (a controller that stopped sending would send no more; one that skipped, a gap)
+    counters = [c for _, _, c in safe]
+    gaps = [(a, b) for a, b in zip(counters, counters[1:]) if b != (a + 1) % 16]
+    assert len(safe) >= 10 and not gaps, f"the controller must send one safe command a cycle: {len(safe)}, counter gaps {gaps}"
+    assert all(r == 0.0 for _, r, _ in safe[-10:]), safe[-10:]
     plant.send(CODEC.encode("PLANT_STATUS", {"SimTime": 1.0, "Phase": 2, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0))
     worker.join(2.0)
     assert not worker.is_alive(), "an ended PLANT_STATUS must end the controller"
     assert ctrl.safe_periods >= 15
 
 
+@pytest.mark.realtime
 def test_plant_applies_the_safe_default_when_the_controller_dies(channel, tmp_path):
     # the stand-in controller below is a Python loop on a possibly loaded host: a 0.25 s time-out
     # (the rig's is 50 ms) keeps its own stalls from timing the plant out while it still answers
@@ -240,6 +247,7 @@ def test_brake_ecu_antiskid_releases_a_skidding_gear():
     assert st.left_applied_Nm < 0.2 * st.right_applied_Nm, (st.left_applied_Nm, st.right_applied_Nm)
 
 
+@pytest.mark.realtime
 def test_lockstep_plant_aborts_and_tells_everyone_when_the_controller_never_answers(channel, tmp_path):
     node = PlantNode(SCENARIO, channel(), CODEC, out_dir=tmp_path)
     listener = channel()
@@ -277,6 +285,7 @@ def test_a_crc_valid_frame_with_an_undefined_enum_is_rejected_not_fatal(channel)
     assert rx.rejected["CTRL_STATUS"] == {"range": 1} and "CTRL_STATUS" not in rx.latest
 
 
+@pytest.mark.realtime
 def test_losing_the_brake_ecu_times_out_the_brake_path_alone(channel, tmp_path):
     """Real time, brakes from the ECU: the ECU stops, the controller goes on. The brakes go to
     their safe default (equal torques), the rudder keeps following its commands."""

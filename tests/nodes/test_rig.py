@@ -92,6 +92,7 @@ def test_busload_measures_the_recorded_log(ecu_run):
     assert "500" in p.stdout and "WHEEL_SPEEDS" in p.stdout, p.stdout
 
 
+@pytest.mark.realtime
 def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
     """The run's window from what the rig reports (bus.log, the recorder's stamps: the plant's
     first ROLLING to its end of run); what the rig controls judged exactly, the figures the host
@@ -156,15 +157,17 @@ def test_recorded_frames_carry_valid_e2e_protection(ecu_run):
     assert decoded and not bad, f"{len(bad)} of {len(decoded)} frames fail their checks: {bad[:3]}"
 
 
-def test_a_controller_that_starts_a_minute_late_still_gets_the_whole_run(tmp_path):
+def test_a_controller_that_starts_20_s_late_still_gets_the_whole_run(tmp_path):
     """The start barrier: nothing times out while a node is still starting (a slow CI runner,
-    or the micro-VM where a node takes 40-60 s to import). The trajectory is the one SIL gives,
-    so the late start changed nothing."""
+    or the micro-VM where a node takes tens of seconds to import). 20 s is four times the
+    longest run-time time-out (the lockstep peer's 5 s; the launcher's silence, 3 s), so only
+    the start-up limit (300 s) could end it. The trajectory is the one SIL gives, so the late
+    start changed nothing. (20 s of the test's wall time is that wait.)"""
     short = short_scenario(tmp_path, 1.0)
     out = tmp_path / "late"
-    hil_run(out, "--scenario", str(short), "--controller", "lqr", "--brakes", "internal", "--start-delay", "controller=60")
+    hil_run(out, "--scenario", str(short), "--controller", "lqr", "--brakes", "internal", "--start-delay", "controller=20")
     plant = json.loads((out / "nodes" / "plant.json").read_text())
-    assert plant["startup_s"] >= 59.0, f"the plant waited {plant['startup_s']} s at the barrier"
+    assert plant["startup_s"] >= 19.0, f"the plant waited {plant['startup_s']} s at the barrier"
     bus = json.loads((out / "metrics.json").read_text())
     sil = run_sil(load_scenario(str(short)), "lqr").metrics
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}

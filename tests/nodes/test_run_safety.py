@@ -22,6 +22,7 @@ from hil.bus.codec import load_codec
 from hil.config.scenario import load_scenario
 from hil.nodes.plant_node import PlantNode
 from tests.conftest import HIL, hil, hil_start, pid_of, processes_naming
+from tests.rig_events import watch_bus_log
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
@@ -46,12 +47,6 @@ def _wait_for(predicate, timeout_s: float, what: str):
             return got
         time.sleep(0.05)
     pytest.fail(f"{what}: not within {timeout_s:.0f} s")
-
-
-def _rolling(out: Path) -> bool:
-    """The plant's own report that its start barrier passed (every peer there): the run is on."""
-    log = out / "logs" / "plant.log"
-    return log.exists() and "start barrier:" in log.read_text(errors="replace")
 
 
 # ---- a disk that fills ----------------------------------------------------------------------
@@ -141,13 +136,15 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_loses_nothin
 # ---- a node alive but silent ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+@pytest.mark.parametrize("mode", [pytest.param("realtime", marks=pytest.mark.realtime), "lockstep"])
 def test_a_stopped_controller_is_named_as_silent_not_as_dead(tmp_path, mode):
     out = tmp_path / mode
     run = hil_start("run", "--bus", "udp_multicast", "--mode", mode, "--controller", "lqr", "--duration", "10", "--out", str(out))
     try:
-        _wait_for(lambda: _rolling(out), 120, "the plant's start barrier")
-        time.sleep(1.5)  # inside the run: every node has answered for a while
+        # inside the run, by the plant's own report (SimTime 1 s on the bus), not a wall-clock
+        # wait: a loaded host ran a lockstep run at 0.25 s simulated a second of the wall
+        watch_bus_log(out, run, lambda ev: ev.rolling and ev.sim_time_s >= 1.0, timeout_s=300,
+                      what="PLANT_STATUS ROLLING at SimTime 1 s")  # fmt: skip
         pid = pid_of(out, "controller", timeout_s=5)
         os.kill(pid, signal.SIGSTOP)
         stopped_at = time.monotonic()
@@ -164,7 +161,7 @@ def test_a_stopped_controller_is_named_as_silent_not_as_dead(tmp_path, mode):
     assert "killed by SIGKILL" not in reason and "ended before the run did" not in reason, reason
     silent = m["silent_nodes"]
     assert [s["node"] for s in silent] == ["controller"] and silent[0]["frames_sent"] > 0, silent
-    assert 0.5 < silent[0]["last_sent_sim_s"] < 10.0, silent  # it sent until the stop, 1.5 s into the run
+    assert 0.5 < silent[0]["last_sent_sim_s"] < 10.0, silent  # it sent until the stop, 1 s or more into the run
     assert not _leftovers(str(out)), _leftovers(str(out))
     plant = json.loads((out / "nodes" / "plant.json").read_text())
     if mode == "realtime":

@@ -51,6 +51,7 @@ def _complete(out: Path, status: str) -> dict:
     return metrics
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
 def test_a_signal_to_hil_run_stops_every_node_in_order_and_leaves_none(tmp_path, sig, code):
     out = tmp_path / "run"
@@ -78,6 +79,7 @@ def test_a_signal_to_hil_run_stops_every_node_in_order_and_leaves_none(tmp_path,
     assert not ctrl["ended_by_plant"], "the controller was stopped by hil run, before the plant's end"
 
 
+@pytest.mark.realtime
 def test_sigkill_to_hil_run_takes_its_nodes_with_it(tmp_path):
     out = tmp_path / "run"
     p = _start(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr", "--mode", "realtime", "--duration", "30")
@@ -92,6 +94,7 @@ def test_sigkill_to_hil_run_takes_its_nodes_with_it(tmp_path):
     assert not processes_naming(out), f"nodes outlived a SIGKILLed hil run: {processes_naming(out)}"
 
 
+@pytest.mark.realtime
 def test_a_dead_controller_is_named_and_the_plant_aborts_in_lockstep(tmp_path):
     out = tmp_path / "run"
     p = _start(out, "--scenario", "paper-0.9-0.3", "--controller", "lqr")
@@ -118,6 +121,7 @@ def test_a_dead_controller_is_named_and_the_plant_aborts_in_lockstep(tmp_path):
     assert "controller" in metrics["status_reason"] and not processes_naming(out)
 
 
+@pytest.mark.realtime
 def test_a_dead_brake_ecu_leaves_the_rudder_to_the_controller_in_real_time(tmp_path):
     out = tmp_path / "run"
     p = _start(out, "--scenario", str(short_scenario(tmp_path, 8.0)), "--controller", "lqr", "--mode", "realtime")

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from plant import kernel as K
+from plant.symbolic import step_function
 from tests.conftest import scenario
 
-casadi = pytest.importorskip("casadi")
-from plant.symbolic import step_function  # noqa: E402 - needs casadi
 
 CORNERS = {  # the envelope's (hil/config/campaigns/envelope.toml) extremes
     "0.9/0.05, 80 m/s, 64.5 t, +10 m/s wind": {"surface.mu_left": 0.9, "surface.mu_right": 0.05, "initial.speed_mps": 80.0,

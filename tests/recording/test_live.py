@@ -23,7 +23,8 @@ from hil.recording.live import Endpoint, free_port, log_of, node_url, parse_endp
 from hil.recording.read import entity_rows, verify
 from tests.conftest import REPO, hil, hil_start
 
-pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a viewer's file, saved as it streamed
+pytestmark = [pytest.mark.filterwarnings("ignore:RRD file has no footer"),  # a viewer's file, saved as it streamed
+              pytest.mark.xdist_group("live-viewers")]  # one worker: a test here holds rerun's default port 9876
 
 
 def wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -> list[str]:
@@ -121,6 +122,7 @@ def test_a_saving_viewer_stays_up_when_reruns_default_port_is_taken(tmp_path):
     assert rows(tmp_path / "seen.rrd") == {"plant/state/speed_mps": 50}, said_by(tmp_path / "seen.rrd")
 
 
+@pytest.mark.realtime
 def test_a_live_endpoint_that_never_answers_costs_a_node_seconds_and_the_file_nothing(tmp_path):
     # what hil plant --live URL does with a viewer that is not there: its file is whole, it says so once
     script = textwrap.dedent(f"""
@@ -145,6 +147,7 @@ def test_a_live_endpoint_that_never_answers_costs_a_node_seconds_and_the_file_no
     assert verify(tmp_path / "node.rrd")[0]
 
 
+@pytest.mark.realtime
 def test_a_realtime_run_streams_every_nodes_data_to_a_viewer_as_it_goes(tmp_path):
     port, out = free_port(), tmp_path / "run"
     url = f"rerun+http://127.0.0.1:{port}/proxy"
@@ -186,6 +189,7 @@ def test_a_realtime_run_streams_every_nodes_data_to_a_viewer_as_it_goes(tmp_path
     assert any(k.startswith("bus/") for k in live), "the bus decode did not reach the viewer at the end"
 
 
+@pytest.mark.realtime
 def test_the_proxy_killed_mid_run_costs_the_run_nothing(tmp_path):
     port, out = free_port(), tmp_path / "run"
     run = hil_start("run", "--controller", "lqr", "--mode", "realtime", "--duration", "6", "--live", str(port), "--out", str(out))

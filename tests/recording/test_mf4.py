@@ -6,17 +6,19 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
+import asammdf
 import cantools
 import numpy as np
 import pytest
 
 from hil.bus.dbc import DEFAULT_DBC
-from tests.conftest import hil, hil_start, processes_naming, short_scenario
+from tests.conftest import REPO, hil, hil_start, processes_naming, short_scenario
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
-asammdf = pytest.importorskip("asammdf")
 
 
 def from_log(log, db) -> dict[str, dict[str, np.ndarray]]:
@@ -74,7 +76,7 @@ def test_a_runs_bus_mf4_decodes_to_its_bus_log_signal_for_signal(tmp_path):
     hil("run", "--mode", "lockstep", "--controller", "lqr", "--scenario", str(short_scenario(tmp_path, 4.0)), "--out", str(out),
         ok=True)  # fmt: skip
     assert_same(out)
-    pq = pytest.importorskip("pyarrow.parquet")
+    import pyarrow.parquet as pq
     table = pq.read_table(out / "timeseries.parquet")
     csv = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
     assert table.column_names == list(csv.dtype.names) and table.num_rows == len(csv), (table.column_names, table.num_rows)
@@ -93,6 +95,33 @@ def test_hil_record_writes_an_mf4_from_the_candump_log_beside_it(tmp_path):
     assert [a.file_name for a in mdf.attachments] == ["aog.dbc"] and (tmp_path / "tap.log").exists()
 
 
+def test_a_node_imports_python_can_without_asammdf_and_can_still_write_an_mf4(tmp_path):
+    """The nodes, hil run and the commands that read no MF4 import python-can with asammdf hidden
+    (hil.cli: its import, and pandas's, is most of a node's start-up); what they import is
+    python-can without MF4, and a process that writes an MF4 after all (hil run's bus.mf4) gets
+    a whole one, python-can's MF4 module loaded again."""
+    log = tmp_path / "bus.log"
+    log.write_text("(1.000000) vcan0 110#0102030405060708\n(1.010000) vcan0 120#0807060504030201\n")
+    script = f"""
+import sys
+from hil.cli import _import_can_without_asammdf, _without_mf4
+said = [_without_mf4(a) for a in (["plant", "--bus", "x"], ["controller"], ["brake-ecu"], ["check", "--bus", "x"],
+                                   ["record", "--out", "bus.log"], ["record", "--out", "X.MF4"], ["run"], ["--debug", "sil"],
+                                   ["export", "RUN", "--mf4"], ["busload", "--log", "x.mf4"])]
+_import_can_without_asammdf()
+import can.io.mf4
+print(said, can.io.mf4.asammdf is None, "pandas" in sys.modules, "asammdf" in sys.modules)
+from hil.artefacts.mf4 import write_mf4
+print(write_mf4({str(log)!r}, {str(tmp_path / "bus.mf4")!r}, None))
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    first, frames = p.stdout.strip().splitlines()
+    assert first == "[True, True, True, True, True, False, True, True, False, False] True False False", first
+    assert frames == "2" and len(asammdf.MDF(str(tmp_path / "bus.mf4")).get("CAN_DataFrame.ID").samples) == 2, p.stdout
+
+
+@pytest.mark.realtime
 def test_a_run_killed_with_sigkill_gets_its_mf4_from_hil_export(tmp_path):
     out = tmp_path / "run"
     p = hil_start("run", "--mode", "realtime", "--controller", "lqr", "--duration", "30", "--out", str(out))

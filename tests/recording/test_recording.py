@@ -131,6 +131,7 @@ def test_a_bus_run_records_every_dbc_signal_and_every_plant_state(tmp_path):
     assert rows["bus/frames"] == len(decoded) and rows["bus/timing/latency_ms/sensor_to_command"] > 0.9 * periods
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 @pytest.mark.slow
 def test_a_bus_run_that_loses_its_controller_still_leaves_a_verified_merged_recording(tmp_path):

@@ -14,7 +14,8 @@ from hil.recording.read import entity_rows
 from tests.conftest import hil, scenario, scenario_file
 from tests.sil.conftest import PAPER30
 
-pytest.importorskip("casadi")
+pytestmark = pytest.mark.slow  # IPOPT solves of whole stops: tens of seconds each
+
 G = 9.80665
 
 

@@ -16,7 +16,8 @@ from plant import kernel as K
 from tests.conftest import hil, scenario, scenario_file
 from tests.sil.conftest import PAPER30
 
-pytest.importorskip("casadi")
+pytestmark = pytest.mark.slow  # IPOPT solves of whole stops: tens of seconds each
+
 FOLLOW_M = 0.05  # the bound on the tracked run's distance from the oracle's trajectory
 MAX_Y_M = 0.1  # and on the difference of their max |y|
 

@@ -54,6 +54,17 @@ if [ "${1:-}" = "--guest" ]; then
     # itself may live under the host's /tmp (a CI clone), and a tmpfs there would hide it.
     mkdir -p "$out/tmp"
     mount -t tmpfs -o size=512m tmpfs "$out/tmp"
+    # .venv again, from its own 9p share, with the guest's page and dentry caches on (cache=loose):
+    # the root's share caches nothing, so every import of every process asks the host for each
+    # file. Read-only and unchanged during the run, so nothing can go stale.
+    tag=$(awk '$2 == "/tmp/hil-venv" { print $1 }' /proc/mounts)
+    if [ -n "$tag" ] && umount /tmp/hil-venv \
+        && mount -t 9p -o ro,version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose "$tag" /tmp/hil-venv \
+        && mount --bind /tmp/hil-venv "$here/.venv"; then
+        echo "guest: .venv on 9p with cache=loose"
+    else
+        echo "guest: .venv left on the root's uncached 9p"
+    fi
     export MPLCONFIGDIR="$out/mpl" TMPDIR="$out/tmp" HOME="$out/home" PYTHONDONTWRITEBYTECODE=1 \
         NUMBA_CACHE_DIR="$out/numba" NUMBA_CPU_NAME=generic
     export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
@@ -202,7 +213,7 @@ timeout --kill-after=20 "$timeout_s" unshare --mount --propagation private sh -c
     shift
     exec "$@"' sh "$rules" \
     vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G \
-        --run "$vmlinux" --rwdir="$out" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" 2>&1 </dev/null \
+        --run "$vmlinux" --rwdir="$out" --rodir=/tmp/hil-venv="$here/.venv" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" 2>&1 </dev/null \
     | while IFS= read -r line; do
         printf '%s\n' "$line"
         printf '%s\n' "$line" >>"$out/console.log"

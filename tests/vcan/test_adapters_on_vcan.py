@@ -14,13 +14,15 @@ pytestmark = pytest.mark.vcan
 
 
 def test_pythoncans_options_open_vcan0_and_record_an_mf4(tmp_path):
-    asammdf = pytest.importorskip("asammdf")
+    import asammdf
+
     out = tmp_path / "tap.mf4"
     # a long --duration, ended by SIGTERM below: the VM's sender takes its minute to start (TCG)
     rec = hil_start("record", "-i", "socketcan", "-c", "vcan0", "-b", "500000", "--until", "never", "--duration", "900", "--out", str(out))
     try:
         assert rec.stdout.readline().strip() == "READY"
-        send = ("import can; b = can.Bus(interface='socketcan', channel='vcan0')\n"
+        # asammdf hidden: python-can imports it for nothing here, a minute of the guest's time
+        send = ("import sys; sys.modules['asammdf'] = None\nimport can; b = can.Bus(interface='socketcan', channel='vcan0')\n"
                 "[b.send(can.Message(arbitration_id=0x7F0, data=bytes([i, 0, 0, 0, 0, 0, 0, 0]), is_extended_id=False)) for i in range(50)]\n"
                 "b.shutdown()")  # fmt: skip
         subprocess.run([sys.executable, "-c", send], check=True, timeout=120)
