@@ -304,8 +304,8 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
     everything its survivors wrote. Only files stamped with this run's id are read. A file the
     disk refuses is named in ``status_reason`` (status ``io_error``) and the others are still
     tried; metrics.json is written again if that changed the status. The merged recording and
-    its check are made beside the plot and the MF4 (rerun's merge and ``rerun rrd verify`` run
-    outside Python's lock); ``timing.json`` gets where the run's wall time went at the end."""
+    its check are made in a thread beside the plot and the MF4 (measured: the end takes about
+    the longer of the two, not their sum); ``timing.json`` gets where the wall time went last."""
     result: dict = {"run_id": run_id}
     end_started = time.monotonic()
     folder.reserve(out, keep=False)  # the room kept for these files

@@ -30,7 +30,7 @@ SCENARIO = "paper-0.9-0.3"
 # Simulated seconds per run: Python in the VM is ~30 times slower than on the host and a run's
 # start-up (imports) costs about a minute there, so runs are short and each carries many checks.
 DURATION_S = 1.5
-RUN_TIMEOUT_S = 900  # wall time one `hil run` may take in the VM (measured: 100-150 s before the nodes took their first step ahead of the barrier, about 330 s since)
+RUN_TIMEOUT_S = 900  # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their first step ahead of the barrier, about 190 s since their imports were cut)
 MARK_ID = 0x7FE  # not in the DBC: the marker that tells a capture has started
 MARK = can.Message(arbitration_id=MARK_ID, data=b"hil-mark", is_extended_id=False)
 
