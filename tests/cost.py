@@ -62,8 +62,7 @@ def read(folder: Path) -> list[Case]:
                 child = case.find(tag)
                 if child is not None:
                     outcome = "failed" if tag != "skipped" else "xfailed" if child.get("type") == "pytest.xfail" else "skipped"
-                    message = (child.get("message") or child.text or "").strip().splitlines()[0:1]
-                    message = message[0] if message else ""
+                    message = next(iter((child.get("message") or child.text or "").strip().splitlines()), "")
                     break
             cases.append(Case(tier, _file_of(case), case.get("name", "?"), float(case.get("time") or 0.0), outcome, message))
     return cases

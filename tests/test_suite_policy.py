@@ -23,7 +23,9 @@ SKIPS = """
         pytest.skip("no can0 on this machine")
 
     def test_passes():
-        assert True
+        import sys
+
+        assert sys.version_info >= (3, 11)  # the project's floor (pyproject.toml): a check that runs and holds
 """
 
 
