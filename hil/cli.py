@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import importlib
 import os
 import sys
 
@@ -17,6 +18,10 @@ NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes 
 NO_MF4 = ("plant", "controller", "brake-ecu", "check", "run", "sil", "compare", "test")
 
 
+def _command_word(argv: list[str]) -> str | None:
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def _without_mf4(argv: list[str]) -> bool:
     """True for a command that starts without asammdf: the nodes, ``hil check``, ``run``, ``sil``,
     ``compare`` and ``test``, and ``hil record`` but to an .mf4. ``import can`` imports asammdf,
@@ -24,7 +29,7 @@ def _without_mf4(argv: list[str]) -> bool:
     and about 100 s of it in the vcan tier's micro-VM (docs/testing.md), paid by every node of
     every run for nothing; ``hil run`` pays it at its end, beside its other files, where it
     writes bus.mf4."""
-    command = next((a for a in argv if not a.startswith("-")), None)
+    command = _command_word(argv)
     if command == "record":
         return not any(a.lower().endswith(".mf4") for a in argv)
     return command in NO_MF4
@@ -47,15 +52,18 @@ if _without_mf4(sys.argv[1:]) and __name__ == "__main__":
     _import_can_without_asammdf()
 
 
-def _commands():
-    from hil.commands import (bench, brake_ecu, busload, check, compare, controller, export, faults, oracle, plant, record,
-                              results, review, run, sil, snapshot, sweep, sweep_m, test)  # fmt: skip
+# every subcommand and its module in hil/commands, in the order ``hil --help`` lists them
+COMMANDS = {"run": "run", "sil": "sil", "compare": "compare", "sweep": "sweep", "sweep-m": "sweep_m", "test": "test",
+            "review": "review", "snapshot": "snapshot", "export": "export", "plant": "plant", "controller": "controller",
+            "brake-ecu": "brake_ecu", "record": "record", "check": "check", "busload": "busload", "bench": "bench",
+            "faults": "faults", "results": "results", "oracle": "oracle"}  # fmt: skip
 
-    return [run, sil, compare, sweep, sweep_m, test, review, snapshot, export, plant, controller, brake_ecu, record, check, busload,
-            bench, faults, results, oracle]
 
-
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of ``command``'s alone where it names one. Each
+    command's module imports what it runs on (numba's kernels, rerun, matplotlib, dask...), so a
+    node that imported all of them would pay for every other command at each start: on the
+    host over half a second a node, in the vcan tier's micro-VM most of its start-up."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", help="show a traceback on errors")
     parser = argparse.ArgumentParser(
@@ -65,16 +73,17 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in _commands():
-        mod.add_subparser(sub, common)
+    names = [command] if command in COMMANDS else list(COMMANDS)
+    for name in names:
+        importlib.import_module(f"hil.commands.{COMMANDS[name]}").add_subparser(sub, common)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     global _disk_failed
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)  # this command again (hil.commands._args.reexec)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(_command_word(argv)).parse_args(argv)
+    args.argv = argv  # this command again (hil.commands._args.reexec)
     try:
         from hil.commands._args import fold_bus_options
 
