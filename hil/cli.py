@@ -88,6 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         from hil.commands._args import fold_bus_options
 
         fold_bus_options(args)  # python-can's -i/-c/-b into --bus, before any command looks at it
+        if args.command in NODE_COMMANDS:
+            from hil.nodes.process import name_this_process
+
+            name_this_process(args.command)
         return int(args.func(args) or 0)
     except (HilError, OSError) as exc:
         if args.debug:

@@ -65,7 +65,10 @@ def node_logs(argv) -> str:
 
 def processes_naming(marker) -> dict[int, str]:
     """Every ``hil`` process but this one whose command line names ``marker`` (a run's folder):
-    a launcher and its nodes."""
+    a launcher and its nodes. A node forked from ``hil run`` has its launcher's command line and
+    its own name (``hil.nodes.process.name_this_process``): its line says ``hil.cli ROLE``."""
+    from hil.nodes.process import node_role
+
     found = {}
     for d in Path("/proc").iterdir():
         if d.name.isdigit() and int(d.name) != os.getpid():
@@ -74,7 +77,8 @@ def processes_naming(marker) -> dict[int, str]:
             except OSError:
                 continue
             if "hil.cli" in line and str(marker) in line:
-                found[int(d.name)] = line
+                role = node_role(int(d.name))
+                found[int(d.name)] = line if role is None or f"hil.cli {role} " in line else f"hil.cli {role} (forked by: {line})"
     return found
 
 

@@ -148,6 +148,12 @@ def held_lock(path: Path) -> int | None:
     return _HELD.get(Path(path).resolve())
 
 
+def forget_held() -> None:
+    """Forget every lock without closing it: in a child forked from the holder, whose copies of
+    the descriptors are not its own to give up."""
+    _HELD.clear()
+
+
 def release(path: Path | None = None) -> None:
     """Drop this process's lock on ``path`` (None: every folder it holds)."""
     for key in [Path(path).resolve()] if path is not None else list(_HELD):

@@ -29,6 +29,7 @@ from hil.artefacts.tables import markdown_table
 from hil.bus.codec import RigCodec
 from hil.campaigns import fault_judges as judges
 from hil.campaigns.fault_judges import Evidence
+from hil.nodes.process import node_role
 
 BUS = "udp_multicast"
 RUN_TIMEOUT_S = 240.0  # wall time one case may take before it is stopped and failed
@@ -150,7 +151,11 @@ def _procs_of(out: Path) -> list[tuple[int, list[str]]]:
         except OSError:
             continue
         if "hil.cli" in argv and any(a == key or a.startswith(key + "/") for a in argv):
-            found.append((int(d.name), [a for a in argv if a]))
+            argv = [a for a in argv if a]
+            role = node_role(int(d.name))  # a node forked from hil run: its launcher's argv, its own name
+            if role is not None and argv[argv.index("hil.cli") + 1:][:1] != [role]:
+                argv = ["hil.cli", role, *argv[argv.index("hil.cli") + 2:]]
+            found.append((int(d.name), argv))
     return found
 
 

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from hil.errors import HilError, PeerLostError
+from hil.nodes.forked import ForkedNode, can_fork
 from hil.nodes.node import HEARTBEAT_ENV
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -37,6 +38,30 @@ _STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": 
 # the brake ECU, and the recorder last so it logs everything the others said on the way out
 STOP_ORDER = ("controller", "plant", "brake-ecu", "record")
 GRACE_S = {"controller": 3.0, "plant": 15.0, "brake-ecu": 3.0, "record": 5.0}
+
+
+PR_SET_NAME = 15
+NAME_PREFIX = "hil-"  # a node's process name (comm, what ps -e, top and pgrep show): hil-plant...
+ROLES = ("plant", "controller", "brake-ecu", "record")
+
+
+def name_this_process(role: str) -> None:
+    """Name this process ``hil-<role>``: a node forked from ``hil run`` keeps its launcher's
+    command line, so its name is what tells it apart (``pgrep -x hil-controller``)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_NAME, (NAME_PREFIX + role)[:15].encode(), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: the name stays the interpreter's
+
+
+def node_role(pid: int) -> str | None:
+    """The node role of process ``pid`` by its name (``name_this_process``), or None."""
+    try:
+        comm = Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None
+    role = comm[len(NAME_PREFIX):] if comm.startswith(NAME_PREFIX) else None
+    return role if role in ROLES else None
 
 
 def die_with_parent() -> None:
@@ -63,10 +88,14 @@ class NodeProcess:
         self.name = name
         self.log_path = logs / f"{name}.log"
         self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=self._log, bufsize=0,
-            start_new_session=True, preexec_fn=die_with_parent, pass_fds=pass_fds, env={**os.environ, HEARTBEAT_ENV: "1"},
-        )  # fmt: skip
+        env = {**os.environ, HEARTBEAT_ENV: "1"}
+        if can_fork():  # hil run's own imports are the node's: no new interpreter (hil.nodes.forked)
+            self.proc = ForkedNode(argv, log=self._log, pass_fds=pass_fds, env=env, before_exec=die_with_parent)
+        else:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=self._log, bufsize=0,
+                start_new_session=True, preexec_fn=die_with_parent, pass_fds=pass_fds, env=env,
+            )  # fmt: skip
         self.started = time.monotonic()
         self.reported = False  # its early exit (or its silence) has been reported
         self._pending = b""

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -50,6 +51,34 @@ def test_lockstep_gives_the_same_metrics_as_sil(tmp_path, controller):
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
     assert not diff, f"{controller}: lockstep differs from SIL in {diff}"
     assert not bus["left_runway"]
+
+
+def _loop_frames(run: Path) -> dict[int, list[bytes]]:
+    """The closed loop's frames of a run's bus.log, each id's in order, from the first WHEEL_SPEEDS
+    on (the start barrier's announcements before it depend on the wall clock)."""
+    with can.LogReader(str(run / "bus.log")) as reader:
+        frames = list(reader)
+    first = next(i for i, m in enumerate(frames) if m.arbitration_id == 0x110)
+    out: dict[int, list[bytes]] = {}
+    for m in frames[first:]:
+        if m.arbitration_id in (0x110, 0x120, 0x130, 0x210, 0x220, 0x310):  # sensors, commands, BRAKE_STATUS
+            out.setdefault(m.arbitration_id, []).append(bytes(m.data))
+    return out
+
+
+def test_nodes_started_as_new_interpreters_give_the_forked_nodes_run(tmp_path, ecu_run):
+    """``HIL_NODE_START=exec``: every node a new interpreter (``python -m hil.cli NODE``), the
+    way hil run starts them where it cannot fork (hil.nodes.forked). The same closed loop, frame
+    for frame, as ``ecu_run``'s, whose nodes were forked."""
+    out = tmp_path / "exec"
+    hil("run", "--bus", "udp_multicast", "--out", str(out), "--controller", "mpc", "--brakes", "ecu", "--duration", "3",
+        env={**os.environ, "HIL_NODE_START": "exec"}, ok=True)  # fmt: skip
+    forked, execd = _loop_frames(ecu_run), _loop_frames(out)
+    assert sorted(execd) == sorted(forked), (sorted(execd), sorted(forked))
+    for fid, frames in execd.items():
+        n = len(frames) - 1  # the last period's may be cut by the end of the shorter run
+        assert n >= 250 and frames[:n] == forked[fid][:n], \
+            f"{fid:#x}: {n} frames started by exec, first difference at {next((i for i, (a, b) in enumerate(zip(frames, forked[fid])) if a != b), None)}"  # fmt: skip
 
 
 def test_bus_log_decodes_with_the_cantools_command_line(ecu_run):

@@ -13,7 +13,7 @@ import shutil
 import pytest
 
 from hil.bus.transport import parse_bus_spec
-from tests.vcan.peers import InjectedRun, fault_frames, load_dbc, run_with_injections
+from tests.vcan.peers import ERROR_FRAME, InjectedRun, fault_frames, load_dbc, run_with_injections
 
 SCRIPT = "tests/vcan/run-in-vm.sh"
 CAN_UTILS = ("candump", "cansend", "canplayer")
@@ -39,16 +39,20 @@ def pytest_collection_modifyitems(config, items):
 
 
 # ---------------------------------------------------------------------- runs shared by several test files
-# Each `hil run` costs a minute or two in the VM, nearly all of it start-up, so a run is made
-# once per session and several test files read it.
+# Each `hil run` costs minutes in the VM, nearly all of it start-up, so a run is made once per
+# session and several test files read it.
 
 
 @pytest.fixture(scope="session")
 def lockstep_run(tmp_path_factory) -> InjectedRun:
-    """`hil run --brakes internal --controller lqr` on vcan0, with candump and two more `hil
-    record`s (ASC, BLF) listening from before the first frame, and the faults of
-    ``fault_frames`` injected with cansend a few periods in. Every injected frame is one a
-    node must reject or ignore, so the closed loop is still SIL's."""
+    """`hil run --brakes ecu --controller lqr` on vcan0, the brake-ECU node with its kernel
+    receive filter among the nodes, with candump and two more `hil record`s (ASC, BLF) listening
+    from before the first frame, and the faults of ``fault_frames`` and a bus-error frame
+    injected with cansend a few periods in. Every injected frame is one a node must reject or
+    ignore, so the closed loop is still SIL's. One run for test_lockstep_on_vcan,
+    test_faults_on_vcan and test_replay_on_vcan: each run in the VM costs minutes, nearly all
+    of them start-up."""
     d = tmp_path_factory.mktemp("lockstep")
-    return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "internal"),
-                               list(fault_frames(load_dbc()).values()), record_to=(d / "bus.asc", d / "bus.blf"))  # fmt: skip
+    frames = [*fault_frames(load_dbc()).values(), ERROR_FRAME]
+    return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "ecu"), frames,
+                               record_to=(d / "bus.asc", d / "bus.blf"))  # fmt: skip

@@ -33,10 +33,15 @@ DURATION_S = 1.5
 RUN_TIMEOUT_S = 900  # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their first step ahead of the barrier, about 190 s since their imports were cut)
 MARK_ID = 0x7FE  # not in the DBC: the marker that tells a capture has started
 MARK = can.Message(arbitration_id=MARK_ID, data=b"hil-mark", is_extended_id=False)
+ERROR_FRAME = "20000080#0000000000000000"  # CAN_ERR_FLAG | CAN_ERR_BUSERROR, as a CAN controller reports one
 
 
 def key(msg: can.Message) -> tuple:
-    """What two recordings of one frame must agree on: id, id kind, error flag, data."""
+    """What two recordings of one frame must agree on: id, id kind, error flag, data. Of an
+    error frame, only that it is one, where it is: each log format keeps a different part of it
+    (candump's log its class and bytes, ASC neither)."""
+    if msg.is_error_frame:
+        return ("error", False, True, b"")
     return (msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, bytes(msg.data))
 
 

@@ -1,7 +1,7 @@
-"""The rig in lockstep on the kernel's vcan0, watched by can-utils' candump and two more
-recorders, with faulty frames injected by cansend while it runs: the same metrics as SIL,
-each fault counted under its reason, and every frame the rig put on the wire sound by the ICD
-alone."""
+"""The rig in lockstep on the kernel's vcan0 (its brake-ECU node among the nodes), watched by
+can-utils' candump and two more recorders, with faulty frames injected by cansend while it
+runs: the same metrics as SIL, each fault counted under its reason, and every frame the rig put
+on the wire sound by the ICD alone."""
 
 from __future__ import annotations
 
@@ -27,9 +27,10 @@ def _nodes(run) -> dict[str, dict]:
 
 
 def test_lockstep_on_vcan0_gives_the_metrics_of_sil(lockstep_run):
-    """Rejected and ignored frames leave the closed loop as it is: still SIL's, exactly."""
+    """Rejected and ignored frames leave the closed loop as it is: still SIL's (with the
+    brake-ECU model, ``hil sil --brakes ecu``), exactly."""
     bus = json.loads((lockstep_run.out / "metrics.json").read_text())
-    sil = run_sil(dataclasses.replace(load_scenario(SCENARIO), max_time_s=DURATION_S), "lqr").metrics
+    sil = run_sil(dataclasses.replace(load_scenario(SCENARIO), max_time_s=DURATION_S), "lqr", brakes="ecu").metrics
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
     assert not diff, f"lockstep on {BUS} differs from SIL (sil, bus) in {diff}"
     assert bus["end_reason"] == "max_time" and abs(bus["sim_time_s"] - DURATION_S) < 0.011, (bus["end_reason"], bus["sim_time_s"])
@@ -39,7 +40,8 @@ def test_lockstep_on_vcan0_gives_the_metrics_of_sil(lockstep_run):
 def test_injected_faults_are_counted_by_reason_and_nothing_else_is_lost(lockstep_run):
     """Injected some 40 periods in, while the run went on: a WHEEL_SPEEDS with a bad CRC, an
     INERTIAL with DLC 2, an unknown id, and a RUDDER_CMD with a bad CRC (the controller's own
-    id). The repeated counter is in test_socket_options_on_vcan (see ``fault_frames``)."""
+    id), and a bus-error frame. The repeated counter is in test_socket_options_on_vcan (see
+    ``fault_frames``); what the brake ECU makes of them, in test_faults_on_vcan."""
     assert lockstep_run.sensors_before >= 3 and lockstep_run.sensor_after, \
         f"injected after {lockstep_run.sensors_before} sensor frames; sensors after: {lockstep_run.sensor_after}"  # fmt: skip
     without_injected(lockstep_run)  # each injected frame is on the wire
@@ -54,12 +56,13 @@ def test_injected_faults_are_counted_by_reason_and_nothing_else_is_lost(lockstep
     assert plant["foreign_senders"] == {"WHEEL_SPEEDS": 1, "INERTIAL": 1}, f"plant foreign_senders {plant['foreign_senders']}"
     assert ctrl["foreign_senders"] == {"RUDDER_CMD": 1}, f"ctrl foreign_senders {ctrl['foreign_senders']}"
     for name, st in (("plant", plant), ("ctrl", ctrl)):
-        assert "BRAKE_STATUS" not in st["received"], f"{name}: BRAKE_STATUS received {st['received']['BRAKE_STATUS']}, sent by nobody"
+        assert st["received"].get("BRAKE_STATUS", 0) >= nodes["becu"]["sent"]["BRAKE_STATUS"], f"{name}: BRAKE_STATUS {st['received']}"
+        assert st["error_frames"] == 1, f"{name}: error_frames {st['error_frames']}, expected the one injected"
         assert st["unknown_ids"] == 1, f"{name}: unknown_ids {st['unknown_ids']}, expected the one 0x555"
         # both send or read every DBC message, so a kernel filter would drop nothing
         assert st["kernel_filter"] is bool(ignored_by(load_dbc(), name.upper())), f"{name}: kernel_filter {st['kernel_filter']}"
         # SocketCAN gives no echo of a node's own frames
-        rest = {k: st[k] for k in ("own_echoes_dropped", "not_for_this_node", "error_frames", "tx_retries") if st[k]}
+        rest = {k: st[k] for k in ("own_echoes_dropped", "not_for_this_node", "tx_retries") if st[k]}
         assert not rest and not st["tx_dropped"], f"{name}: {rest}, tx_dropped {st['tx_dropped']}"
     for m in ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION"):
         assert plant["sent"][m] == ctrl["received"][m] >= PERIODS, f"{m}: plant sent {plant['sent'][m]}, ctrl received {ctrl['received'].get(m)}"
@@ -75,7 +78,7 @@ def test_candump_sees_every_frame_of_the_rig_sound_by_the_icd_alone(lockstep_run
     alive counter advances by one. The start barrier's announcements come before the run's
     first WHEEL_SPEEDS; a sender may restart its counter there (lockstep counters are the
     period number), nowhere else."""
-    frames = without_injected(lockstep_run)
+    frames = [f for f in without_injected(lockstep_run) if not f.is_error_frame]  # the injected error frame
     counters_all = check_e2e(load_dbc(), frames)
     first = next(i for i, m in enumerate(frames) if m.arbitration_id == 0x110)
     before = check_e2e(load_dbc(), frames[:first])

@@ -13,8 +13,11 @@ from tests.vcan.peers import CHANNEL, Candump, key, read_log
 pytestmark = pytest.mark.vcan
 
 
-def _replay_and_compare(original, player_cmd, capture_path):
-    sent = [key(m) for m in read_log(original)]
+def _replay_and_compare(original, player_cmd, capture_path, *, error_frames: bool = True):
+    """``error_frames=False``: the log's error frames are not expected back. python-can's player
+    does not put them on the bus (seen in the VM: the run's one injected error frame missing from
+    candump's capture of its replay, every data frame there); canplayer does."""
+    sent = [key(m) for m in read_log(original) if error_frames or not m.is_error_frame]
     assert len(sent) > 500, f"{original.name}: only {len(sent)} frames to replay"
     with Candump(capture_path) as capture:
         p = subprocess.run(player_cmd, capture_output=True, text=True, timeout=300)
@@ -35,4 +38,4 @@ def test_canplayer_replays_the_candump_log(lockstep_run, tmp_path):
 def test_python_can_player_replays_asc_and_blf(lockstep_run, tmp_path, suffix):
     (log,) = [p for p in lockstep_run.recordings if p.suffix == f".{suffix}"]
     cmd = [sys.executable, "-m", "can.player", "-i", "socketcan", "-c", CHANNEL, "--ignore-timestamps", str(log)]
-    _replay_and_compare(log, cmd, tmp_path / f"replayed-{suffix}.log")
+    _replay_and_compare(log, cmd, tmp_path / f"replayed-{suffix}.log", error_frames=False)
