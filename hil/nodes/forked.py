@@ -123,8 +123,9 @@ def _child(argv, stdout_fd: int, log_fd: int, pass_fds, env, before_exec) -> Non
                 except OSError:
                     pass  # the listing's own descriptor, gone already
         sys.stdin = open(0, closefd=False)
-        sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=False)
-        sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), line_buffering=True, errors="backslashreplace")
+        # buffered writers, as a new interpreter's: they finish a write a signal cut short
+        sys.stdout = io.TextIOWrapper(io.BufferedWriter(io.FileIO(1, "w", closefd=False)))
+        sys.stderr = io.TextIOWrapper(io.BufferedWriter(io.FileIO(2, "w", closefd=False)), line_buffering=True, errors="backslashreplace")
         os.environ.clear()
         os.environ.update(env)
         sys.argv = [sys.argv[0], *argv]

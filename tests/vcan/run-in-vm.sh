@@ -198,7 +198,7 @@ rules="$cache/udev-rules"
 mkdir -p "$rules"
 echo 'SUBSYSTEM=="virtio-ports", KERNEL=="vport*", ATTR{name}=="?*", SYMLINK+="virtio-ports/$attr{name}"' >"$rules/99-virtio-ports.rules"
 
-budget_s="${HIL_VCAN_BUDGET_S:-2700}"  # each hil run in the VM takes about 3 min (docs/testing.md: where it goes)
+budget_s="${HIL_VCAN_BUDGET_S:-2700}"  # each hil run in the VM takes about 2 min (docs/testing.md: where it goes)
 timeout_s=$(( budget_s - ($(date +%s) - T_START) ))
 [ "$timeout_s" -gt 60 ] || { summary "FAILED: the installs used up the ${budget_s} s budget (HIL_VCAN_BUDGET_S)"; exit 124; }
 say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 2 GiB; limit ${timeout_s} s); results in $out"
