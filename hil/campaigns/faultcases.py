@@ -152,8 +152,7 @@ def _procs_of(out: Path) -> list[tuple[int, list[str]]]:
             continue
         if "hil.cli" in argv and any(a == key or a.startswith(key + "/") for a in argv):
             argv = [a for a in argv if a]
-            role = node_role(int(d.name))  # a node forked from hil run: its launcher's argv, its own name
-            if role is not None and argv[argv.index("hil.cli") + 1:][:1] != [role]:
+            if (role := node_role(int(d.name))) is not None:  # a forked node has its launcher's argv: its name says
                 argv = ["hil.cli", role, *argv[argv.index("hil.cli") + 2:]]
             found.append((int(d.name), argv))
     return found

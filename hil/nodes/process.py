@@ -42,7 +42,6 @@ GRACE_S = {"controller": 3.0, "plant": 15.0, "brake-ecu": 3.0, "record": 5.0}
 
 PR_SET_NAME = 15
 NAME_PREFIX = "hil-"  # a node's process name (comm, what ps -e, top and pgrep show): hil-plant...
-ROLES = ("plant", "controller", "brake-ecu", "record")
 
 
 def name_this_process(role: str) -> None:
@@ -61,7 +60,7 @@ def node_role(pid: int) -> str | None:
     except OSError:
         return None
     role = comm[len(NAME_PREFIX):] if comm.startswith(NAME_PREFIX) else None
-    return role if role in ROLES else None
+    return role if role in STOP_ORDER else None  # every role, in the order a stop goes
 
 
 def die_with_parent() -> None:
