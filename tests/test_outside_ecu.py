@@ -68,7 +68,7 @@ def pair(out: str, scenario: str, mode: str, ecu: str, bus: str = "udp_multicast
             "ecu": list(ecu_out)}  # fmt: skip
 
 
-def both_outside(out: str, scenario: str, bus: str = "udp_multicast") -> dict:
+def both_outside(out: str, scenario: str, bus: str = "udp_multicast", run_args: tuple[str, ...] = ()) -> dict:
     """The page's ECU and the outside controller (examples/outside-controller) both started apart
     from ``hil run --controller external --brakes external`` in lockstep: the rig gives only the
     plant and the recorder. One run for both outside nodes, which is what the slow vcan tier needs."""
@@ -79,7 +79,7 @@ def both_outside(out: str, scenario: str, bus: str = "udp_multicast") -> dict:
     procs = [ecu]
     try:
         run = subprocess.Popen([*HIL, "run", "--bus", bus, "--mode", "lockstep", "--controller", "external", "--brakes", "external",
-                                "--scenario", scenario, "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                                "--scenario", scenario, "--out", out, *run_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
         ctrl = subprocess.Popen([sys.executable, str(OUTSIDE_PD), "--dbc", str(DBC), "--interface", interface,
                                  *(["--channel", channel] if channel else [])],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip

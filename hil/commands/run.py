@@ -20,7 +20,7 @@ from hil.commands.sil import print_headline
 from hil.config.fault_plan import check_mode
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
-from hil.nodes.launcher import EXTERNAL, NODES, RunFailed, RunPlan, launch
+from hil.nodes.launcher import EXTERNAL, NODES, SILENT_S, RunFailed, RunPlan, launch
 from hil.nodes.node import STARTUP_TIMEOUT_S
 from hil.recording.live import Endpoint, announce, check_free, parse_endpoint
 
@@ -55,9 +55,14 @@ def add_subparser(sub, common) -> None:
                    "the viewer's command, rerun --connect rerun+http://127.0.0.1:9877/proxy; a viewer opened late sees the run "
                    "from its start; the recording files are written as ever (docs/recording.md#watching-a-run-live)")  # fmt: skip
     add_out_arguments(p)
+    p.add_argument("--no-plot", action="store_true",
+                   help="skip plot.png (faster: on a slow PC the plot is the longest of the files written at the end)")  # fmt: skip
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"how long the nodes wait for each other at the start barrier before the run is abandoned, naming who "
                    f"is missing (default: {STARTUP_TIMEOUT_S:.0f} s; run-time time-outs start after it)")  # fmt: skip
+    p.add_argument("--silent-after", type=float, default=SILENT_S, metavar="S",
+                   help=f"a node whose loop has not turned for S seconds of the run is named silent and the run stopped "
+                   f"(default: {SILENT_S:g} s; raise it on an emulated or very slow CPU, where a loop can stall that long)")  # fmt: skip
     p.add_argument("--start-delay", action="append", default=[], metavar="NODE=S",
                    help=f"start NODE ({', '.join(NODES)}) S seconds after the others, to rehearse a slow machine; repeatable")  # fmt: skip
     p.epilog = ("exit status: 0 the run completed; 1 it did not (a node lost or silent, the plant aborted, a file the "
@@ -73,6 +78,7 @@ def run(args) -> int:
     # a bad scenario, DBC or run folder fails here, before any process starts
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
+    check_startup_timeout(args.silent_after, "--silent-after")
     check_duration(args.duration)
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
@@ -101,7 +107,7 @@ def run(args) -> int:
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
-                   run_id=run_id, lock_fd=held_lock(args.out), live=live)  # fmt: skip
+                   run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after)  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:

@@ -43,9 +43,11 @@ EXTERNAL = "external"  # --controller/--brakes external: no such node; one the u
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
 WRITE_GRACE_S = 60.0  # after its END line, the plant has this long to write its files and exit
 SILENT_S = 3.0  # a started node with no heartbeat for this long is silent. Each node's loop
-# turns every 1-200 ms (its poll time-outs), in the micro-VM too; 3 s is 15 heartbeats missed,
-# which a loaded 2-core machine does not do to a process that runs. Checked only once a node's
-# first heartbeat came (its start-up is the start-up limit's) and only until the plant's END.
+# turns every 1-200 ms (its poll time-outs); 3 s is 15 heartbeats missed, which a loaded 2-core
+# machine does not do to a process that runs. An emulated CPU does: in the vcan tier's micro-VM,
+# with two runs at once, a controller's loop once stood still for over 3 s mid-run (hence
+# --silent-after). Checked only once a node's first heartbeat came (its start-up is the start-up
+# limit's) and only until the plant's END.
 
 
 class RunFailed(HilError):
@@ -74,6 +76,8 @@ class RunPlan:
     run_id: str = ""  # stamps every file of the run; the recording id (default: a new one)
     lock_fd: int | None = None  # the run folder's lock (hil.artefacts.folder.lock), held by every node too
     live: Endpoint | None = None  # serve a live view there (hil.recording.live): the nodes stream to it
+    plot: bool = True  # plot.png among the end's files
+    silent_s: float = SILENT_S  # a node's loop still this long is silent (--silent-after)
 
 
 @dataclass
@@ -256,7 +260,7 @@ def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> No
                     text = losses.account(n, after_end=not running)
                     if running:
                         lose(n, text)
-                elif not n.reported and running and n.silence(now) > SILENT_S:
+                elif not n.reported and running and n.silence(now) > plan.silent_s:
                     losses.silent[n.name] = silent = _silent(n, t0, now)
                     losses.lost.append(silent["text"])
                     n.reported = True
@@ -340,7 +344,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
     phases.span("timing_and_metrics_s", end_started, time.monotonic())
     merging = threading.Thread(target=_recording, args=(plan, out, run_id, codec, result, phases), name="recording", daemon=True)
     merging.start()
-    if (out / "timeseries.csv").exists():
+    if plan.plot and (out / "timeseries.csv").exists():
         scenario = load_scenario(plan.scenario)
         with phases.timed("plot_s"):
             _write(losses, lambda: plot_runs(

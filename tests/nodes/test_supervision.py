@@ -176,7 +176,7 @@ def test_a_folder_hil_did_not_write_is_refused_unless_forced(tmp_path):
 
 @pytest.mark.parametrize("extra, key", [
     (["--duration", "-1"], "--duration"), (["--duration", "0"], "--duration"), (["--duration", "nan"], "--duration"),
-    (["--startup-timeout", "0"], "--startup-timeout"),
+    (["--startup-timeout", "0"], "--startup-timeout"), (["--silent-after", "-3"], "--silent-after"), (["--silent-after", "inf"], "--silent-after"),
 ])  # fmt: skip
 def test_absurd_run_options_are_refused_before_anything_runs(tmp_path, extra, key):
     out = tmp_path / "o"

@@ -31,6 +31,11 @@ SCENARIO = "paper-0.9-0.3"
 # start-up (imports) costs about a minute there, so runs are short and each carries many checks.
 DURATION_S = 1.5
 RUN_TIMEOUT_S = 900  # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their first step ahead of the barrier, about 190 s since their imports were cut)
+# Every run in the VM: no plot.png (matplotlib's import and drawing take about a minute of the
+# guest's CPU; the plot is the same code on every bus and the main suite draws it), and a node's
+# loop may stand still longer than on a host before it counts as silent (hil.nodes.launcher's
+# SILENT_S: under the emulated CPU, with the tier's two halves at once, a loop once stalled 3 s).
+VM_RUN_ARGS = ("--no-plot", "--silent-after", "30")
 MARK_ID = 0x7FE  # not in the DBC: the marker that tells a capture has started
 MARK = can.Message(arbitration_id=MARK_ID, data=b"hil-mark", is_extended_id=False)
 ERROR_FRAME = "20000080#0000000000000000"  # CAN_ERR_FLAG | CAN_ERR_BUSERROR, as a CAN controller reports one
@@ -116,7 +121,7 @@ def hil_cmd(*args: str) -> list[str]:
 
 
 def run_cmd(out: Path, *args: str) -> list[str]:
-    return hil_cmd("run", "--bus", BUS, "--scenario", SCENARIO, "--duration", str(DURATION_S), "--out", str(out), *args)
+    return hil_cmd("run", "--bus", BUS, "--scenario", SCENARIO, "--duration", str(DURATION_S), "--out", str(out), *VM_RUN_ARGS, *args)
 
 
 def finish_run(proc: subprocess.Popen, out: Path) -> str:

@@ -24,13 +24,24 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 py="$here/.venv/bin/python"
 EXIT_IMPOSSIBLE=77
 EXIT_NO_TESTS_RAN=70
-PYTEST_ARGS=(-m vcan tests/vcan -v -rs --durations=8)
+PYTEST_ARGS=(-m vcan -v -rs --durations=8)
 T_START=$(date +%s)
 
 say() { printf 'run-in-vm: %s\n' "$*"; }
 summary() { printf 'vcan tier: %s\n' "$*"; }
 now() { date +%s.%N; }
 elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
+
+# one half of the tier in the guest: a network namespace with lo and a vcan0 of its own, pytest
+# on the files given, its lines prefixed with the half's name
+half() {
+    local out="$1" name="$2"
+    shift 2
+    unshare --net sh -c 'ip link set lo up && ip link add dev vcan0 type vcan && ip link set up vcan0 && exec "$@"' sh \
+        "$py" -m pytest "${PYTEST_ARGS[@]}" "$@" -p no:cacheprovider --basetemp="$out/basetemp-$name" \
+        --junitxml="$out/junit-$name.xml" -o junit_family=xunit1 2>&1 | sed -u "s/^/[$name] /"
+    return "${PIPESTATUS[0]}"
+}
 
 # ---------------------------------------------------------------------------------- the guest
 if [ "${1:-}" = "--guest" ]; then
@@ -56,7 +67,9 @@ if [ "${1:-}" = "--guest" ]; then
     mount -t tmpfs -o size=512m tmpfs "$out/tmp"
     # .venv again, from its own 9p share, with the guest's page and dentry caches on (cache=loose):
     # the root's share caches nothing, so every import of every process asks the host for each
-    # file. Read-only and unchanged during the run, so nothing can go stale.
+    # file. Read-only and unchanged during the run, so nothing can go stale. (The standard
+    # library and the checkout's sources cached the same way gave the tier nothing measurable:
+    # two runs at once are bound by the emulated CPU; docs/testing.md.)
     tag=$(awk '$2 == "/tmp/hil-venv" { print $1 }' /proc/mounts)
     if [ -n "$tag" ] && umount /tmp/hil-venv \
         && mount -t 9p -o ro,version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose "$tag" /tmp/hil-venv \
@@ -70,11 +83,33 @@ if [ "${1:-}" = "--guest" ]; then
     export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
     mkdir -p "$HOME"
     echo "@@pytest-start@@"
-    "$py" -m pytest "${PYTEST_ARGS[@]}" -p no:cacheprovider --basetemp="$out/basetemp" \
-        --junitxml="$out/junit.xml" -o junit_family=xunit1
-    status=$?
+    # Two halves at once, each in a network namespace of its own with a vcan0 of its own, so
+    # their runs never see each other's frames: the guest has two CPUs, which one pytest at a
+    # time left partly idle (the tier 609 -> 484 s; docs/testing.md). The files that share the
+    # session's lockstep run stay together; every other file, a new one too, goes to the second.
+    first=(tests/vcan/test_lockstep_on_vcan.py tests/vcan/test_faults_on_vcan.py tests/vcan/test_replay_on_vcan.py
+           tests/vcan/test_adapters_on_vcan.py)
+    half "$out" a "${first[@]}" &
+    pid_a=$!
+    half "$out" b "${first[@]/#/--ignore=}" tests/vcan &
+    pid_b=$!
+    wait "$pid_a"; status_a=$?
+    wait "$pid_b"; status_b=$?
+    "$py" - "$out/junit.xml" "$out/junit-a.xml" "$out/junit-b.xml" <<'PYEOF'
+import sys, xml.etree.ElementTree as ET
+merged = ET.Element("testsuites")
+for path in sys.argv[2:]:
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        print(f"guest: no test report {path} ({exc})")
+        continue
+    merged.extend([root] if root.tag == "testsuite" else list(root))
+ET.ElementTree(merged).write(sys.argv[1], encoding="utf-8", xml_declaration=True)
+PYEOF
+    status=$(( status_a != 0 ? status_a : status_b ))
     echo "$status" >"$out/status"
-    echo "@@pytest-end@@ status $status"
+    echo "@@pytest-end@@ status $status (halves: $status_a, $status_b)"
     exit "$status"
 fi
 
@@ -108,7 +143,7 @@ if vcan0_up_here; then
     say "vcan0 is up on this host: running the tests here, without a VM"
     ip -details link show vcan0
     t0=$(now)
-    "$py" -m pytest "${PYTEST_ARGS[@]}" -p no:cacheprovider
+    "$py" -m pytest "${PYTEST_ARGS[@]}" tests/vcan -p no:cacheprovider
     status=$?
     secs=$(elapsed "$t0" "$(now)")
     say "tests: ${secs} s on the host's vcan0 (kernel $(uname -r))"
@@ -178,7 +213,7 @@ EOF
 fi
 
 # ---- results folder (the guest's only writable place) and a matplotlib cache it can use
-rm -rf "$out/basetemp" "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp" "$out/numba"
+rm -rf "$out"/basetemp* "$out"/junit-*.xml "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp" "$out/numba"
 mkdir -p "$out/mpl" "$out/numba"
 mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
 [ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"

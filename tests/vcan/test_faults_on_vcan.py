@@ -48,6 +48,9 @@ def test_the_rig_with_the_brake_ecu_node_keeps_the_runway_and_its_frames_sound(l
     m = json.loads((run.out / "metrics.json").read_text())
     assert m["end_reason"] == "max_time" and abs(m["sim_time_s"] - DURATION_S) < 0.011, (m["end_reason"], m["sim_time_s"])
     assert not m["left_runway"] and m["max_abs_lateral_m"] < 0.5, (m["left_runway"], m["max_abs_lateral_m"])
+    # hil run --no-plot: every end file but the plot
+    files = {name: (run.out / name).exists() for name in ("plot.png", "recording.rrd", "bus.mf4", "timeseries.csv", "timing.json")}
+    assert files == {**dict.fromkeys(files, True), "plot.png": False}, files
     becu = json.loads((run.out / "nodes" / "becu.json").read_text())
     plant = json.loads((run.out / "nodes" / "plant.json").read_text())
     sent, announced = becu["sent"]["BRAKE_STATUS"], becu["announced"].get("BRAKE_STATUS", 0)

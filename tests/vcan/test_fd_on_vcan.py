@@ -15,7 +15,7 @@ from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
 from tests.conftest import hil, hil_start, short_scenario
 from tests.nodes.test_rig import NOT_COMPARED
-from tests.vcan.peers import BUS, DURATION_S, RUN_TIMEOUT_S
+from tests.vcan.peers import BUS, DURATION_S, RUN_TIMEOUT_S, VM_RUN_ARGS
 
 pytestmark = pytest.mark.vcan
 
@@ -30,7 +30,7 @@ def test_an_fd_map_runs_on_vcan0_as_in_sil_and_hil_check_lists_its_fd_frames(tmp
         said = check.stderr.readline()
         assert "hil check: listening on socketcan:vcan0,fd=true" in said, said + check.stderr.read()[-2000:]
         p = hil("run", "--bus", BUS, "--mode", "lockstep", "--controller", "lqr", "--signal-map", str(FD_MAP),
-                "--scenario", str(scenario), "--out", str(tmp_path / "run"), timeout=RUN_TIMEOUT_S)  # fmt: skip
+                "--scenario", str(scenario), "--out", str(tmp_path / "run"), *VM_RUN_ARGS, timeout=RUN_TIMEOUT_S)  # fmt: skip
     finally:
         check.send_signal(signal.SIGINT)  # the report is printed and written as at the end of --duration
         stdout, stderr = check.communicate(timeout=300)

@@ -11,11 +11,12 @@ import pytest
 
 from tests.conftest import short_scenario
 from tests.test_outside_ecu import assert_both_outside_equal_sil, both_outside
+from tests.vcan.peers import VM_RUN_ARGS
 
 pytestmark = pytest.mark.vcan
 
 
 def test_the_outside_controller_and_the_pages_ecu_on_vcan0_give_sils_metrics(tmp_path):
     scenario, out = str(short_scenario(tmp_path, 6.0)), tmp_path / "run"  # the micro-VM is about 3 times slower than this host
-    bus = assert_both_outside_equal_sil(both_outside(str(out), scenario, "socketcan:vcan0"), out, scenario)
+    bus = assert_both_outside_equal_sil(both_outside(str(out), scenario, "socketcan:vcan0", VM_RUN_ARGS), out, scenario)
     assert bus["bus"] == "socketcan:vcan0", bus["bus"]
