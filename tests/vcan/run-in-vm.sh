@@ -228,6 +228,12 @@ if NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.kernels.wa
 else
     say "could not compile the kernels ahead (see $cache/numba.log): the guest compiles them"
 fi
+# the checkout's own bytecode: the guest may not write it (a read-only root), so without it every
+# process there compiles each module of the rig it imports, under the emulated CPU (0.6 s on
+# this host for the lot, about 30 times that in the guest); where the environment says
+# PYTHONDONTWRITEBYTECODE the host's passes never wrote it either
+"$py" -m compileall -q -j 0 "$here/hil" "$here/plant" "$here/controllers" "$here/tests" "$here/examples" >/dev/null 2>&1 \
+    || say "could not compile the checkout's bytecode: the guest compiles it in every process"
 # udev with only the rule virtme-ng needs: the full rule set costs tens of seconds under TCG
 rules="$cache/udev-rules"
 mkdir -p "$rules"
