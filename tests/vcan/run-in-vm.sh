@@ -247,24 +247,49 @@ t_boot=$(now)
 stamp="$out/.stamps"
 : >"$stamp"
 : >"$out/console.log"
-# timeout signals its whole process group, so QEMU (vng's child) goes too; the mount namespace
-# keeps the bind mount away from the host
+# timeout puts itself and QEMU (vng's child) in a process group of their own and signals all of
+# it, at the limit or when it is itself signalled; a Ctrl-C or SIGTERM to this script reaches
+# only this script's group, so the trap hands it on to timeout. The console goes through a FIFO,
+# not a file (QEMU would overwrite its start) and not a pipeline (whose first pid is unknown).
+# The mount namespace keeps the bind mount away from the host.
+fifo_dir="$(mktemp -d)"
+mkfifo "$fifo_dir/console"
+while IFS= read -r line; do
+    printf '%s\n' "$line"
+    printf '%s\n' "$line" >>"$out/console.log"
+    case "$line" in
+        *@@guest-start@@*) echo "guest $(now)" >>"$stamp" ;;
+        *@@pytest-start@@*) echo "pytest $(now)" >>"$stamp" ;;
+        *@@pytest-end@@*) echo "end $(now)" >>"$stamp" ;;
+    esac
+done <"$fifo_dir/console" &
+reader=$!
 timeout --kill-after=20 "$timeout_s" unshare --mount --propagation private sh -c '
     mount --bind "$1" /usr/lib/udev/rules.d || exit 70
     shift
     exec "$@"' sh "$rules" \
     vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G \
-        --run "$vmlinux" --rwdir="$out" --rodir=/tmp/hil-venv="$here/.venv" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" 2>&1 </dev/null \
-    | while IFS= read -r line; do
-        printf '%s\n' "$line"
-        printf '%s\n' "$line" >>"$out/console.log"
-        case "$line" in
-            *@@guest-start@@*) echo "guest $(now)" >>"$stamp" ;;
-            *@@pytest-start@@*) echo "pytest $(now)" >>"$stamp" ;;
-            *@@pytest-end@@*) echo "end $(now)" >>"$stamp" ;;
-        esac
-    done
-vm_status=${PIPESTATUS[0]}
+        --run "$vmlinux" --rwdir="$out" --rodir=/tmp/hil-venv="$here/.venv" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" \
+    >"$fifo_dir/console" 2>&1 </dev/null &
+vm=$!
+stopped=""
+trap 'stopped=INT; kill -TERM "$vm" 2>/dev/null' INT  # a job started with & ignores SIGINT: TERM it
+trap 'stopped=TERM; kill -TERM "$vm" 2>/dev/null' TERM
+trap 'stopped=HUP; kill -TERM "$vm" 2>/dev/null' HUP
+vm_status=""
+while [ -z "$vm_status" ]; do
+    wait "$vm"
+    code=$?
+    kill -0 "$vm" 2>/dev/null || vm_status=$code  # else a trapped signal cut the wait short
+done
+wait "$reader"
+trap - INT TERM HUP
+rm -rf "$fifo_dir"
+if [ -n "$stopped" ]; then
+    summary "FAILED: stopped by SIG$stopped; the VM (QEMU) was stopped with it"
+    [ "$stopped" = INT ] && exit 130
+    exit 143
+fi
 t_end=$(now)
 stamp_of() { awk -v k="$1" '$1 == k { print $2 }' "$stamp"; }
 t_guest=$(stamp_of guest); t_pytest=$(stamp_of pytest); t_done=$(stamp_of end)
