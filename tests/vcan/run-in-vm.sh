@@ -18,6 +18,7 @@
 # Environment: HIL_VCAN_VM=0 never boots a VM (skip unless vcan0 is up); HIL_VCAN_CACHE holds
 # vng's virtual environment and the extracted kernel (default ~/.cache/hil-vcan);
 # HIL_VCAN_OUT the results folder the guest writes (default runs/vcan).
+# Ctrl-C, SIGTERM or SIGHUP stop the VM too (exit 130, 143, 143), with a "vcan tier:" line.
 set -uo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
