@@ -68,9 +68,7 @@ if [ "${1:-}" = "--guest" ]; then
     mount -t tmpfs -o size=512m tmpfs "$out/tmp"
     # .venv again, from its own 9p share, with the guest's page and dentry caches on (cache=loose):
     # the root's share caches nothing, so every import of every process asks the host for each
-    # file. Read-only and unchanged during the run, so nothing can go stale. (The standard
-    # library and the checkout's sources cached the same way gave the tier nothing measurable:
-    # two runs at once are bound by the emulated CPU; docs/testing.md.)
+    # file. Read-only and unchanged during the run, so nothing can go stale.
     tag=$(awk '$2 == "/tmp/hil-venv" { print $1 }' /proc/mounts)
     if [ -n "$tag" ] && umount /tmp/hil-venv \
         && mount -t 9p -o ro,version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose "$tag" /tmp/hil-venv \
@@ -274,9 +272,9 @@ timeout --kill-after=20 "$timeout_s" unshare --mount --propagation private sh -c
     >"$fifo_dir/console" 2>&1 </dev/null &
 vm=$!
 stopped=""
-trap 'stopped=INT; kill -TERM "$vm" 2>/dev/null' INT  # a job started with & ignores SIGINT: TERM it
-trap 'stopped=TERM; kill -TERM "$vm" 2>/dev/null' TERM
-trap 'stopped=HUP; kill -TERM "$vm" 2>/dev/null' HUP
+# TERM whatever came: a job started with & ignores SIGINT
+stop_vm() { stopped="$1"; kill -TERM "$vm" 2>/dev/null; }
+for sig in INT TERM HUP; do trap "stop_vm $sig" "$sig"; done
 vm_status=""
 while [ -z "$vm_status" ]; do
     wait "$vm"
