@@ -123,6 +123,8 @@ def table(cases: list[Case], wall: dict[str, float]) -> str:
         if tier in totals or tier in wall:
             w = f"{wall[tier]:.0f} s wall" if tier in wall else "wall not recorded"
             lines.append(f"- {tier}: {sum(1 for c in cases if c.tier == tier)} tests, {totals[tier]:.0f} s of test time, {w}")
+    if "vcan-prepare-wait" in wall:  # the VM's set-up runs beside the main suite: what was left of it after
+        lines.append(f"- the VM's set-up, still going after the real-time pass: {wall['vcan-prepare-wait']:.0f} s")
     if wall:
         lines.append(f"- `./rig test` in all: {sum(wall.values()):.0f} s of the passes' wall time")
     return "\n".join(lines)

@@ -190,11 +190,12 @@ def assert_equal(outside: dict, rig: dict, what: str) -> None:
 
 @pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_an_ecu_from_the_page_brakes_as_the_rigs_own(tmp_path, mode):
-    """The study's runway; in real time from 50 m/s, a whole stop in 25 s of the wall clock
-    instead of 36 (two of them, and nothing else may run meanwhile)."""
+    """The study's runway; in real time from 36 m/s (half the touchdown speed), a whole stop in
+    18 s of the wall clock instead of 36: two of them, and nothing else may run meanwhile. Over
+    15 s because the judged quantity is a whole stop's distance."""
     from tests.conftest import scenario_file
 
-    scenario = "paper-0.9-0.3" if mode == "lockstep" else str(scenario_file(tmp_path, name="paper-50", **{"initial.speed_mps": 50.0}))
+    scenario = "paper-0.9-0.3" if mode == "lockstep" else str(scenario_file(tmp_path, name="paper-36", **{"initial.speed_mps": 36.0}))
     runs = {ecu: run_pair(tmp_path / ecu, scenario, mode, ecu) for ecu in ECUS}
     outside, rig = runs["outside"], runs["rig"]
     print(f"{mode}: outside ECU {figures(outside)}; hil brake-ecu {figures(rig)}")

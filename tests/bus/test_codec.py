@@ -24,16 +24,7 @@ from hil.bus.codec import CodecError, RigCodec, camel_case
 from hil.bus.dbc import DEFAULT_DBC, cycle_time_s, data_id, load_database
 from hil.bus.e2e import crc8
 from hil.errors import ConfigError
-
-
-def crc8_j1850_bitwise(data: bytes) -> int:
-    """SAE J1850 CRC-8, one bit at a time: poly 0x1D, init 0xFF, no reflection, xorout 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+from tests.bus.crc_reference import crc8_j1850_bitwise
 
 
 def with_crc(frame_id: int, payload7: str) -> bytes:

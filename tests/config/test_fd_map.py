@@ -20,7 +20,7 @@ from hil.bus.health import BusCheck, CheckConfig, table
 from hil.bus.load import fd_frame_bits, frame_bits, worst_case_load
 from hil.bus.transport import parse_bus_spec
 from hil.errors import ConfigError
-from tests.bus.test_codec import crc8_j1850_bitwise  # the independent CRC the codec is checked by
+from tests.bus.crc_reference import crc8_j1850_bitwise  # the independent CRC the codec is checked by
 from tests.conftest import hil as _hil
 from tests.nodes.test_rig import NOT_COMPARED
 

@@ -22,7 +22,7 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC, shipped
 from hil.bus.e2e import E2EStatus, MessageSupervisor, SMState
 from hil.errors import ConfigError
-from tests.bus.test_codec import crc8_j1850_bitwise  # the independent CRC the codec is checked by
+from tests.bus.crc_reference import crc8_j1850_bitwise  # the independent CRC the codec is checked by
 from tests.conftest import hil as _hil
 from tests.nodes.test_rig import NOT_COMPARED  # what differs between runs by design
 

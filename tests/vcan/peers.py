@@ -21,7 +21,7 @@ import pytest
 
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import BusSpec, id_filters, open_bus
-from tests.bus.test_codec import crc8_j1850_bitwise
+from tests.bus.crc_reference import crc8_j1850_bitwise
 
 CHANNEL = "vcan0"
 SPEC = BusSpec("socketcan", CHANNEL)

@@ -2,6 +2,9 @@
 # The real-kernel SocketCAN tier: `pytest -m vcan tests/vcan` on vcan0.
 #
 #   tests/vcan/run-in-vm.sh          run the tier (on the host's vcan0 if it is up, else in a micro-VM)
+#   tests/vcan/run-in-vm.sh --prepare     only what comes before the boot (packages, virtme-ng,
+#                                         the kernel image, the guest's kernels and bytecode):
+#                                         ./rig test does it while the main suite runs
 #   tests/vcan/run-in-vm.sh --guest DIR   (inside the VM only) bring up vcan0 and run the tests
 #
 # Where vcan0 is up on the host (a lab PC, a CI runner with vcan), the tests run directly.
@@ -25,7 +28,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 py="$here/.venv/bin/python"
 EXIT_IMPOSSIBLE=77
 EXIT_NO_TESTS_RAN=70
-PYTEST_ARGS=(-m vcan -v -rs --durations=8)
+PYTEST_ARGS=(-m vcan -v -rs --durations=8 -p no:hypothesispytest)  # hypothesis: no test here uses it, and its import is seconds under TCG
 T_START=$(date +%s)
 
 say() { printf 'run-in-vm: %s\n' "$*"; }
@@ -114,6 +117,8 @@ fi
 
 # ---------------------------------------------------------------------------------- the host
 cd "$here"
+mode=run
+[ "${1:-}" = "--prepare" ] && mode=prepare
 if [ ! -x "$py" ]; then
     say "no $py: run ./rig first (it creates .venv)"
     summary "FAILED: no .venv"
@@ -139,6 +144,7 @@ vcan0_up_here() {
 }
 
 if vcan0_up_here; then
+    [ "$mode" = prepare ] && { say "vcan0 is up on this host: no VM to prepare"; exit 0; }
     say "vcan0 is up on this host: running the tests here, without a VM"
     ip -details link show vcan0
     t0=$(now)
@@ -211,22 +217,14 @@ EOF
     mv "$vmlinux.part" "$vmlinux"
 fi
 
-# ---- results folder (the guest's only writable place) and a matplotlib cache it can use
-rm -rf "$out"/basetemp* "$out"/junit-*.xml "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp" "$out/numba"
-mkdir -p "$out/mpl" "$out/numba"
-mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
-[ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"
 # numba's compiled kernels: the guest cannot write next to the sources, and compiling them
 # under TCG takes minutes. So the host compiles them here for a generic x86-64 CPU (a cache
 # entry names its CPU, and QEMU's is not the host's) into a cache kept with the kernel image,
 # and the guest gets a writable copy (entries name the sources by path and stamp, the same in
 # the guest). Without it the guest compiles for itself, only slower.
 numba_cache="$cache/numba-generic"
-if NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.kernels.warm 2>"$cache/numba.log"; then
-    cp -r "$numba_cache/." "$out/numba/"
-else
-    say "could not compile the kernels ahead (see $cache/numba.log): the guest compiles them"
-fi
+numba_ok=1
+NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$numba_cache" "$py" -m hil.kernels.warm 2>"$cache/numba.log" || numba_ok=""
 # the checkout's own bytecode: the guest may not write it (a read-only root), so without it every
 # process there compiles each module of the rig it imports, under the emulated CPU (0.6 s on
 # this host for the lot, about 30 times that in the guest); where the environment says
@@ -237,6 +235,22 @@ fi
 rules="$cache/udev-rules"
 mkdir -p "$rules"
 echo 'SUBSYSTEM=="virtio-ports", KERNEL=="vport*", ATTR{name}=="?*", SYMLINK+="virtio-ports/$attr{name}"' >"$rules/99-virtio-ports.rules"
+
+if [ "$mode" = prepare ]; then
+    say "prepared: packages, virtme-ng, kernel $kver, the guest's kernels and bytecode"
+    exit 0
+fi
+
+# ---- results folder (the guest's only writable place) and a matplotlib cache it can use
+rm -rf "$out"/basetemp* "$out"/junit-*.xml "$out/home" "$out/mpl" "$out/status" "$out/junit.xml" "$out/kernel" "$out/vcan0.txt" "$out/tmp" "$out/numba"
+mkdir -p "$out/mpl" "$out/numba"
+mpl_cache="$("$py" -c 'import matplotlib; print(matplotlib.get_cachedir())' 2>/dev/null)"
+[ -d "$mpl_cache" ] && cp -r "$mpl_cache/." "$out/mpl/"
+if [ -n "$numba_ok" ]; then
+    cp -r "$numba_cache/." "$out/numba/"
+else
+    say "could not compile the kernels ahead (see $cache/numba.log): the guest compiles them"
+fi
 
 budget_s="${HIL_VCAN_BUDGET_S:-2700}"  # each hil run in the VM takes about 2 min (docs/testing.md: where it goes)
 timeout_s=$(( budget_s - ($(date +%s) - T_START) ))
