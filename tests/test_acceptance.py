@@ -58,7 +58,8 @@ def test_series_predicates_judge_the_worst_sample_in_the_window():
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "modes": ["hil"]}]}]}, "R1.check[1].modes"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "nope"}]}]},
      "R1.check[1].controller"),
-    ({"requirement": [{"id": "R1", "check": [{"scenario": "x", "expect": ["a < 1"]}]}, {"id": "R1", "check": []}]}, "requirement[1].id"),
+    ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["left_runway == false"]}]},
+                      {"id": "R1", "check": []}]}, "requirement[1].id"),
     ({"requirements": []}, "requirements"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "bus": ["all"], "modes": ["sil"]}]}]}, "R1.check[1].modes"),
     ({"requirement": [{"id": "R1", "check": [{"scenario": "paper-0.9-0.3", "expect": ["a < 1"], "controller": "none",
@@ -99,6 +100,66 @@ def test_a_bad_spec_file_is_one_line_exit_2_and_runs_nothing(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and f"{bad}: R1.check[1].expect: expected" in lines[0], p.stderr
     assert not (tmp_path / "out").exists()
+
+
+_CHECK = '[[requirement]]\nid = "B-1"\ntext = "t"\n[[requirement.check]]\n'
+SPEC_MISTAKES = [  # (the check's lines, the key the message names, words it says): issue 31's table
+    ('scenario = "paper-0.9-0.3"\nset = { "initial.lateral_ofset_m" = 1.0 }\nexpect = ["left_runway == false"]',
+     'B-1.check[1].set."initial.lateral_ofset_m"', "one of: speed_mps, lateral_offset_m"),
+    ('scenario = "paper-0.9-0.3"\nset = { "initial.lateral_offset_m" = 1e9 }\nexpect = ["left_runway == false"]',
+     'B-1.check[1].set."initial.lateral_offset_m"', "both main gears on the runway"),
+    ('scenario = "paper-0.9-0.3"\nexpect = ["max_abs_lateral <= 3.0"]', "B-1.check[1].expect", "did you mean max_abs_lateral_m"),
+    ('scenario = "paper-0.9-0.3"\nexpect = ["left_runway == false"]\nover = ["abs(y) <= 1.0"]', "B-1.check[1].over",
+     "did you mean y_m"),
+    ('scenario = "paper-0.9-0.3"\nreact = ["CTRL_STATUS.Mode == SAFE within 80 ms of WHEEL_SPEED stopping"]',
+     "B-1.check[1].react", "a message of the DBC"),
+    ('scenario = "paper-0.9-0.3"\nexpect = ["left_runway == false"]\nbus = ["RUDDER_COMMAND"]', "B-1.check[1].bus",
+     "a message of the DBC"),
+    ('fault = "sensor-stop-11s"\nexpect = ["passed == true"]', "B-1.check[1].fault", "a case of hil faults"),
+    ('fault = "sensor-stop-10s"\nexpect = ["reaction_ms <= 80"]', "B-1.check[1].expect", "did you mean reaction_s"),
+    ('campaign = "no-such.toml"\nexpect = ["left_runway == false"]', "B-1.check[1].campaign", "no-such.toml: no such file"),
+    ('scenario = "paper-0.9-0.3"\ncontroller = "laws/pd.py:PdLaw"\nexpect = ["left_runway == false"]',
+     "B-1.check[1].controller", "laws/pd.py"),
+    ('scenario = "runways/wet.toml"\nexpect = ["left_runway == false"]', "B-1.check[1].scenario", "runways/wet.toml"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("check, key, words", SPEC_MISTAKES)
+def test_a_spec_mistake_is_the_specs_error_naming_its_file_requirement_and_key(tmp_path, check, key, words):
+    from hil.config.spec import load_spec
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(_CHECK + check + "\n")
+    with pytest.raises(ConfigError) as err:
+        load_spec(spec)
+    said = str(err.value)
+    assert said.startswith(f"{spec}: {key}: expected") and words in said, said
+
+
+def test_a_set_typo_stops_hil_test_before_it_writes_anything(tmp_path):
+    """Once it named a file the rig generated and left the output folder behind, with its lock."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(_CHECK + SPEC_MISTAKES[0][0] + "\n")
+    p = hil("test", str(spec), "--out", str(tmp_path / "ob"), timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and f'{spec}: B-1.check[1].set."initial.lateral_ofset_m"' in lines[0], p.stderr
+    assert not (tmp_path / "ob").exists(), sorted((tmp_path / "ob").rglob("*"))
+
+
+def test_every_path_in_a_spec_is_read_from_the_specs_folder(tmp_path, monkeypatch):
+    """A scenario, a campaign and a controller file beside the spec, read from another folder."""
+    from hil.config.spec import load_spec
+
+    (tmp_path / "laws").mkdir()
+    (tmp_path / "laws" / "law.py").write_text((REPO / "examples" / "controller-template" / "src" / "template_pd" /
+                                               "law.py").read_text())  # fmt: skip
+    short_scenario(tmp_path, 2.0)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(_CHECK + 'scenario = "short2.toml"\ncontroller = "laws/law.py:PdLaw"\nexpect = ["left_runway == false"]\n')
+    monkeypatch.chdir(REPO)  # anywhere but the spec's folder
+    (check,) = load_spec(spec).requirements[0].checks
+    assert check.scenario == str(tmp_path / "short2.toml"), check.scenario
+    assert check.controller == f"{tmp_path / 'laws' / 'law.py'}:PdLaw" and check.controller_name == "template-pd", check
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +225,11 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
         (timed,) = [j for j in by[rid]["judged"] if " within " in j["predicate"]]
         # a reaction takes at least the 50 ms time-out: less would mean the trigger was misread
         assert timed["unit"] == "ms" and 50.0 <= timed["measured"] <= limit_ms, (rid, timed)
-        assert (tmp_path / "out" / "checks" / f"{rid}-1" / "faults.json").exists(), rid
+        rows = json.loads((tmp_path / "out" / "checks" / f"{rid}-1" / "faults.json").read_text())
+        # what a fault check's expect may name when its spec is read (hil.artefacts.names)
+        from hil.artefacts.names import FAULT_ROW_KEYS
+
+        assert not {k for r in rows for k in r} - set(FAULT_ROW_KEYS), (rid, sorted({k for r in rows for k in r}))
 
 
 @pytest.mark.bus

@@ -64,11 +64,16 @@ def _plot(v: Verdict, base: Path) -> str | None:
     return None
 
 
+def _measured(v: Verdict) -> list[str]:
+    """Each predicate's line, marked with its own outcome: in a check of several, which one failed."""
+    return [f"{'pass' if j.passed else 'FAIL'}: {j.line()}" for j in v.judged]
+
+
 def write_report(spec: Spec, verdicts: list[Verdict], out: Path, *, mode: str, run_id: str) -> tuple[Path, Path]:
     n = counts(verdicts)
     summary = f"{n['pass']} passed, {n['fail']} failed, {n['error']} errors, {n['skipped']} skipped"
     rows = [(v.requirement, v.text, f"{v.check}: {v.scenario} / {v.controller}", v.verdict.upper(),
-             "<br>".join(j.line() for j in v.judged) or v.why, f"[folder]({os.path.relpath(v.folder, out)})")
+             "<br>".join(_measured(v)) or v.why, f"[folder]({os.path.relpath(v.folder, out)})")
             for v in verdicts]  # fmt: skip
     md = [f"# {spec.name}: {summary}", "", f"`{spec.source}` in {mode}, run `{run_id}`.", "",
           markdown_table(("requirement", "text", "check", "verdict", "measured", "run"), rows)]  # fmt: skip
@@ -92,7 +97,7 @@ def _html(spec: Spec, verdicts: list[Verdict], out: Path, mode: str, run_id: str
     e = html.escape
     rows = []
     for v in verdicts:
-        measured = "<br>".join(e(j.line()) for j in v.judged) or e(v.why)
+        measured = "<br>".join(e(line) for line in _measured(v)) or e(v.why)
         link = os.path.relpath(v.folder, out)
         rows.append(f"<tr class='{v.verdict}'><td>{e(v.requirement)}</td><td>{e(v.text)}</td><td>{v.check}: {e(v.scenario)} / "
                     f"{e(v.controller)}</td><td><b>{v.verdict.upper()}</b></td><td>{measured}</td>"

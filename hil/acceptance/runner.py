@@ -64,7 +64,7 @@ def run_spec(spec: Spec, out: Path, mode: str, *, bus: str = "udp_multicast", da
     jobs: list[tuple[Verdict, Check, Path]] = []
     for req in spec.requirements:
         for check in req.checks:
-            v = Verdict(req.id, req.text, check.index, mode, check.label, check.controller)
+            v = Verdict(req.id, req.text, check.index, mode, check.label, check.controller_name or check.controller)
             v.brakes = "external" if check.brakes == "ecu" and ecu == "external" and mode != "sil" else check.brakes
             verdicts.append(v)
             folder = out / "checks" / f"{req.id}-{check.index}"

@@ -24,6 +24,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -268,9 +269,11 @@ def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = Tru
     """A SIL run's folder (``out_dir`` already prepared)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    csv_path = write_timeseries(result.series, out / "timeseries.csv")
     files = {
-        "metrics": write_json({"status": "completed", **result.metrics}, out / "metrics.json", run_id),
-        "timeseries": write_timeseries(result.series, out / "timeseries.csv"),
+        "metrics": write_json({"status": "completed", **result.metrics, "brakes": result.brakes}, out / "metrics.json", run_id),
+        "timeseries": csv_path,
+        "timeseries (parquet)": csv_path.with_suffix(".parquet"),
     }
     if record:
         from hil.recording.runs import write_sil  # rerun loads only where a run records
@@ -282,7 +285,8 @@ def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = Tru
         files["plot"] = plot_runs(
             [(result.controller, result.series)],
             runway_width_m=result.scenario.plant.runway.width_m,
-            title=f"{result.scenario.name}: controller {result.controller}",
+            rudder_limit_deg=math.degrees(result.scenario.plant.aircraft.rudder.angle_limit_rad),
+            title=f"{result.scenario.name}: controller {result.controller}, brakes {result.brakes}",
             path=out / "plot.png",
         )
     return files

@@ -140,6 +140,7 @@ def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str 
     plant = stats.get("plant", {})
     timing["plant_startup_s"] = plant.get("startup_s")
     timing["plant_deadline_misses"] = plant.get("deadline_misses")
+    timing["plant_realtime_priority"] = plant.get("realtime_priority")  # SCHED_FIFO granted (None in lockstep)
     timing["plant_command_timeouts"] = plant.get("command_timeouts")
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",

@@ -3,7 +3,8 @@
 python-can's UDP multicast bus binds on every interface of the namespace it runs in, so on the
 host it would put rig frames on the LAN. A namespace made by ``unshare -n`` holds only ``lo``;
 with multicast on and a route for 224.0.0.0/4 the frames go nowhere but between the processes
-in it.
+in it. An ordinary user gets the same with ``unshare -rn`` (a user namespace of its own too,
+where the kernel allows unprivileged ones), which the rig takes where ``-n`` is refused.
 
 Which interfaces exist is read from the process's own namespace (``socket.if_nameindex``), not
 from ``/sys/class/net``: sysfs keeps showing the namespace it was mounted in, so after
@@ -15,13 +16,13 @@ runs: it sets up loopback multicast and then execs CMD.
 
 from __future__ import annotations
 
-import ctypes
 import os
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -30,7 +31,13 @@ from hil.errors import BusError
 ENV_MARKER = "HIL_NETNS"
 MULTICAST_ROUTE = "224.0.0.0/4"
 
-_unshare: str | None = None  # its path, once a probe has shown it works here
+_unshare: list[str] | None = None  # the command that makes a namespace here, once a probe has shown it works
+
+# what to do where no namespace can be made: the kernel's switches for unprivileged user
+# namespaces (Debian's and Ubuntu's own, then AppArmor's on Ubuntu 23.10 and later)
+NO_NAMESPACE_ADVICE = ("allow unprivileged user namespaces (sysctl -w kernel.unprivileged_userns_clone=1; on Ubuntu "
+                       "also kernel.apparmor_restrict_unprivileged_userns=0), or run as root, or use a CAN "
+                       "interface instead: --bus socketcan:vcan0")  # fmt: skip
 
 
 def interfaces() -> list[str]:
@@ -68,23 +75,33 @@ def setup_loopback_multicast() -> None:
     _ip("route", "replace", MULTICAST_ROUTE, "dev", "lo")
 
 
-def _check_unshare() -> str:
-    # Probe once: a refused unshare inside the real command would look like that command failing.
+def _check_unshare() -> list[str]:
+    """``unshare -n`` where this process may make a network namespace (root), else ``unshare
+    -rn``: a user namespace of its own too, in which this user is root, as an ordinary user may
+    make wherever the kernel allows unprivileged user namespaces (Debian's, Ubuntu's and
+    Fedora's default). Probed once: a refused unshare inside the real command would look like
+    that command failing."""
     global _unshare
     if _unshare is None:
         path = shutil.which("unshare")
         if path is None:
             raise BusError("cannot make a private network namespace: the unshare command (util-linux) is not installed")
-        p = subprocess.run([path, "-n", "true"], capture_output=True, text=True, timeout=10)
-        if p.returncode != 0:
+        said = []
+        for flags in (["-n"], ["-r", "-n"]):
+            p = subprocess.run([path, *flags, "true"], capture_output=True, text=True, timeout=10)
+            if p.returncode == 0:
+                _unshare = [path, *flags]
+                break
+            said.append(f"unshare {' '.join(flags)}: {p.stderr.strip() or f'exit {p.returncode}'}")
+        else:
             who = "not root" if os.geteuid() != 0 else "root, but the kernel or a sandbox forbids it"
-            raise BusError(f"cannot make a private network namespace ({who}): unshare -n: {p.stderr.strip()}")
-        _unshare = path
+            raise BusError(f"cannot make a private network namespace ({who}): {'; '.join(said)}. "
+                           f"To run on udp_multicast: {NO_NAMESPACE_ADVICE}")  # fmt: skip
     return _unshare
 
 
 def _prelude(cmd: list[str], env_marker: str) -> tuple[list[str], dict[str, str]]:
-    return [_check_unshare(), "-n", sys.executable, "-m", "hil.bus.netns", "--", *cmd], {env_marker: "1"}
+    return [*_check_unshare(), sys.executable, "-m", "hil.bus.netns", "--", *cmd], {env_marker: "1"}
 
 
 def run_in_private_netns(cmd: list[str], **popen_kwargs) -> subprocess.CompletedProcess:
@@ -115,13 +132,14 @@ def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER, relay
 
     try:
         full, marker = _prelude([sys.executable, "-m", "hil.cli", *argv], env_marker)
-        child = subprocess.Popen(full, env={**os.environ, **marker}, start_new_session=True, preexec_fn=die_with_parent)
+        bridge = {} if relay is None else relay.env()
+        child = subprocess.Popen(full, env={**os.environ, **marker, **bridge}, start_new_session=True, preexec_fn=die_with_parent)
     except BaseException:
         if relay is not None:
             relay.close()
         raise
     if relay is not None:
-        relay.start(child.pid)
+        relay.start()
     restore = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
@@ -136,16 +154,18 @@ def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER, relay
     return 128 - code if code < 0 else code
 
 
-CLONE_NEWNET = 0x40000000
 JOIN_TIMEOUT_S = 60.0  # a viewer that connects before the run's side listens waits this long
 DRAIN_S = 5.0
+BRIDGE_ENV = "HIL_LIVE_BRIDGE"  # the Unix socket the run's side listens on, handed to the re-executed child
 
 
 class PortForward:
-    """A TCP port here joined to 127.0.0.1 of another process's network namespace: each
-    connection accepted here gets a thread that moves itself into that namespace (``setns``
-    acts on the calling thread only; a socket stays in the namespace it was made in), connects
-    there, and copies bytes both ways until either side closes."""
+    """A TCP port here joined to 127.0.0.1 of a run's private network namespace. A network
+    namespace does not divide the file system, so the two sides meet at a Unix socket in a
+    folder of this process's: the run's side (``Bridge``, in the child, told the socket's path
+    by ``BRIDGE_ENV``) listens there and connects on to its own loopback. Nothing here has to
+    enter the child's namespace, which an ordinary user may not do (``setns`` needs
+    CAP_SYS_ADMIN where this process lives), so the live view works with and without root."""
 
     def __init__(self, host: str, port: int):
         from hil.errors import ConfigError
@@ -156,13 +176,17 @@ class PortForward:
         except OSError as exc:
             raise ConfigError("--live", "endpoint", "a free port for the live view (--live PORT picks another)",
                               f"{host}:{port}: {exc.strerror or exc}") from None  # fmt: skip
+        self._dir = tempfile.mkdtemp(prefix="hil-live-")  # short: a Unix socket's path has 107 bytes at most
+        self.path = os.path.join(self._dir, "bridge")
         self._socks: list[socket.socket] = []
         self._pumps: list[threading.Thread] = []
         self._closed = False
-        self.pid = 0
 
-    def start(self, pid: int) -> None:
-        self.pid = pid
+    def env(self) -> dict[str, str]:
+        """What the child is started with, so that its ``Bridge`` listens where this connects."""
+        return {BRIDGE_ENV: self.path}
+
+    def start(self) -> None:
         threading.Thread(target=self._accept, name="port-forward", daemon=True).start()
 
     def _accept(self) -> None:
@@ -176,7 +200,7 @@ class PortForward:
 
     def _join(self, conn: socket.socket) -> None:
         try:
-            inner = self._connect_inside()
+            inner = _connect_retrying(lambda: _unix_connection(self.path), lambda: self._closed)
         except OSError as exc:
             print(f"hil: live view: no way into the run's namespace ({exc}); the run goes on", file=sys.stderr, flush=True)
             conn.close()
@@ -186,29 +210,6 @@ class PortForward:
         self._pumps.append(back)  # inside to here: what close() lets finish
         back.start()
         _pump(conn, inner)
-
-    def _connect_inside(self) -> socket.socket:
-        deadline = time.monotonic() + JOIN_TIMEOUT_S
-        mine = os.stat("/proc/thread-self/ns/net").st_ino
-        theirs = f"/proc/{self.pid}/ns/net"
-        while os.stat(theirs).st_ino == mine:  # the child has not unshared yet
-            if time.monotonic() > deadline or self._closed:
-                raise OSError(f"process {self.pid} never left this namespace")
-            time.sleep(0.05)
-        fd = os.open(theirs, os.O_RDONLY)
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            if libc.setns(fd, CLONE_NEWNET) != 0:
-                raise OSError(ctypes.get_errno(), f"setns into {theirs}: {os.strerror(ctypes.get_errno())}")
-        finally:
-            os.close(fd)
-        while True:  # the run's side (its proxy) may not listen yet
-            try:
-                return socket.create_connection(("127.0.0.1", self.port), timeout=2.0)
-            except OSError:
-                if time.monotonic() > deadline or self._closed:
-                    raise
-                time.sleep(0.1)
 
     def close(self, drain_s: float = DRAIN_S) -> None:
         """Stop listening; the bytes still coming out of the namespace (its side has closed)
@@ -226,6 +227,83 @@ class PortForward:
                 s.close()
             except OSError:
                 pass
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+class Bridge:
+    """The run's side of a ``PortForward``: the Unix socket at ``path`` joined to
+    127.0.0.1:``port`` of this namespace (the live view's proxy), one pair of pumps a viewer."""
+
+    def __init__(self, path: str, port: int):
+        self.port = port
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._listener.bind(path)
+        self._listener.listen()
+        self._socks: list[socket.socket] = []
+        self._pumps: list[threading.Thread] = []
+        self._closed = False
+        threading.Thread(target=self._accept, name="live-bridge", daemon=True).start()
+
+    @classmethod
+    def from_env(cls, port: int) -> Bridge | None:
+        path = os.environ.get(BRIDGE_ENV)
+        return None if not path else cls(path, port)
+
+    def _accept(self) -> None:
+        while not self._closed:
+            try:
+                conn, _ = self._listener.accept()
+            except OSError:
+                return
+            self._socks.append(conn)
+            threading.Thread(target=self._join, args=(conn,), daemon=True).start()
+
+    def _join(self, conn: socket.socket) -> None:
+        try:  # the proxy may not listen yet
+            inner = _connect_retrying(lambda: socket.create_connection(("127.0.0.1", self.port), timeout=2.0),
+                                      lambda: self._closed)  # fmt: skip
+        except OSError:
+            conn.close()
+            return
+        self._socks.append(inner)
+        back = threading.Thread(target=_pump, args=(inner, conn), daemon=True)
+        self._pumps.append(back)
+        back.start()
+        _pump(conn, inner)
+
+    def close(self, drain_s: float = DRAIN_S) -> None:
+        """After the proxy has gone: what it sent last gets ``drain_s`` to leave, then every socket goes."""
+        self._closed = True
+        deadline = time.monotonic() + drain_s
+        for pump in list(self._pumps):
+            pump.join(max(0.0, deadline - time.monotonic()))
+        for s in (self._listener, *self._socks):
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
+def _unix_connection(path: str) -> socket.socket:
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        s.connect(path)
+    except OSError:
+        s.close()
+        raise
+    return s
+
+
+def _connect_retrying(connect, closed) -> socket.socket:
+    """``connect()`` until it works, ``JOIN_TIMEOUT_S`` at most: the other side may not listen yet."""
+    deadline = time.monotonic() + JOIN_TIMEOUT_S
+    while True:
+        try:
+            return connect()
+        except OSError:
+            if time.monotonic() > deadline or closed():
+                raise
+            time.sleep(0.1)
 
 
 def _pump(src: socket.socket, dst: socket.socket) -> None:

@@ -30,7 +30,7 @@ def add_subparser(sub, common) -> None:
         "alive counter, and its period jitter (p50/p99/max of abs(period - cycle)). A table on stdout, "
         "JSON with --json. Exit 0 if every message is healthy, 1 on any violation (missing, rate off, "
         "CRC, DLC or counter errors), 2 on bad input. On udp_multicast it listens inside a private "
-        "network namespace, as hil run does (unshare -n; needs root).",
+        "network namespace, as hil run does (unshare -n as root, unshare -rn as an ordinary user).",
     )
     add_bus_argument(p, help="the bus to listen to")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to listen (default: 5)")

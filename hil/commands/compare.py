@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from hil.artefacts.plot import plot_runs
 from hil.artefacts.tables import metrics_table
 from hil.campaigns.engine import SilCase, parse_dask, run_sil_cases
 from hil.commands._args import CONTROLLER_FORMS, add_dask_argument, add_out_arguments, controller_list, prepare_out
+from hil.kernels.warm import ensure_warm
 from hil.config.scenario import load_scenario
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
@@ -45,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
     oracle = oracle_run(args.oracle, scenario) if args.oracle else None
+    ensure_warm()  # a first run on these sources compiles before it starts, and says so
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     study = {"study_brakes": True} if args.study_brakes else {}
     results = run_sil_cases([SilCase(s.name, scenario, s.spec, study if s.spec not in ("none", "pilot") and s.builtin else {},
@@ -66,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     plot_runs(
         [(n, r.series) for n, r in results.items()],
         runway_width_m=scenario.plant.runway.width_m,
+        rudder_limit_deg=math.degrees(scenario.plant.aircraft.rudder.angle_limit_rad),
         title=f"{scenario.name}: {', '.join(s.name for s in specs)}",
         path=out / "compare.png",
     )

@@ -42,6 +42,9 @@ def run(args) -> int:
     controller_arg(args)
     if (code := private_netns(args)) is not None:
         return code
+    from hil.kernels.warm import ensure_warm
+
+    ensure_warm()  # a first run on these sources compiles before the first case, and says so
     t0 = time.monotonic()
     rows = run_fault_campaign(args.out, chosen, args.controller, args.scenario)
     print(markdown(rows))

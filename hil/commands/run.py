@@ -8,7 +8,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from hil.artefacts.folder import check_writable, held_lock, new_run_id, prepare
+from hil.artefacts.folder import WIRE_DBC, check_writable, held_lock, new_run_id, prepare
 from hil.bus.adapters import fd_spec
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
@@ -16,9 +16,10 @@ from hil.bus.netns import ENV_MARKER
 from hil.bus.transport import parse_bus_spec
 from hil.commands._args import (MODES, add_bus_argument, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
                                controller_arg, private_netns)  # fmt: skip
-from hil.commands.sil import print_headline
+from hil.commands.sil import BRAKES_SAID, print_headline
 from hil.config.fault_plan import check_mode
 from hil.config.scenario import load_scenario
+from hil.kernels.warm import ensure_warm
 from hil.errors import ConfigError
 from hil.nodes.launcher import EXTERNAL, NODES, SILENT_S, RunFailed, RunPlan, launch
 from hil.nodes.node import STARTUP_TIMEOUT_S
@@ -35,7 +36,7 @@ def add_subparser(sub, common) -> None:
         "--out: metrics.json (as hil sil), plot.png, timing.json (frames sent/received/rejected per message, "
         "period jitter, sensor-to-command latency, deadline misses), bus.log (candump format), "
         "timeseries.csv, nodes/*.json and logs/*.log. On udp_multicast the run happens inside a "
-        "private network namespace with only loopback (made with unshare -n; needs root).",
+        "private network namespace with only loopback (unshare -n as root, unshare -rn as an ordinary user).",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="built-in scenario name or TOML file (default: paper-0.9-0.3)")
     add_controller_argument(p, "mpc", external=True)
@@ -73,8 +74,7 @@ def add_subparser(sub, common) -> None:
 
 
 def run(args) -> int:
-    if args.controller != EXTERNAL:
-        controller_arg(args)
+    name = args.controller if args.controller == EXTERNAL else controller_arg(args).name
     # a bad scenario, DBC or run folder fails here, before any process starts
     delays = parse_start_delays(args.start_delay)
     check_startup_timeout(args.startup_timeout)
@@ -103,11 +103,13 @@ def run(args) -> int:
     if args.brakes == EXTERNAL:
         print(f"hil run: --brakes external: no brake ECU node; the plant waits {args.startup_timeout:g} s at the start "
               f"barrier for the ECU's BRAKE_STATUS on {bus} (docs/acceptance.md#against-a-brake-ecu-on-the-bus)", file=sys.stderr, flush=True)  # fmt: skip
+    ensure_warm()  # a first run on these sources compiles before its nodes start, and says so
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
-                   run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after)  # fmt: skip
+                   run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after,
+                   controller_name=name)  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:
@@ -120,8 +122,9 @@ def run(args) -> int:
 def report(args, bus: str, result: dict) -> None:
     """What a run gave, on stdout, also for a run that did not complete."""
     m, t = result["metrics"], result["timing"]
-    print(f"{m.get('scenario', args.scenario)} / {args.controller} on {bus}, {args.mode}, brakes {args.brakes}: "
-          f"{m.get('end_reason', 'no result')} -> {args.out}  [status {m['status']}]")  # fmt: skip
+    print(f"{m.get('scenario', args.scenario)} / {m.get('controller', args.controller)} on {bus}, {args.mode}, brakes "
+          f"{args.brakes}: {m.get('end_reason', 'no result')} -> {args.out}  [status {m['status']}]")  # fmt: skip
+    print(f"  {'brakes':22s} {BRAKES_SAID.get(args.brakes, args.brakes)}")
     if "left_runway" in m:
         print_headline(m)
     lat = t.get("sensor_to_command_latency", {})
@@ -129,6 +132,9 @@ def report(args, bus: str, result: dict) -> None:
         print(f"  {'latency p50/p99/max':22s} {lat['p50_ms']:.3f} / {lat['p99_ms']:.3f} / {lat['max_ms']:.3f} ms (sensor to command)")
     misses = t.get("plant_deadline_misses") if args.mode == "realtime" else "n/a in lockstep"
     print(f"  {'deadline misses':22s} {misses}")
+    if args.mode == "realtime" and t.get("plant_realtime_priority") is False:
+        print(f"  {'real-time priority':22s} none: SCHED_FIFO needs root (CAP_SYS_NICE); the deadlines above are the "
+              "default scheduler's")  # fmt: skip
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
     saturated = {f"{n}: {sig}": c for n, h in t.get("bus_health", {}).items() for sig, c in (h.get("saturated") or {}).items()}
@@ -140,11 +146,18 @@ def report(args, bus: str, result: dict) -> None:
     foreign = {n: h["foreign_senders"] for n, h in t.get("bus_health", {}).items() if h.get("foreign_senders")}
     if foreign:
         print(f"  {'FOREIGN SENDERS':22s} {foreign} (another node sends on a rig id)")
-    for name in ("metrics.json", "timing.json", "bus.log", "bus.mf4", "timeseries.csv", "timeseries.parquet", "plot.png"):
-        if (Path(args.out) / name).exists():
-            print(f"  {name:22s} {Path(args.out) / name}" + ("  (ASAM MDF 4, the DBC embedded)" if name == "bus.mf4" else ""))
+    out = Path(args.out)
+    for name in ("metrics.json", "timing.json", "bus.log", "bus.mf4", WIRE_DBC, "timeseries.csv", "timeseries.parquet",
+                 "plot.png"):  # fmt: skip
+        if (out / name).exists():
+            print(f"  {name:22s} {out / name}" + ("  (ASAM MDF 4, the DBC embedded)" if name == "bus.mf4" else ""))
     verified = "verified by rerun rrd verify" if result.get("recording_verified") else "NOT verified"
     print(f"  {'recording.rrd':22s} {result['recording']} ({verified}; hil review / hil snapshot {args.out})")
+    for sub, what in (("nodes", "each node's own figures"), ("recordings", "each node's recording, merged above"),
+                      ("logs", "each node's log")):  # fmt: skip
+        names = sorted(p.name for p in (out / sub).iterdir() if p.is_file()) if (out / sub).is_dir() else []
+        if names:
+            print(f"  {sub + '/':22s} {out / sub}: {', '.join(names)} ({what})")
 
 
 

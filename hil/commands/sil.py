@@ -13,6 +13,7 @@ from hil.bus.dbc import DEFAULT_DBC
 from hil.commands._args import add_controller_argument, add_out_arguments, controller_arg, prepare_out
 from hil.config.ranges import check_ranges
 from hil.config.scenario import builtin_names, load_scenario
+from hil.kernels.warm import ensure_warm
 from hil.progress import Progress
 from hil.plugins import build_controller
 from hil.sil.loop import controller_context, run_sil
@@ -45,6 +46,15 @@ def add_subparser(sub, common) -> None:
     p.set_defaults(func=run)
 
 
+# which brakes ran, in a summary's words: the two commands' defaults differ (SIL: the
+# controller's torques as they are; the rig: its brake ECU node), and each says how to get the other's
+BRAKES_SAID = {
+    "internal": "internal: the torques applied as commanded (hil sil's default; hil run --brakes internal for the same)",
+    "ecu": "ecu: the emulated brake ECU between command and wheels (hil run's default; hil sil --brakes ecu for the same)",
+    "external": "external: a brake ECU on the bus, started apart (hil brake-ecu --serve, or a real one)",
+}
+
+
 def print_headline(metrics: dict, stream=sys.stdout) -> None:
     for key in HEADLINE:
         v = metrics.get(key)
@@ -59,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     if not ctrl.builtin:
         build_controller(ctrl.spec, controller_context(scenario))  # a plugin that cannot be built: before the folder
     check_ranges(codec, scenario)  # a DBC too narrow for this scenario's physics is named, not run wrongly
+    ensure_warm()  # a first run on these sources compiles before it starts, and says so
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     # a stop takes v0 / decel (the run may end sooner, off the runway)
     expected = min(scenario.max_time_s, scenario.plant.initial_speed_mps / scenario.target_decel_mps2)
@@ -69,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     files = write_run(result, args.out, run_id=run_id, plot=not args.no_plot)
     print(f"{scenario.name} / {ctrl.name}: {result.end_reason} -> {args.out}")
+    print(f"  {'brakes':22s} {BRAKES_SAID[args.brakes]}")
     print_headline(result.metrics)
     if result.metrics.get("commands_limited"):
         print(f"  {'commands limited':22s} {result.metrics['commands_limited']} (periods sent clamped to the aircraft's limits)")

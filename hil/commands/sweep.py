@@ -50,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--oracle-max-iter", "oracle_max_iter", "a whole number >= 1", n)
         campaign = with_oracle(campaign, n)
     out = check_writable(Path(args.out))
+    from hil.kernels.warm import ensure_warm
+
+    ensure_warm()  # a first run on these sources compiles before the workers start, and says so
     resumed = open_campaign_folder(out, campaign, force=args.force, command=shlex.join(["hil", *args.argv]))
 
     def stop(signum, frame):  # SIGTERM as Ctrl-C: the engine's workers are shut down on the way out

@@ -10,6 +10,7 @@ from pathlib import Path
 from hil.commands._args import add_bus_argument, add_dask_argument, add_out_arguments, prepare_out, private_netns
 from hil.config.spec import MODES, Spec, load_spec
 from hil.errors import ConfigError
+from hil.kernels.warm import ensure_warm
 
 
 def add_subparser(sub, common) -> None:
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--junit", "file", "a file to write", str(args.junit))
     if args.mode != "sil" and args.bus.startswith("udp_multicast") and (code := private_netns(args)) is not None:
         return code
+    ensure_warm()  # a first run on these sources compiles before the checks start, and says so
     run_id = prepare_out(args, shlex.join(["hil", *args.argv]))
     out = Path(args.out)
     n_checks = sum(len(r.checks) for r in spec.requirements)

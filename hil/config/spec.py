@@ -26,15 +26,18 @@ evaluated as code. Every error is one line naming the file and key.
 
 from __future__ import annotations
 
+import difflib
 import math
 import operator
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.artefacts.names import (BUS_METRICS, BUS_SERIES_COLUMNS, CAMPAIGN_ROW_KEYS, FAULT_ROW_KEYS, ORACLE_METRICS, RUN_METRICS,
+                                 SERIES_COLUMNS)  # fmt: skip
 from hil.config.reaction import NUMBER as _NUMBER
 from hil.config.reaction import Reaction, parse_reaction
-from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source
+from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source, with_dotted
 from hil.errors import ConfigError, Said
 
 MODES = ("sil", "lockstep", "realtime")
@@ -75,6 +78,7 @@ class Check:
     react: tuple[Reaction, ...] = ()  # reactions judged on the run's bus.log
     fault: str = ""  # a case of hil faults, run instead of the scenario
     campaign: str = ""  # a campaign (file or built-in), run instead of the scenario
+    controller_name: str = ""  # what reports call the controller: a plugin's name, not its file
 
     @property
     def kind(self) -> str:
@@ -143,6 +147,8 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
         if k not in known:
             r.fail(k, f"one of {', '.join(sorted(known))}", Said("an unknown key"))
     default_ctrl = data.get("controller", "mpc")
+    if not isinstance(default_ctrl, str):
+        r.fail("controller", "a controller's name, module:Class or path/to/file.py:Class", default_ctrl)
     reqs = data.get("requirement")
     if not isinstance(reqs, list) or not reqs:
         r.fail("requirement", "at least one [[requirement]] table", reqs)
@@ -182,17 +188,22 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     sc, fault, campaign = _what(r, c, cw, base)
     ctrl = c.get("controller", default_ctrl)
     try:
-        ctrl = resolve(ctrl, f"{source}: {cw}.controller").spec
+        found = resolve(_from_spec_folder(ctrl, base), f"{source}: {cw}.controller")
     except ConfigError as exc:
         raise ConfigError(source, f"{cw}.controller", exc.expected, exc.got) from None
+    ctrl = found.spec
     overrides = c.get("set", {})
     if not isinstance(overrides, dict) or (overrides and not sc):
         r.fail(f"{cw}.set", "a table of dotted scenario keys (a scenario check's)", overrides)
+    if sc:
+        _check_scenario(r, sc, overrides, cw, c["scenario"])
     expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
     over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
     bus = tuple(_strings(r, c, "bus", cw))
     reacts = _strings(r, c, "react", cw)
-    codec = load_codec(DEFAULT_DBC) if reacts else None  # the names a reaction uses are the DBC's
+    codec = load_codec(DEFAULT_DBC) if reacts or bus else None  # the names a reaction or a bus check uses are the DBC's
+    for m in bus:
+        _known(r, f"{cw}.bus", m, ("all", *codec.message_names()), "all, or a message of the DBC")
     react = tuple(parse_reaction(p, source, f"{cw}.react", codec) for p in reacts)
     if not expect and not over and not bus and not react:
         r.fail(cw, "at least one predicate in expect, over, bus or react", Said("none"))
@@ -206,9 +217,7 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     if not isinstance(study, bool) or study and (ctrl not in ("lqr", "mpc-paper", "mpc") or not sc):
         r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only, in a scenario check)", study)
     if campaign:
-        from hil.config.campaign import load_campaign
-
-        runs = load_campaign(campaign).controllers
+        runs = _campaign(r, cw, campaign).controllers
         if ctrl not in runs:
             r.fail(f"{cw}.controller", f"a controller the campaign runs ({', '.join(runs)})", ctrl)
     allowed, why = _allowed(study, bus, react, fault, campaign)
@@ -218,7 +227,14 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     for m in modes:
         if m not in allowed:
             r.fail(f"{cw}.modes", f"modes from {', '.join(allowed)}{why}", m)
-    return Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes, react, fault, campaign)
+    # the names last: what a run cannot judge (a misspelt metric) is the spec's error, not a failed check
+    known = _metric_names(r, cw, fault, campaign)
+    for p in expect:
+        _known(r, f"{cw}.expect", p.quantity, known, "a metric of what the check runs")
+    for p in over:
+        _known(r, f"{cw}.over", p.quantity, SERIES_COLUMNS + BUS_SERIES_COLUMNS, "a column of the run's time series")
+    return Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes, react, fault, campaign,
+                 found.name)  # fmt: skip
 
 
 def _what(r: Reader, c: dict, cw: str, base: Path | None) -> tuple[str, str, str]:
@@ -264,3 +280,67 @@ def _strings(r: Reader, table: dict, key: str, where: str) -> list[str]:
     if not isinstance(got, list) or not all(isinstance(x, str) for x in got):
         r.fail(f"{where}.{key}", "an array of strings", got)
     return got
+
+
+def _from_spec_folder(ctrl, base: Path | None):
+    """A controller ``path/to/file.py:Class`` from the spec's folder, as a scenario or campaign
+    file is; names and ``module:Class`` as they are."""
+    if not isinstance(ctrl, str) or base is None:
+        return ctrl
+    path, sep, attr = ctrl.rpartition(":")
+    if sep and path.endswith(".py") and not Path(path).is_absolute():
+        return f"{(base / path).resolve()}:{attr}"
+    return ctrl
+
+
+def _check_scenario(r: Reader, scenario: str, overrides: dict, cw: str, written) -> None:
+    """The check's scenario with its ``set`` applied, validated as the run will read it: a bad
+    key or value is the spec's error, named by its ``set`` key, before anything is written."""
+    from hil.config.scenario import builtin_names, parse_scenario
+
+    try:
+        doc = parse_toml(*read_source(scenario, "scenarios", "scenario"))
+    except ConfigError as exc:
+        if exc.key != "file":
+            raise  # the scenario file's own mistake names the file
+        r.fail(f"{cw}.scenario", f"a built-in scenario ({', '.join(builtin_names())}) or a scenario file (relative to the "
+               "spec)", Said(f"{written!r}: {exc.got}"))  # fmt: skip
+    for key, value in overrides.items():
+        try:
+            with_dotted(doc, {key: value})
+        except (TypeError, AttributeError):
+            r.fail(f'{cw}.set."{key}"', "a dotted key into the scenario's tables", Said("a value where a table would be"))
+    try:
+        parse_scenario(doc, f"{scenario} with {cw}.set")
+    except ConfigError as exc:
+        touched = [k for k in overrides if exc.key == k or exc.key.startswith(f"{k}.") or k.startswith(f"{exc.key}.")]
+        if not touched:
+            raise ConfigError(scenario, exc.key, exc.expected, exc.got) from None  # the scenario file's own mistake
+        raise ConfigError(r.source, f'{cw}.set."{touched[0]}"', exc.expected, exc.got) from None
+
+
+def _campaign(r: Reader, cw: str, campaign: str):
+    from hil.config.campaign import builtin_campaigns, load_campaign
+
+    if not Path(campaign).is_absolute() or Path(campaign).exists():
+        return load_campaign(campaign)  # its own mistakes name its file
+    r.fail(f"{cw}.campaign", f"a built-in campaign ({', '.join(builtin_campaigns())}) or a campaign file (relative to the "
+           "spec)", Said(f"{campaign}: no such file"))  # fmt: skip
+
+
+def _metric_names(r: Reader, cw: str, fault: str, campaign: str) -> tuple[str, ...]:
+    """What ``expect`` may name: a run's metrics, a fault case's row, or a campaign case's row."""
+    if fault:
+        return FAULT_ROW_KEYS
+    if campaign:
+        c = _campaign(r, cw, campaign)
+        return RUN_METRICS + ORACLE_METRICS + CAMPAIGN_ROW_KEYS + tuple(c.grid_keys) + tuple(c.mc_keys) + tuple(dict(c.fixed))
+    return RUN_METRICS + BUS_METRICS
+
+
+def _known(r: Reader, key: str, name: str, known, what: str) -> None:
+    if name in known:
+        return
+    near = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
+    hint = f" (did you mean {', '.join(near)}?)" if near else f" ({', '.join(known)})" if len(known) <= 12 else ""
+    r.fail(key, f"{what}{hint}", Said(f"{name!r}, which no run has"))

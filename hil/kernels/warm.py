@@ -9,9 +9,11 @@ removes the cache folders of earlier source versions (``plant/jit.py``).
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 
 def warm() -> float:
@@ -47,12 +49,54 @@ def warm() -> float:
     return time.perf_counter() - t0
 
 
+def marker() -> Path:
+    """The file that says ``warm`` has filled the cache for these sources at this place: numba
+    keys its entries by the source file's path, so a wheel's and a checkout's sharing one cache
+    folder are warmed apart."""
+    import hashlib
+
+    import numba
+
+    import plant.jit  # noqa: F401 - names the cache folder
+
+    here = hashlib.sha1(str(Path(plant.jit.__file__).resolve().parent).encode()).hexdigest()[:8]
+    return Path(numba.config.CACHE_DIR) / f"warm-{here}.done"
+
+
+def ensure_warm(say=None) -> float | None:
+    """Before a command's first run on this install: compile every kernel now, saying so once,
+    so that the run's own figures (wall time, realtime_factor) are the run's and not the
+    compiler's. The seconds it took, or None where there was nothing to do (the cache is warm,
+    the JIT is off, or the cache cannot be written, where each process compiles for itself)."""
+    import numba
+
+    done = marker()
+    if numba.config.DISABLE_JIT or done.exists():
+        return None
+    folder = done.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    if not os.access(folder, os.W_OK):
+        return None
+    say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+    say(f"hil: compiling the plant's and the controllers' kernels into {folder}: once for these sources, 20-60 s "
+        "(later runs load them in a second)")  # fmt: skip
+    took = warm()
+    try:
+        done.write_text(f"{took:.1f} s\n")
+    except OSError:
+        pass  # a full disk: the next run compiles nothing it has, and says this again
+    say(f"hil: kernels compiled in {took:.0f} s, before the run: its figures do not include it")
+    return took
+
+
 def prune() -> list[str]:
     """Remove the cache folders of other source versions (plant/jit.py names each by its
     sources' fingerprint; an edited tree leaves the old one behind)."""
     import re
     import shutil
-    from pathlib import Path
 
     import numba
 
@@ -66,7 +110,12 @@ def prune() -> list[str]:
 
 
 def main() -> int:
-    print(f"kernels ready in {warm():.1f} s", file=sys.stderr)
+    took = warm()
+    print(f"kernels ready in {took:.1f} s", file=sys.stderr)
+    try:
+        marker().write_text(f"{took:.1f} s\n")
+    except OSError:
+        pass  # a cache that cannot be written: each process compiles for itself
     removed = prune()
     if removed:
         print(f"removed {len(removed)} cache folder(s) of other source versions", file=sys.stderr)

@@ -18,6 +18,7 @@ time-out passes) and the run ends with status ``node_lost``. SIGTERM, SIGINT or 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import threading
@@ -78,6 +79,11 @@ class RunPlan:
     live: Endpoint | None = None  # serve a live view there (hil.recording.live): the nodes stream to it
     plot: bool = True  # plot.png among the end's files
     silent_s: float = SILENT_S  # a node's loop still this long is silent (--silent-after)
+    controller_name: str = ""  # what outputs call the controller (a plugin's name, not its file); default: ``controller``
+
+    @property
+    def label(self) -> str:
+        return self.controller_name or self.controller
 
 
 @dataclass
@@ -135,11 +141,13 @@ def launch(plan: RunPlan) -> dict:
     plan = replace(plan, run_id=plan.run_id or folder.new_run_id())
     if plan.live is None:
         return _launch(plan)
+    from hil.bus.netns import Bridge
     from hil.recording import layout
     from hil.recording.live import LINGER_S, Proxy, announce, send_layout
 
     (Path(plan.out) / "logs").mkdir(parents=True, exist_ok=True)
     proxy = Proxy(plan.live, Path(plan.out) / "logs" / "live.log")
+    bridge = Bridge.from_env(plan.live.port) if plan.live.relayed else None  # the hil run outside's way in
     try:
         if plan.mode == "realtime":
             _keep_off_plant_cpu(proxy.proc.pid)
@@ -150,6 +158,8 @@ def launch(plan: RunPlan) -> dict:
     finally:
         if early := proxy.stop(linger_s=LINGER_S):
             print(f"hil run: the live view's proxy: {early}; the run went on without it", file=sys.stderr, flush=True)
+        if bridge is not None:
+            bridge.close()
 
 
 def _launch(plan: RunPlan) -> dict:
@@ -221,7 +231,7 @@ def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> No
     t0 = time.monotonic()
     pending = sorted(argvs, key=lambda name: delays.get(name, 0.0))
     plant = None
-    bar = Progress(plan.duration_s or load_scenario(plan.scenario).max_time_s, f"{plan.controller} {plan.mode}", unit="s simulated")
+    bar = Progress(plan.duration_s or load_scenario(plan.scenario).max_time_s, f"{plan.label} {plan.mode}", unit="s simulated")
 
     def lose(n: NodeProcess, text: str) -> None:
         bar.close()
@@ -321,7 +331,7 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
         metrics = json.loads((out / "metrics.json").read_text())
         if metrics.get("run_id") != run_id:
             metrics = {}  # not this run's: an earlier run's file cannot be in a prepared folder, but be sure
-    metrics.update(controller=plan.controller, mode=plan.mode, bus=plan.bus, brakes=plan.brakes, nodes=timing["nodes"],
+    metrics.update(controller=plan.label, mode=plan.mode, bus=plan.bus, brakes=plan.brakes, nodes=timing["nodes"],
                    silent_nodes=list(losses.silent.values()))  # fmt: skip
     for key in ("solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us"):
         metrics[key] = timing["controller"].get(key)  # the controller's own measurements, every period
@@ -348,9 +358,10 @@ def _gather(plan: RunPlan, out: Path, run_id: str, status: str, reason: str, los
         scenario = load_scenario(plan.scenario)
         with phases.timed("plot_s"):
             _write(losses, lambda: plot_runs(
-                [(f"{plan.controller} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
+                [(f"{plan.label} ({plan.mode}, bus)", read_timeseries(out / "timeseries.csv"))],
                 runway_width_m=scenario.plant.runway.width_m,
-                title=f"{scenario.name}: controller {plan.controller} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
+                rudder_limit_deg=math.degrees(scenario.plant.aircraft.rudder.angle_limit_rad),
+                title=f"{scenario.name}: controller {plan.label} on {plan.bus}, {plan.mode}, brakes {plan.brakes}",
                 path=out / "plot.png",
             ))  # fmt: skip
     with phases.timed("mf4_s"):

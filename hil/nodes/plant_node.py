@@ -78,6 +78,7 @@ class PlantNode:
         self._log = None
         self._next_progress = 1.0
         self.overruns = 0
+        self.realtime_priority: bool | None = None  # SCHED_FIFO granted (real time only; it needs CAP_SYS_NICE)
         self.step_timing: dict = {}
         self.misses: list[tuple[int, int]] = []  # (physics step, microseconds late), the first 200
         self.command_timeouts = {"rudder": 0, "brakes": 0}  # entries into each path's safe default
@@ -337,7 +338,7 @@ class PlantNode:
         if not self._start_barrier(out, lockstep=False):
             self._finish("aborted", out, 0.0)
             return "aborted"
-        try_realtime_priority("plant", 50, cpu=0)
+        self.realtime_priority = try_realtime_priority("plant", 50, cpu=0)
         gc.collect()
         gc.freeze()  # keep the collector's pauses out of the deadlines
         gc.disable()
@@ -423,7 +424,7 @@ class PlantNode:
             {"deadline_misses": self.overruns, "first_misses_step_us": self.misses, "step_timing": self.step_timing,
              "saturated_values": sum(self.node.saturated.values()), "command_timeouts": self.command_timeouts,
              "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
-             "periods": len(self.rows)},
+             "periods": len(self.rows), "realtime_priority": self.realtime_priority},
         )  # fmt: skip
 
     def _write_run(self, reason: str, wall_s: float) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 from controllers.base import ControllerContext
 from controllers.types import Command, Measurement
 from hil.artefacts.metrics import compute_metrics, trade_metrics
+from hil.artefacts.names import SERIES_COLUMNS
 from hil.bus.codec import RigCodec
 from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from, plant_inputs,
                              sensor_frames)  # fmt: skip
@@ -26,17 +27,7 @@ from plant.aircraft import AircraftPlant
 from plant.records import PlantInputs, PlantOutputs, Sensors
 from plant.ecu_model import BrakeEcu
 
-COLUMNS = (
-    "t_s", "x_m", "y_m", "heading_deg", "sideslip_deg", "speed_mps", "vx_mps", "vy_mps",
-    "yaw_rate_degps", "ax_mps2", "ay_mps2", "rudder_cmd_deg", "rudder_deg", "yaw_moment_cmd_Nm",
-    "brake_yaw_moment_Nm", "rudder_yaw_moment_Nm", "brake_cmd_left_Nm", "brake_cmd_right_Nm",
-    "brake_left_Nm", "brake_right_Nm", "slip_nose", "slip_left", "slip_right", "target_slip_left",
-    "target_slip_right", "fz_nose_N", "fz_left_N", "fz_right_N", "left_main_y_m", "right_main_y_m",
-    "left_main_vy_mps", "right_main_vy_mps", "distance_m", "est_vy_mps", "mode", "solve_time_us",
-    "wheel_nose_radps", "wheel_left_radps", "wheel_right_radps", "fx_nose_N", "fy_nose_N", "fx_left_N",
-    "fy_left_N", "fx_right_N", "fy_right_N", "alpha_nose_deg", "alpha_main_deg", "nose_y_m", "mu_left_gear",
-    "mu_right_gear", "rudder_rate_degps", "faults", "yaw_moment_delivered_est_Nm", "braking_given_up_N",
-)  # fmt: skip
+COLUMNS = SERIES_COLUMNS  # hil.artefacts.names: one list, which hil test's specs are checked against
 
 
 def ideal_measurement(sensors: Sensors) -> Measurement:
@@ -56,6 +47,7 @@ class RunResult:
     metrics: dict
     end_reason: str
     diagnostics: list | None = None  # the controller's Diagnostics per period, if asked for
+    brakes: str = "internal"  # internal, or ecu: the emulated brake ECU between command and plant
 
 
 def end_reason(out: PlantOutputs, scenario: Scenario) -> str | None:
@@ -212,4 +204,4 @@ def run_sil(
     metrics.update(status="controller_error" if failed["controller_error"] else "completed", status_reason=failed["controller_error"],
                    controller_failed_at_s=failed["controller_failed_at_s"], commands_limited=failed["commands_limited"])  # fmt: skip
     return RunResult(scenario=scenario, controller=ctrl.name, series=series, metrics=metrics, end_reason=reason,
-                     diagnostics=diags)  # fmt: skip
+                     diagnostics=diags, brakes=brakes)  # fmt: skip

@@ -204,7 +204,9 @@ def test_no_unshare_or_no_permission_is_a_bus_error(monkeypatch):
     monkeypatch.setattr(hil.bus.netns.os, "geteuid", lambda: 1000)
     refused = subprocess.CompletedProcess([], 1, "", "unshare: unshare failed: Operation not permitted\n")
     monkeypatch.setattr(subprocess, "run", lambda *a, **k: refused)
-    with pytest.raises(BusError, match=r"\(not root\).*Operation not permitted"):
+    with pytest.raises(BusError, match=r"\(not root\): unshare -n: .*Operation not permitted; unshare -r -n: .*Operation not "
+                                       r"permitted\. To run on udp_multicast: .*sysctl -w kernel\.unprivileged_userns_clone=1.*"
+                                       r"--bus socketcan:vcan0"):  # fmt: skip
         reexec_in_private_netns(["--help"])
 
 

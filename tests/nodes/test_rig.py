@@ -51,6 +51,11 @@ def test_lockstep_gives_the_same_metrics_as_sil(tmp_path, controller):
     diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
     assert not diff, f"{controller}: lockstep differs from SIL in {diff}"
     assert not bus["left_runway"]
+    # what hil test's specs are checked against (hil.artefacts.names) lists every key either writes
+    from hil.artefacts.names import BUS_METRICS, RUN_METRICS
+
+    unlisted = (set(sil) | set(bus)) - set(RUN_METRICS) - set(BUS_METRICS)
+    assert not unlisted, f"metrics.json keys missing from hil.artefacts.names: {sorted(unlisted)}"
 
 
 def _loop_frames(run: Path) -> dict[int, list[bytes]]:

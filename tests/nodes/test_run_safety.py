@@ -52,9 +52,18 @@ def _wait_for(predicate, timeout_s: float, what: str):
 # ---- a disk that fills ----------------------------------------------------------------------
 
 
+def _mount_namespace() -> list[str]:
+    """``unshare -m`` as root, ``unshare -rm`` as an ordinary user (a user namespace of its own,
+    in which a tmpfs may be mounted): a private mount namespace for a small disk either way."""
+    if shutil.which("unshare"):
+        for flags in (["-m"], ["-r", "-m"]):
+            if subprocess.run(["unshare", *flags, "true"], capture_output=True).returncode == 0:
+                return ["unshare", *flags]
+    pytest.skip("no private mount namespace here (unshare -m and -rm refused, or no unshare)")
+
+
 def test_a_full_disk_ends_the_run_with_io_error_and_every_process_gone(tmp_path):
-    if os.geteuid() != 0 or not shutil.which("unshare"):
-        pytest.skip("needs root and unshare for a private mount namespace")
+    unshare = _mount_namespace()
     mnt = tmp_path / "small"
     mnt.mkdir()
     out = mnt / "run"
@@ -62,7 +71,7 @@ def test_a_full_disk_ends_the_run_with_io_error_and_every_process_gone(tmp_path)
     # and goes with them
     script = f'mount -t tmpfs -o size=2m tmpfs "{mnt}" || exit 99; exec "$@"'
     t0 = time.monotonic()
-    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *RUN, "--controller", "mpc", "--out", str(out)],
+    p = subprocess.run([*unshare, "sh", "-c", script, "sh", *RUN, "--controller", "mpc", "--out", str(out)],
                        capture_output=True, text=True, timeout=400)  # fmt: skip
     wall = time.monotonic() - t0
     if p.returncode == 99:
@@ -82,8 +91,7 @@ def test_a_full_disk_ends_the_run_with_io_error_and_every_process_gone(tmp_path)
 def test_metrics_json_says_io_error_where_the_disk_fills_during_the_run(tmp_path):
     """hil run keeps room for its own last files: the nodes fill the disk, metrics.json still
     says what happened."""
-    if os.geteuid() != 0 or not shutil.which("unshare"):
-        pytest.skip("needs root and unshare for a private mount namespace")
+    unshare = _mount_namespace()
     mnt = tmp_path / "small"
     mnt.mkdir()
     out = mnt / "run"
@@ -91,7 +99,7 @@ def test_metrics_json_says_io_error_where_the_disk_fills_during_the_run(tmp_path
     # copy what the tmpfs held out of the namespace before it goes
     script = (f'mount -t tmpfs -o size=3m tmpfs "{mnt}" || exit 99; "$@"; rc=$?; '
               f'cp "{out}/metrics.json" "{keep}.metrics.json" 2>/dev/null; exit $rc')  # fmt: skip
-    p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *RUN, "--controller", "lqr", "--out", str(out)],
+    p = subprocess.run([*unshare, "sh", "-c", script, "sh", *RUN, "--controller", "lqr", "--out", str(out)],
                        capture_output=True, text=True, timeout=400)  # fmt: skip
     if p.returncode == 99:
         pytest.skip(f"cannot mount a tmpfs here: {p.stderr.strip()}")
@@ -214,15 +222,14 @@ end_process(0)
 @pytest.mark.parametrize("full_at_open", [False, True])
 def test_a_recording_whose_writer_died_can_be_dropped_and_its_process_ends(tmp_path, full_at_open):
     """The hang seen 1 run in several as hil run stuck in _gather on a full disk, made certain."""
-    if os.geteuid() != 0 or not shutil.which("unshare"):
-        pytest.skip("needs root and unshare for a private mount namespace")
+    unshare = _mount_namespace()
     mnt = tmp_path / "tiny"
     mnt.mkdir()
     fill = f'cat /dev/zero > "{mnt}/fill" 2>/dev/null; ' if full_at_open else ""
     script = f'mount -t tmpfs -o size=32m tmpfs "{mnt}" || exit 99; {fill}exec "$@"'
     child = [sys.executable, "-c", _DEAD_WRITER, str(mnt / "x.rrd")]
     try:
-        p = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *child], capture_output=True, text=True, timeout=90)
+        p = subprocess.run([*unshare, "sh", "-c", script, "sh", *child], capture_output=True, text=True, timeout=90)
     except subprocess.TimeoutExpired as exc:
         pytest.fail(f"the process hung once its recording failed\n{exc.stdout}\n{exc.stderr}")
     if p.returncode == 99:
