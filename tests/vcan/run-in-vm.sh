@@ -164,7 +164,14 @@ impossible() {
 
 [ "${HIL_VCAN_VM:-1}" != 0 ] || impossible "HIL_VCAN_VM=0 and vcan0 is not up"
 [ "$(uname -s)" = Linux ] && [ "$(uname -m)" = x86_64 ] || impossible "the VM needs Linux on x86_64 (this is $(uname -sm))"
-[ "$(id -u)" = 0 ] || impossible "the VM needs root (apt-get for its packages, a private mount namespace for udev)"
+# a private mount namespace for udev's rules: as root, or as an ordinary user in a user namespace
+# of its own (unprivileged user namespaces, Debian's default), where QEMU runs as that user
+mount_ns=(unshare --mount --propagation private)
+if [ "$(id -u)" != 0 ]; then
+    unshare --user --map-root-user --mount true 2>/dev/null \
+        || impossible "the VM needs root or unprivileged user namespaces (for a private mount namespace)"
+    mount_ns=(unshare --user --map-root-user --mount --propagation private)
+fi
 
 cache="${HIL_VCAN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/hil-vcan}"
 out="${HIL_VCAN_OUT:-$here/runs/vcan}"
@@ -178,6 +185,7 @@ for p in "${debs[@]}"; do
 done
 if [ "${#missing[@]}" -gt 0 ]; then
     command -v apt-get >/dev/null || impossible "missing ${missing[*]} and no apt-get to install them"
+    [ "$(id -u)" = 0 ] || impossible "missing ${missing[*]}: apt-get needs root (sudo apt-get install ${missing[*]})"
     say "installing ${missing[*]} (apt-get; about 85 MB, a minute)"
     export DEBIAN_FRONTEND=noninteractive
     # update once, first, only if the lists do not know a package yet
@@ -277,7 +285,7 @@ while IFS= read -r line; do
     esac
 done <"$fifo_dir/console" &
 reader=$!
-timeout --kill-after=20 "$timeout_s" unshare --mount --propagation private sh -c '
+timeout --kill-after=20 "$timeout_s" "${mount_ns[@]}" sh -c '
     mount --bind "$1" /usr/lib/udev/rules.d || exit 70
     shift
     exec "$@"' sh "$rules" \
