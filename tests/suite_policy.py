@@ -6,6 +6,7 @@
 - **On CI a skip is a failure** (``CI=true``): a green run means every tier ran. Only a test
   marked ``beyond_ci`` (a condition no CI machine of this kind can meet, such as a kernel with
   CAN or a real ``can0``) may skip there, and its reason is listed in ``./rig test``'s summary.
+- **No test times itself.** hypothesis's per-example deadline is off for the whole suite.
 - **Real time runs alone.** A test that drives the rig on the wall clock is marked
   ``realtime``; ``./rig test`` runs those in a serial pass of their own, after the parallel
   one, so no other test shares the machine with them. ``hil`` started from a test with
@@ -58,6 +59,13 @@ def on_ci() -> bool:
 
 
 def pytest_configure(config):
+    if config.pluginmanager.hasplugin("hypothesispytest"):  # left out in the micro-VM's tier
+        from hypothesis import settings
+
+        # hypothesis's deadline is a wall-clock time the test measures itself: the first example
+        # of a test that loads numba's kernels took 382 ms against its 200 ms on a loaded host
+        settings.register_profile("rig", deadline=None)
+        settings.load_profile("rig")
     config.addinivalue_line("markers", "realtime: drives the rig on the wall clock; ./rig test runs these alone, serially")
     config.addinivalue_line("markers", "beyond_ci(reason): needs what no CI machine of this kind has; the only skip CI allows")
 

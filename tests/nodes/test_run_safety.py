@@ -169,7 +169,12 @@ def test_a_stopped_controller_is_named_as_silent_not_as_dead(tmp_path, mode):
     assert "killed by SIGKILL" not in reason and "ended before the run did" not in reason, reason
     silent = m["silent_nodes"]
     assert [s["node"] for s in silent] == ["controller"] and silent[0]["frames_sent"] > 0, silent
-    assert 0.5 < silent[0]["last_sent_sim_s"] < 10.0, silent  # it sent until the stop, 1 s or more into the run
+    # it sent until the stop, 1 s or more into the run; the figure is its last heartbeat's (one
+    # each 200 ms of the wall clock), which in real time lags the stop by 0.2 s at most, while a
+    # lockstep run can cover a second or more in that time (a fresh clone's run stopped it with
+    # the last heartbeat still at 0.0 s)
+    lowest = 0.5 if mode == "realtime" else 0.0
+    assert lowest <= silent[0]["last_sent_sim_s"] < 10.0, silent
     assert not _leftovers(str(out)), _leftovers(str(out))
     plant = json.loads((out / "nodes" / "plant.json").read_text())
     if mode == "realtime":

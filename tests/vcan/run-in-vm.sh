@@ -68,14 +68,16 @@ if [ "${1:-}" = "--guest" ]; then
     # files, which 9p cannot do. Mounted inside the results folder, not on /tmp: the checkout
     # itself may live under the host's /tmp (a CI clone), and a tmpfs there would hide it.
     mkdir -p "$out/tmp"
-    mount -t tmpfs -o size=512m tmpfs "$out/tmp"
+    # busybox's mount, not util-linux's: that one is setuid, and where the host's files reach
+    # the guest through an ordinary user's QEMU they belong to nobody, so it would run as nobody
+    busybox mount -t tmpfs -o size=512m tmpfs "$out/tmp"
     # .venv again, from its own 9p share, with the guest's page and dentry caches on (cache=loose):
     # the root's share caches nothing, so every import of every process asks the host for each
     # file. Read-only and unchanged during the run, so nothing can go stale.
     tag=$(awk '$2 == "/tmp/hil-venv" { print $1 }' /proc/mounts)
-    if [ -n "$tag" ] && umount /tmp/hil-venv \
-        && mount -t 9p -o ro,version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose "$tag" /tmp/hil-venv \
-        && mount --bind /tmp/hil-venv "$here/.venv"; then
+    if [ -n "$tag" ] && busybox umount /tmp/hil-venv \
+        && busybox mount -t 9p -o ro,version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose "$tag" /tmp/hil-venv \
+        && busybox mount -o bind /tmp/hil-venv "$here/.venv"; then
         echo "guest: .venv on 9p with cache=loose"
     else
         echo "guest: .venv left on the root's uncached 9p"
@@ -263,6 +265,9 @@ fi
 budget_s="${HIL_VCAN_BUDGET_S:-2700}"  # each hil run in the VM takes about 2 min (docs/testing.md: where it goes)
 timeout_s=$(( budget_s - ($(date +%s) - T_START) ))
 [ "$timeout_s" -gt 60 ] || { summary "FAILED: the installs used up the ${budget_s} s budget (HIL_VCAN_BUDGET_S)"; exit 124; }
+# QEMU's 9p server holds a descriptor for each file the guest has open: an ordinary user's
+# default soft limit (1024) ran out in the guest's imports ("Too many open files")
+ulimit -Sn "$(ulimit -Hn)" 2>/dev/null || true
 say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 2 GiB; limit ${timeout_s} s); results in $out"
 t_boot=$(now)
 stamp="$out/.stamps"
@@ -289,7 +294,7 @@ timeout --kill-after=20 "$timeout_s" "${mount_ns[@]}" sh -c '
     mount --bind "$1" /usr/lib/udev/rules.d || exit 70
     shift
     exec "$@"' sh "$rules" \
-    vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G \
+    vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G --user root \
         --run "$vmlinux" --rwdir="$out" --rodir=/tmp/hil-venv="$here/.venv" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" \
     >"$fifo_dir/console" 2>&1 </dev/null &
 vm=$!
