@@ -89,9 +89,11 @@ def main(argv: list[str] | None = None) -> int:
 
         fold_bus_options(args)  # python-can's -i/-c/-b into --bus, before any command looks at it
         if args.command in NODE_COMMANDS:
-            from hil.nodes.process import name_this_process
+            from hil.nodes.channel import stamp_output
+            from hil.nodes.lifetime import name_this_process
 
             name_this_process(args.command)
+            stamp_output()  # under hil run: its words on the channel, everything it prints to its log
         return int(args.func(args) or 0)
     except (HilError, OSError) as exc:
         if args.debug:
@@ -136,16 +138,18 @@ def _os_error(exc: OSError) -> str:
 
 
 def _say(command: str, text: str) -> None:
-    """The error on stderr; a node also says it on stdout, hil run's channel, in case its stderr
-    (a log file) is on the disk that failed."""
+    """The error on stderr; a node also says it on hil run's channel, in case its stderr (a log
+    file) is on the disk that failed."""
     line = f"hil {command}: error: {text}"
-    for stream, prefix in ((sys.stderr, ""), (sys.stdout, "ERROR ")):
-        if stream is sys.stdout and command not in NODE_COMMANDS:
-            continue
-        try:
-            print(prefix + line, file=stream, flush=True)
-        except (OSError, ValueError):
-            pass
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+    if command in NODE_COMMANDS:
+        from hil.nodes.channel import channel_fd, say
+
+        if channel_fd() is not None:
+            say("ERROR " + line)
 
 
 def _flush_quietly() -> None:

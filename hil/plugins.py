@@ -6,8 +6,11 @@
   (``template-pd = "my_pkg.law:PdLaw"`` in its ``pyproject.toml``);
 - ``module:Class``, a module on the path (``my_pkg.law:PdLaw``);
 - ``path/to/file.py:Class``, a file loaded as it is, nothing installed;
-- ``track:DIR``, the full-state tracker of the trajectory ``hil oracle`` wrote in DIR
-  (``controllers.track``; SIL only).
+- ``SCHEME:REST``, where an installed package registers SCHEME in the entry-point group
+  ``aog_hil.controller_schemes`` (a function ``(REST, key) -> ControllerSpec``): the rig's own
+  is ``track:DIR``, the full-state tracker of the trajectory ``hil oracle`` wrote in DIR
+  (``hil.oracle.tracking``, registered in ``pyproject.toml``; SIL only). So this module knows
+  no such provider, and imports none of them.
 
 A spec that does not give a controller is one ``ConfigError`` naming it and why (the module
 does not import, no such class, not a controller, a constructor or ``step`` that cannot be
@@ -30,7 +33,7 @@ from controllers.guard import GuardedController, last_line
 from hil.errors import ConfigError, Said
 
 ENTRY_POINT_GROUP = "aog_hil.controllers"
-TRACK_PREFIX = "track:"
+SCHEME_GROUP = "aog_hil.controller_schemes"
 
 
 @dataclass(frozen=True)
@@ -63,8 +66,9 @@ def resolve(spec, key: str = "--controller") -> ControllerSpec:
     spec = str(spec).strip()
     if spec in CONTROLLERS:
         return ControllerSpec(spec, spec, controller_class(spec), True)
-    if spec.startswith(TRACK_PREFIX):
-        return _tracker(spec, key)
+    scheme, colon, rest = spec.partition(":")
+    if colon and (provider := _schemes().get(scheme)) is not None:
+        return provider.load()(rest, key)
     eps = {ep.name: ep for ep in _entry_points()}
     if spec in eps:
         try:
@@ -107,14 +111,8 @@ def build_controller(spec: str, ctx: ControllerContext, key: str = "--controller
     return guarded
 
 
-def _tracker(spec: str, key: str) -> ControllerSpec:
-    folder = spec[len(TRACK_PREFIX):]
-    if not folder:
-        raise ConfigError(key, "controller", "track:DIR, DIR a hil oracle run folder", spec)
-    from hil.oracle.tracking import tracker_class  # numpy only; casadi is not needed to follow
-
-    path = Path(folder).expanduser().resolve()
-    return ControllerSpec(f"{TRACK_PREFIX}{path}", "track", tracker_class(str(path), key), False)
+def _schemes() -> dict:
+    return {ep.name: ep for ep in metadata.entry_points(group=SCHEME_GROUP)}
 
 
 def _load_file(path: Path, spec: str, key: str):

@@ -61,7 +61,8 @@ class Rig:
         return folder, path
 
     def sil(self, scenario: str, controller="mpc", **overrides) -> RigResult:
-        from hil.artefacts.folder import new_run_id, write_run
+        from hil.artefacts.folder import new_run_id
+        from hil.sil.outputs import write_run
         from hil.config.scenario import load_scenario
         from hil.sil.loop import run_sil
 

@@ -15,6 +15,7 @@ from controllers.base import ControllerContext
 from controllers.braking import BrakeCommand
 from controllers.types import Command, Measurement
 from tests.conftest import REPO, hil
+from tests.metrics_equal import metrics_differ
 
 PAGE = REPO / "docs" / "controllers.md"
 FENCE = re.compile(r"^```(\w*)(.*)$")
@@ -68,8 +69,6 @@ def test_each_table_names_every_field_of_its_record_and_no_other(heading, record
 def test_the_worked_example_runs_in_sil_and_on_the_bus_under_one_name_with_sils_metrics(tmp_path):
     """The page's law and its two commands, as they stand: over 15 s, because the page's
     commands are a whole SIL stop and a whole lockstep bus run (six processes)."""
-    from tests.nodes.test_rig import NOT_COMPARED
-
     files = {info.split("=", 1)[1]: text for lang, info, text in blocks() if info.startswith("file=")}
     assert "my_law.py" in files, f"no ```python file=my_law.py block in {PAGE}"
     for name, text in files.items():
@@ -87,5 +86,5 @@ def test_the_worked_example_runs_in_sil_and_on_the_bus_under_one_name_with_sils_
     assert sil["controller"] == run["controller"] == "my-law", (sil["controller"], run["controller"])
     assert sil["brakes"] == run["brakes"] == "ecu", (sil["brakes"], run["brakes"])
     assert sil["status"] == run["status"] == "completed" and not sil["left_runway"], sil
-    diff = {k: (sil[k], run.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != run.get(k)}
+    diff = metrics_differ(sil, run)
     assert not diff, f"the page's law: lockstep differs from SIL in {diff}"

@@ -86,8 +86,6 @@ def check_bench(res: dict, out: Path) -> None:
 def test_a_spec_runs_against_an_ecu_on_the_bus_as_against_the_emulated_one(tmp_path):
     from hil.bus.netns import run_in_private_netns
     from tests.conftest import hil
-    from tests.nodes.test_rig import NOT_COMPARED
-
     spec = ecu_spec(tmp_path)
     out = tmp_path / "out"
     p = run_in_private_netns([sys.executable, __file__, "bench", str(spec), str(out)], capture_output=True, text=True, timeout=900)
@@ -101,7 +99,8 @@ def test_a_spec_runs_against_an_ecu_on_the_bus_as_against_the_emulated_one(tmp_p
     for a, b in zip(ext["verdicts"], emu["verdicts"]):
         assert (a["brakes"], b["brakes"]) == ("external", "ecu"), (a["brakes"], b["brakes"])
         ma, mb = (json.loads((Path(v["folder"]) / "metrics.json").read_text()) for v in (a, b))
-        diff = {k: (ma[k], mb.get(k)) for k in ma if k not in NOT_COMPARED and ma[k] != mb.get(k)}
+        from tests.metrics_equal import metrics_differ  # run as a script, this file imports no test module at the top
+        diff = metrics_differ(ma, mb)
         assert not diff and ma["brakes"] == "external", f"{a['requirement']} check {a['check']}: the external ECU's run differs in {diff}"
 
 

@@ -50,8 +50,6 @@ def test_an_outside_controller_runs_the_rig_and_lockstep_equals_sil(tmp_path, mo
     from hil.config.scenario import load_scenario
     from hil.sil.loop import run_sil
     from tests.conftest import short_scenario
-    from tests.nodes.test_rig import NOT_COMPARED
-
     scenario = short_scenario(tmp_path, 12.0)
     out = tmp_path / "run"
     p = run_in_private_netns([sys.executable, __file__, "pair", str(out), str(scenario), mode], capture_output=True, text=True,
@@ -72,7 +70,8 @@ def test_an_outside_controller_runs_the_rig_and_lockstep_equals_sil(tmp_path, mo
         assert answered >= 0.9 * plant["periods"], f"{answered} of {plant['periods']} periods answered; {plant['command_timeouts']}"
         return
     sil = run_sil(load_scenario(str(scenario)), f"{OUTSIDE}:OutsideLaw").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED | OUTSIDE_OWN and sil[k] != bus.get(k)}
+    from tests.metrics_equal import metrics_differ  # run as a script, this file imports no test module at the top
+    diff = metrics_differ(sil, bus, also=OUTSIDE_OWN)
     assert not diff, f"lockstep with the outside controller differs from SIL in {diff}"
 
 

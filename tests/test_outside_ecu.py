@@ -99,7 +99,6 @@ def assert_both_outside_equal_sil(res: dict, out: Path, scenario: str) -> dict:
     and the rig's emulated ECU (``--brakes ecu``), exactly; the run's metrics."""
     from hil.config.scenario import load_scenario
     from hil.sil.loop import run_sil
-    from tests.nodes.test_rig import NOT_COMPARED
     from tests.test_outside_controller import OUTSIDE, OUTSIDE_OWN
 
     assert res["ready"] == "READY", f"the page's ECU did not start: {res['ecu']}"
@@ -113,7 +112,8 @@ def assert_both_outside_equal_sil(res: dict, out: Path, scenario: str) -> dict:
     sent = answered(res, out, "outside")
     assert sent == plant["periods"], (sent, plant["periods"])  # one answer a period
     sil = run_sil(load_scenario(scenario), f"{OUTSIDE}:OutsideLaw", brakes="ecu").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED | OUTSIDE_OWN and sil[k] != bus.get(k)}
+    from tests.metrics_equal import metrics_differ  # run as a script, this file imports no test module at the top
+    diff = metrics_differ(sil, bus, also=OUTSIDE_OWN)
     assert not diff, f"both outside nodes ({figures(bus)}) differ from hil sil --brakes ecu ({figures(sil)}) in {diff}"
     return bus
 
@@ -182,9 +182,8 @@ def assert_close(outside: dict, rig: dict, what: str) -> None:
 
 def assert_equal(outside: dict, rig: dict, what: str) -> None:
     """Lockstep: the same frames in the same order, so every metric the bus decides is equal."""
-    from tests.nodes.test_rig import NOT_COMPARED
-
-    diff = {k: (outside[k], rig.get(k)) for k in outside if k not in NOT_COMPARED | {"_host"} and outside[k] != rig.get(k)}
+    from tests.metrics_equal import metrics_differ  # run as a script, this file imports no test module at the top
+    diff = metrics_differ(outside, rig, also={"_host"})
     assert not diff, f"{what}: the outside ECU's run differs from hil brake-ecu's in {diff}"
 
 

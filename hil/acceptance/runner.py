@@ -120,7 +120,8 @@ def _judge(v: Verdict, check: Check, metrics: dict, series: dict) -> None:
 
 
 def _run_sil(jobs, dask: str | None, progress) -> None:
-    from hil.artefacts.folder import new_run_id, write_run
+    from hil.artefacts.folder import new_run_id
+    from hil.sil.outputs import write_run
     from hil.campaigns.engine import SilCase, run_sil_cases
     from hil.config.scenario import load_scenario
 

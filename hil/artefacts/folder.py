@@ -1,5 +1,5 @@
 """Run folders that cannot lie: fresh for each run, written atomically, stamped with the run's id;
-and the files a SIL run leaves in one (``write_run``: metrics.json, timeseries.csv, plot.png,
+and the files a SIL run leaves in one (``hil.sil.outputs.write_run``: metrics.json, timeseries.csv, plot.png,
 recording.rrd).
 
 - ``check_writable``: ``--out`` must be a folder this process can create and write, checked
@@ -24,7 +24,6 @@ from __future__ import annotations
 import errno
 import fcntl
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -37,8 +36,6 @@ from hil.errors import ConfigError, RunIOError
 
 if TYPE_CHECKING:
     import numpy as np
-
-    from hil.sil.loop import RunResult
 
 MARKER = ".hil-run.json"
 LOCK = ".hil-run.lock"
@@ -263,33 +260,6 @@ def read_timeseries(path: Path) -> dict[str, np.ndarray]:
 
     table = np.genfromtxt(path, delimiter=",", names=True)
     return {name: np.atleast_1d(table[name]) for name in table.dtype.names}
-
-
-def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = True, record: bool = True) -> dict[str, Path]:
-    """A SIL run's folder (``out_dir`` already prepared)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    csv_path = write_timeseries(result.series, out / "timeseries.csv")
-    files = {
-        "metrics": write_json({"status": "completed", **result.metrics, "brakes": result.brakes}, out / "metrics.json", run_id),
-        "timeseries": csv_path,
-        "timeseries (parquet)": csv_path.with_suffix(".parquet"),
-    }
-    if record:
-        from hil.recording.runs import write_sil  # rerun loads only where a run records
-
-        files["recording"] = write_sil(result, out, recording_id=run_id)
-    if plot:
-        from hil.artefacts.plot import plot_runs  # matplotlib loads only where a run plots
-
-        files["plot"] = plot_runs(
-            [(result.controller, result.series)],
-            runway_width_m=result.scenario.plant.runway.width_m,
-            rudder_limit_deg=math.degrees(result.scenario.plant.aircraft.rudder.angle_limit_rad),
-            title=f"{result.scenario.name}: controller {result.controller}, brakes {result.brakes}",
-            path=out / "plot.png",
-        )
-    return files
 
 
 def reserve(out: Path, keep: bool = True) -> None:

@@ -40,3 +40,8 @@ def markdown_table(head, rows) -> str:
 def metrics_table(rows: dict[str, dict], first_header: str = "controller", columns=COMPARE_COLUMNS) -> str:
     head = [first_header] + [title for _, title, _ in columns]
     return markdown_table(head, [[label] + [_cell(m, k, f) for k, _, f in columns] for label, m in rows.items()])
+
+
+def point_cells(row: dict, keys: list[str]) -> list[str]:
+    """A campaign point's values as a table's cells, in ``keys``' order (4 significant digits)."""
+    return [f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k]) for k in keys]

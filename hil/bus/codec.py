@@ -38,7 +38,7 @@ from cantools.database.can import Database
 from hil.bus import dbc as dbcmod
 from hil.bus.e2e import crc8
 from hil.bus.icd_rules import (CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, Spec, Where,
-                                build_spec, camel_case, rig_scheme)  # fmt: skip
+                                build_spec, camel_case, id_text, rig_scheme)  # fmt: skip
 from hil.errors import ConfigError, HilError, Said
 
 __all__ = ["CRC_ALGORITHMS", "EFF_FLAG", "FD_LENGTHS", "FRAME_BYTES", "RIG_COUNTER_MODULO", "E2EScheme", "camel_case", "rig_scheme",
@@ -92,11 +92,6 @@ def frame_key(msg: can.Message) -> int:
     """The id a frame is known by: its arbitration id, with ``EFF_FLAG`` for a 29-bit one (an
     extended and a standard frame of the same number are different messages)."""
     return msg.arbitration_id | EFF_FLAG if msg.is_extended_id else msg.arbitration_id
-
-
-def id_text(key: int) -> str:
-    """0x101, or 0x18FF1210x for a 29-bit id (the x of candump and CANalyzer)."""
-    return f"0x{key & ~EFF_FLAG:08X}x" if key & EFF_FLAG else f"0x{key:03X}"
 
 
 def load_codec(dbc_path: str | Path | None = None, signal_map_path: str | Path | None = None) -> RigCodec:

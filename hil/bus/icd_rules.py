@@ -23,6 +23,11 @@ RIG_COUNTER_MODULO = 16  # the nodes count periods 0..15 and pair frames by that
 CRC_ALGORITHMS = ("crc8_sae_j1850", "none")
 
 
+def id_text(key: int) -> str:
+    """0x101, or 0x18FF1210x for a 29-bit id (the x of candump and CANalyzer)."""
+    return f"0x{key & ~EFF_FLAG:08X}x" if key & EFF_FLAG else f"0x{key:03X}"
+
+
 def camel_case(message_name: str) -> str:
     """WHEEL_SPEEDS -> WheelSpeeds: the prefix of a message's Counter and Crc signals."""
     return "".join(part.capitalize() for part in message_name.split("_"))

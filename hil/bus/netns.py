@@ -128,7 +128,7 @@ def reexec_in_private_netns(argv: list[str], env_marker: str = ENV_MARKER, relay
         # The marker says we are the re-executed child; a second re-exec would loop.
         raise BusError(f"{env_marker} is set but this process is not in a private network namespace")
     # its own process group: a Ctrl-C on the terminal reaches it once, through this process
-    from hil.nodes.process import die_with_parent  # and it goes when this process goes, however
+    from hil.nodes.lifetime import die_with_parent  # and it goes when this process goes, however
 
     try:
         full, marker = _prelude([sys.executable, "-m", "hil.cli", *argv], env_marker)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hil.artefacts.folder import replace_with, write_json, write_text
-from hil.artefacts.tables import markdown_table
+from hil.artefacts.tables import markdown_table, point_cells
 from hil.campaigns.engine import run_on_dask
 from hil.config.campaign import Campaign, Case
 from hil.errors import ConfigError
@@ -317,7 +317,7 @@ def summary(campaign: Campaign, rows, *, max_listed: int = 40) -> str:
         for _, v in split[:max_listed]:
             fails = ", ".join(f"{r['controller']} ({_failed_how(r)})" for r in v if outcome(r) != "kept")
             kept = ", ".join(f"{r['controller']} ({r['max_abs_lateral_m']:.2f} m)" for r in v if outcome(r) == "kept")
-            table.append([*_point_cells(v[0], keys), fails, kept])
+            table.append([*point_cells(v[0], keys), fails, kept])
         lines += markdown_table([f"`{k}`" for k in keys] + ["fails", "survives"], table).splitlines()
         if len(split) > max_listed:
             lines.append(f"\n... and {len(split) - max_listed} more (results.csv has every case).")
@@ -382,10 +382,6 @@ def dominance(rows, controller: str = "mpc", *, margin_m: float = 0.1, share: fl
     return Dominance(controller, margin_m, share, points, tuple(lost), all_kept, tuple(worse))
 
 
-def _point_cells(row: dict, keys: list[str]) -> list[str]:
-    return [f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k]) for k in keys]
-
-
 def dominance_lines(d: Dominance, keys: list[str], *, max_listed: int = 40) -> list[str]:
     lines = [f"## `{d.controller}` against the others ({d.points} points)", "",
              f"- Rule 1, keeps the runway wherever another controller does: broken at {len(d.lost)} point{'' if len(d.lost) == 1 else 's'}.",
@@ -397,7 +393,7 @@ def dominance_lines(d: Dominance, keys: list[str], *, max_listed: int = 40) -> l
         table = []
         for rule, g in listed[:max_listed]:
             others = ", ".join(f"{c} {_y_text(r)}" for c, r in g.items() if c != d.controller)
-            table.append([rule, *_point_cells(next(iter(g.values())), keys), _y_text(g[d.controller]), others])
+            table.append([rule, *point_cells(next(iter(g.values())), keys), _y_text(g[d.controller]), others])
         head = ["rule", *(f"`{k}`" for k in keys), f"{d.controller} max abs y", "the others"]
         lines += markdown_table(head, table).splitlines()
         if len(listed) > max_listed:

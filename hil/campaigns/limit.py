@@ -16,8 +16,7 @@ import math
 
 import numpy as np
 
-from hil.artefacts.tables import markdown_table
-from hil.campaigns.grid import _point_cells
+from hil.artefacts.tables import markdown_table, point_cells
 from hil.config.campaign import Campaign, Case
 
 ORACLE = "oracle"  # the controller name of the oracle's cases
@@ -110,7 +109,7 @@ def _mpc_lines(rows, oracle, keys, max_listed) -> list[str]:
              f"target {MPC_SHARE:.0%}).", ""]  # fmt: skip
     listed = [("lost", r) for r in lost] + [("far", r) for r in far]
     if listed:
-        table = [[why, *_point_cells(r, keys), f"{r['max_abs_lateral_m']:.2f}", f"{oracle[(r['point'], r['sample'])]['max_abs_lateral_m']:.3f}",
+        table = [[why, *point_cells(r, keys), f"{r['max_abs_lateral_m']:.2f}", f"{oracle[(r['point'], r['sample'])]['max_abs_lateral_m']:.3f}",
                   r.get("end_reason", "")] for why, r in listed[:max_listed]]  # fmt: skip
         lines += markdown_table(("", *(f"`{k}`" for k in keys), "mpc max abs y [m]", "oracle [m]", "mpc's end"), table).splitlines()
     return lines
@@ -127,7 +126,7 @@ def _unkept_lines(by_point, oracle, keys, max_listed) -> list[str]:
         o = oracle.get(k)
         said = verdict(o)
         detail = "" if o is None or o["status"] != "ok" else f" ({o.get('oracle_status')}, max |y| {o['max_abs_lateral_m']:.2f} m)"
-        table.append([*_point_cells(v[0], keys), reason[said] + detail])
+        table.append([*point_cells(v[0], keys), reason[said] + detail])
     if table:
         lines += markdown_table((*(f"`{k}`" for k in keys), "reason"), table).splitlines()
     else:

@@ -16,7 +16,7 @@ from hil.bus.health import DEFAULT_TOLERANCE, BusCheck, CheckConfig, listen, tab
 from hil.bus.transport import open_bus, parse_bus_spec
 from hil.commands._args import add_bus_argument, private_netns
 from hil.errors import ConfigError
-from hil.nodes.process import StopRequest
+from hil.nodes.lifetime import StopRequest
 
 
 

@@ -7,13 +7,14 @@ import math
 import shlex
 from pathlib import Path
 
-from hil.artefacts.folder import check_writable, prepare, write_json, write_run, write_text
+from hil.artefacts.folder import check_writable, prepare, write_json, write_text
 from hil.artefacts.plot import plot_runs
 from hil.artefacts.tables import metrics_table
 from hil.campaigns.engine import SilCase, parse_dask, run_sil_cases
 from hil.commands._args import CONTROLLER_FORMS, add_dask_argument, add_out_arguments, controller_list, prepare_out
-from hil.kernels.warm import ensure_warm
 from hil.config.scenario import load_scenario
+from hil.kernels.warm import ensure_warm
+from hil.sil.outputs import write_run
 
 DEFAULT = "none,pilot,lqr,mpc-paper,mpc"
 

@@ -7,11 +7,12 @@ import math
 import shlex
 import sys
 
-from hil.artefacts.folder import check_writable, write_run
+from hil.artefacts.folder import check_writable
 from hil.commands._args import add_out_arguments, prepare_out
 from hil.config.scenario import builtin_names, load_scenario
 from hil.errors import ConfigError
 from hil.plugins import resolve
+from hil.sil.outputs import write_run
 
 def add_subparser(sub, common) -> None:
     p = sub.add_parser(

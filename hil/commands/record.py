@@ -13,8 +13,9 @@ from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.transport import describe, open_bus, parse_bus_spec
 from hil.errors import BusError, ConfigError, RunIOError
+from hil.nodes.channel import say
+from hil.nodes.lifetime import StopRequest
 from hil.nodes.node import Heartbeat
-from hil.nodes.process import StopRequest
 from hil.nodes.recorder import READY, check_out, end_condition, live_path, log_channel, open_writer, record
 
 
@@ -55,10 +56,10 @@ def run(args: argparse.Namespace) -> int:
         with open_bus(spec) as bus:
             writer = open_writer(live_path(args.out))
             try:
-                # stdout carries READY alone: the launcher's select() cannot see a second line
+                # the channel carries READY alone: the launcher's select() cannot see a second line
                 # already sitting in its reader's buffer.
                 print(f"hil record: {describe(spec)} -> {args.out}", file=sys.stderr, flush=True)
-                print(READY, flush=True)
+                say(READY)
                 heartbeat = Heartbeat()
                 result = record(bus, writer, channel=log_channel(spec), until=until, duration_s=args.duration,
                                 stop=stop.is_set, beat=lambda frames: heartbeat(frames, 0.0))  # fmt: skip

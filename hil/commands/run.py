@@ -56,6 +56,9 @@ def add_subparser(sub, common) -> None:
                    "the viewer's command, rerun --connect rerun+http://127.0.0.1:9877/proxy; a viewer opened late sees the run "
                    "from its start; the recording files are written as ever (docs/recording.md#watching-a-run-live)")  # fmt: skip
     add_out_arguments(p)
+    p.add_argument("--verbose", action="store_true",
+                   help="also show what each node writes to its log (a plugin's print too) as it comes, behind the "
+                        "node's name; the logs in --out/logs/ keep it either way")  # fmt: skip
     p.add_argument("--no-plot", action="store_true",
                    help="skip plot.png (faster: on a slow PC the plot is the longest of the files written at the end)")  # fmt: skip
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
@@ -109,7 +112,7 @@ def run(args) -> int:
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
                    run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after,
-                   controller_name=name)  # fmt: skip
+                   controller_name=name, verbose=args.verbose)  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from hil.artefacts.folder import check_writable, write_run
+from hil.artefacts.folder import check_writable
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.commands._args import add_controller_argument, add_out_arguments, controller_arg, prepare_out
@@ -17,6 +17,7 @@ from hil.kernels.warm import ensure_warm
 from hil.progress import Progress
 from hil.plugins import build_controller
 from hil.sil.loop import controller_context, run_sil
+from hil.sil.outputs import write_run
 
 HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
             "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip

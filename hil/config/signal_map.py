@@ -63,7 +63,7 @@ from pathlib import Path
 from cantools.database.can import Database, Message, Signal
 
 from hil.bus import dbc as dbcmod
-from hil.bus.codec import CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, id_text
+from hil.bus.icd_rules import CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, id_text
 from hil.bus.signals import COMMAND_MESSAGES, SENSOR_MESSAGES
 from hil.errors import ConfigError
 

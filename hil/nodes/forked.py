@@ -8,8 +8,9 @@ with them in memory and runs the node's command at once (``hil.cli.main``), as t
 ``hil NODE ...`` command line would.
 
 The child is made what a fresh process would be: its own session, SIGTERM when ``hil run``
-dies (``die_with_parent``), the default signal handlers, stdout the pipe ``hil run`` reads,
-stderr the node's log, only the descriptors it is given, its own environment, and none of
+dies (``die_with_parent``), the default signal handlers, stdout and stderr the node's log, the
+channel ``hil run`` reads (``hil.nodes.channel``) among the descriptors it is given and no
+other, its own environment, and none of
 ``hil run``'s folder locks in its books. It never returns into ``hil run``'s code: it leaves by
 ``os._exit`` after the exit handlers, so no ``finally`` of the launcher runs twice.
 
@@ -47,20 +48,16 @@ def can_fork() -> bool:
 
 class ForkedNode:
     """The parent's handle on a forked node, with what ``hil.nodes.process`` uses of a Popen:
-    ``pid``, ``stdout``, ``poll``, ``wait``, ``returncode``, ``send_signal``, ``terminate``, ``kill``."""
+    ``pid``, ``poll``, ``wait``, ``returncode``, ``send_signal``, ``terminate``, ``kill``."""
 
     def __init__(self, argv: list[str], *, log, pass_fds: tuple[int, ...], env: dict[str, str], before_exec=None):
-        read_end, write_end = os.pipe()
         for stream in (sys.stdout, sys.stderr):
             stream.flush()  # else the child would write again what the parent had buffered
         pid = os.fork()
         if pid == 0:
-            os.close(read_end)
-            _child(argv, write_end, log.fileno(), pass_fds, env, before_exec)  # never returns
-        os.close(write_end)
+            _child(argv, log.fileno(), pass_fds, env, before_exec)  # never returns
         self.pid = pid
         self.args = ["hil", *argv]
-        self.stdout = open(read_end, "rb", buffering=0)
         self.returncode: int | None = None
         try:
             self._pidfd = os.pidfd_open(pid)
@@ -103,7 +100,7 @@ class ForkedNode:
         self.send_signal(signal.SIGKILL)
 
 
-def _child(argv, stdout_fd: int, log_fd: int, pass_fds, env, before_exec) -> None:
+def _child(argv, log_fd: int, pass_fds, env, before_exec) -> None:
     code = 1
     try:
         os.setsid()
@@ -111,7 +108,7 @@ def _child(argv, stdout_fd: int, log_fd: int, pass_fds, env, before_exec) -> Non
             before_exec()
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGCHLD):
             signal.signal(sig, signal.SIG_DFL)
-        os.dup2(stdout_fd, 1)
+        os.dup2(log_fd, 1)  # stdout and stderr to the node's log; its words go on the channel (pass_fds)
         os.dup2(log_fd, 2)
         devnull = os.open(os.devnull, os.O_RDONLY)
         os.dup2(devnull, 0)

@@ -33,8 +33,9 @@ from hil.artefacts.timing import run_timing
 from hil.bus.codec import load_codec
 from hil.config.scenario import load_scenario
 from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
+from hil.nodes.lifetime import StopRequest
 from hil.nodes.node import STARTUP_TIMEOUT_S
-from hil.nodes.process import NodeProcess, StopRequest, stop_in_order
+from hil.nodes.process import NodeProcess, stop_in_order
 from hil.progress import Progress
 from hil.recording.live import Endpoint
 from hil.artefacts import folder
@@ -80,6 +81,7 @@ class RunPlan:
     plot: bool = True  # plot.png among the end's files
     silent_s: float = SILENT_S  # a node's loop still this long is silent (--silent-after)
     controller_name: str = ""  # what outputs call the controller (a plugin's name, not its file); default: ``controller``
+    verbose: bool = False  # each node's log lines on stderr as they come (--verbose)
 
     @property
     def label(self) -> str:
@@ -200,6 +202,8 @@ def _launch(plan: RunPlan) -> dict:
         finally:
             for n in nodes:
                 n.close()  # reaped, whatever happened
+                if plan.verbose:
+                    n.echo()  # what it wrote on its way out
     recorder_ready = nodes[0].ready_at if nodes else None
     phases.span("recorder_start_s", phases.t0, recorder_ready)
     if plant is not None:
@@ -255,6 +259,8 @@ def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> No
                     _keep_off_plant_cpu(nodes[-1].proc.pid)
             for n in nodes:
                 n.read()  # before judging silence: a line that waited in the pipe is a heartbeat
+                if plan.verbose:
+                    n.echo()
             if plant is not None and plant.progress_s is not None:
                 bar.update(plant.progress_s)
             if plant is not None and plant.ended_at is not None and now - plant.ended_at > WRITE_GRACE_S:

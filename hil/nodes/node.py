@@ -33,6 +33,7 @@ from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 from hil.bus.signals import SignalRanges
 from hil.bus.sockopts import drop_in_kernel
 from hil.errors import ConfigError
+from hil.nodes.channel import say
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 # A dead peer, from the DBC's cycle time of the message it should send (docs/nodes.md, "Supervision and safe states"):
@@ -68,7 +69,7 @@ class Heartbeat:
     def __call__(self, sent: int, last_sent_sim_s: float) -> None:
         if self.on and (now := time.monotonic()) >= self._next:
             self._next = now + HEARTBEAT_S
-            print(f"ALIVE {sent} {last_sent_sim_s:.3f}", flush=True)
+            say(f"ALIVE {sent} {last_sent_sim_s:.3f}")
 
 
 class Node:
@@ -146,7 +147,7 @@ class Node:
     def announce_ready() -> None:
         """The launcher waits for this line before starting the next node (a UDP frame sent
         before a receiver has joined the group is lost)."""
-        print("READY", flush=True)
+        say("READY")
 
     # ------------------------------------------------------------------ sending
     def send(self, message: str, values: dict, counter: int | None = None, *, announce: bool = False) -> can.Message:

@@ -41,6 +41,7 @@ from hil.bus.codec import RigCodec
 from hil.bus.signals import END_PHASE, Phase, sensor_frames
 from hil.config.scenario import Scenario
 from hil.inject.injector import injector_for
+from hil.nodes.channel import say
 from hil.nodes.node import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
 from hil.nodes.warmup import plant_first_step
 from hil.sil.loop import COLUMNS, end_reason, row
@@ -197,7 +198,7 @@ class PlantNode:
     def _row(self, values: tuple, wall_s: float | None = None) -> None:
         self.rows.append(values)
         if values[0] >= self._next_progress:  # for hil run's progress bar: a line a simulated second
-            print(f"PROGRESS {values[0]:.2f}", flush=True)
+            say(f"PROGRESS {values[0]:.2f}")
             self._next_progress += 1.0
         if self._log is not None:
             self._log.add(values, wall_s)
@@ -408,7 +409,7 @@ class PlantNode:
 
     def _finish(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
         self._end(reason, out)
-        print(f"END {reason}", flush=True)  # hil run: the run is over, the files follow
+        say(f"END {reason}")  # hil run: the run is over, the files follow
         try:
             self._write_files(reason, out, wall_s)
         finally:

@@ -4,10 +4,11 @@
   run`` alone, which then stops the nodes in order (``stop_in_order``).
 - The kernel sends each node SIGTERM if ``hil run`` itself dies, even by SIGKILL
   (``PR_SET_PDEATHSIG``): no node outlives the launcher, none stays on a real bus.
-- Its stderr goes to DIR/logs/<node>.log; stdout is hil run's channel: READY, PROGRESS t (the
+- Its stdout and stderr go to DIR/logs/<node>.log, each line stamped (a plugin's ``print``
+  too); hil run's channel is a pipe of its own (``hil.nodes.channel``): READY, PROGRESS t (the
   plant's simulated time), ALIVE (the heartbeat, ``hil.nodes.node.Heartbeat``), END (the plant's
   run is over) and ERROR (a node's last word, which reaches hil run even when its log's disk is
-  full).
+  full). Nothing a node prints can be taken for one of them.
 - A node whose heartbeat stops while its process lives is silent, not dead: ``silence`` says
   since when, and ``process_state`` what the kernel says it is doing (stopped, sleeping on a
   lock...).
@@ -17,40 +18,28 @@
 
 from __future__ import annotations
 
-import ctypes
 import os
+import re
 import select
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 from hil.errors import HilError, PeerLostError
+from hil.nodes.channel import CHANNEL_ENV
+from hil.nodes.lifetime import NAME_PREFIX, die_with_parent
 from hil.nodes.forked import ForkedNode, can_fork
 from hil.nodes.node import HEARTBEAT_ENV
 
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_STAMP = re.compile(r"^\d\d:\d\d:\d\d\.\d{3} ")  # a log line's time (hil.nodes.channel.StampedLines)
 _STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped by a signal",
            "t": "stopped by a debugger", "Z": "exited, not reaped", "X": "dead"}  # proc(5)  # fmt: skip
 # the order a stop goes in: commands to safe first, then the plant (it writes the run), then
 # the brake ECU, and the recorder last so it logs everything the others said on the way out
 STOP_ORDER = ("controller", "plant", "brake-ecu", "record")
 GRACE_S = {"controller": 3.0, "plant": 15.0, "brake-ecu": 3.0, "record": 5.0}
-
-
-PR_SET_NAME = 15
-NAME_PREFIX = "hil-"  # a node's process name (comm, what ps -e, top and pgrep show): hil-plant...
-
-
-def name_this_process(role: str) -> None:
-    """Name this process ``hil-<role>``: a node forked from ``hil run`` keeps its launcher's
-    command line, so its name is what tells it apart (``pgrep -x hil-controller``)."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_NAME, (NAME_PREFIX + role)[:15].encode(), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass  # not Linux: the name stays the interpreter's
 
 
 def node_role(pid: int) -> str | None:
@@ -61,14 +50,6 @@ def node_role(pid: int) -> str | None:
         return None
     role = comm[len(NAME_PREFIX):] if comm.startswith(NAME_PREFIX) else None
     return role if role in STOP_ORDER else None  # every role, in the order a stop goes
-
-
-def die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the parent goes, however it goes."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass  # not Linux: the launcher's own handlers still stop the nodes
 
 
 def exit_text(returncode: int | None) -> str:
@@ -87,14 +68,23 @@ class NodeProcess:
         self.name = name
         self.log_path = logs / f"{name}.log"
         self._log = open(self.log_path, "w")
-        env = {**os.environ, HEARTBEAT_ENV: "1"}
-        if can_fork():  # hil run's own imports are the node's: no new interpreter (hil.nodes.forked)
-            self.proc = ForkedNode(argv, log=self._log, pass_fds=pass_fds, env=env, before_exec=die_with_parent)
-        else:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "hil.cli", *argv], stdout=subprocess.PIPE, stderr=self._log, bufsize=0,
-                start_new_session=True, preexec_fn=die_with_parent, pass_fds=pass_fds, env=env,
-            )  # fmt: skip
+        read_end, write_end = os.pipe()  # the node's channel: its words, apart from whatever it prints
+        env = {**os.environ, HEARTBEAT_ENV: "1", CHANNEL_ENV: str(write_end)}
+        fds = (*pass_fds, write_end)
+        try:
+            if can_fork():  # hil run's own imports are the node's: no new interpreter (hil.nodes.forked)
+                self.proc = ForkedNode(argv, log=self._log, pass_fds=fds, env=env, before_exec=die_with_parent)
+            else:
+                self.proc = subprocess.Popen(
+                    [sys.executable, "-m", "hil.cli", *argv], stdout=self._log, stderr=self._log, start_new_session=True,
+                    preexec_fn=die_with_parent, pass_fds=fds, env=env,
+                )  # fmt: skip
+        except BaseException:
+            os.close(read_end)
+            raise
+        finally:
+            os.close(write_end)
+        self.channel = open(read_end, "rb", buffering=0)
         self.started = time.monotonic()
         self.reported = False  # its early exit (or its silence) has been reported
         self._pending = b""
@@ -110,6 +100,7 @@ class NodeProcess:
         self.ended_at: float | None = None
         self.error: str | None = None  # ERROR: the node's last word
         self._stopped_since: float | None = None
+        self._echoed = 0  # bytes of its log shown so far (--verbose)
 
     @property
     def alive(self) -> bool:
@@ -117,9 +108,9 @@ class NodeProcess:
 
     def read(self) -> None:
         """Take every line the node has written so far, without blocking."""
-        if self.proc.stdout.closed:
+        if self.channel.closed:
             return
-        fd = self.proc.stdout.fileno()
+        fd = self.channel.fileno()
         while select.select([fd], [], [], 0)[0]:
             try:
                 chunk = os.read(fd, 65536)
@@ -156,7 +147,7 @@ class NodeProcess:
     def wait_ready(self, timeout_s: float = 60.0) -> None:
         """Wait for the node's READY line."""
         deadline = time.monotonic() + timeout_s
-        fd = self.proc.stdout.fileno()
+        fd = self.channel.fileno()
         while (left := deadline - time.monotonic()) > 0:
             select.select([fd], [], [], min(left, 0.2))
             self.read()
@@ -213,12 +204,32 @@ class NodeProcess:
         try:
             if not self._log.closed:
                 self._log.flush()
-            lines = self.log_path.read_text(errors="replace").strip().splitlines()[-n:]
+            lines = [_STAMP.sub("", line) for line in self.log_path.read_text(errors="replace").strip().splitlines()[-n:]]
         except OSError:
             lines = []
         if self.error and self.error not in lines:
             lines.append(self.error)
         return " | ".join(lines) if lines else "(no output)"
+
+    def echo(self) -> None:
+        """What the node wrote to its log since the last call, each whole line on stderr behind
+        its name (``hil run --verbose``)."""
+        try:
+            with open(self.log_path, "rb") as fh:
+                fh.seek(self._echoed)
+                chunk = fh.read()
+        except OSError:
+            return
+        whole = chunk.rfind(b"\n") + 1
+        if not whole:
+            return
+        self._echoed += whole
+        text = "".join(f"[{self.name}] {line}\n" for line in chunk[:whole].decode(errors="replace").splitlines())
+        try:
+            sys.stderr.write(text)
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
 
     def terminate(self) -> None:
         if self.alive:
@@ -241,7 +252,7 @@ class NodeProcess:
             self._log.close()
         except OSError:
             pass  # a log on a full disk: what it had is what there is
-        self.proc.stdout.close()
+        self.channel.close()
 
 
 def stop_in_order(nodes: list[NodeProcess], *, wait_first_s: float = 0.0) -> None:
@@ -258,36 +269,3 @@ def stop_in_order(nodes: list[NodeProcess], *, wait_first_s: float = 0.0) -> Non
             n.wait(GRACE_S[name])
     for n in nodes:
         n.close()
-
-
-class StopRequest:
-    """SIGTERM, SIGINT and SIGHUP become a request the process acts on (``hil run``: an ordered
-    stop; ``hil record``, ``hil check``: finish the file or the report), not an exit that leaves
-    children or half a file behind. Restores the handlers on exit. Off the main thread (a test
-    calling a command from a thread) signals cannot be caught: it does nothing there."""
-
-    SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-
-    def __init__(self):
-        self.signum: int | None = None
-        self._old = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for s in self.SIGNALS:
-                self._old[s] = signal.signal(s, self._set)
-        return self
-
-    def is_set(self) -> bool:
-        return self.signum is not None
-
-    def _set(self, signum, frame) -> None:
-        self.signum = signum
-
-    def __exit__(self, *exc) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-    @property
-    def name(self) -> str:
-        return signal.Signals(self.signum).name if self.signum else ""

@@ -107,3 +107,14 @@ def tracker_class(folder: str, key: str = "--controller") -> type:
     """A controller class following the reference in ``folder`` (what ``track:DIR`` names)."""
     ref = load_reference(Path(folder), key)
     return type("OracleTracker", (TrajectoryTracker,), {"reference": ref, "name": "track", "__module__": __name__})
+
+
+def track_controller(folder: str, key: str = "--controller"):
+    """``track:DIR`` for ``hil.plugins.resolve`` (this module's entry point in the group
+    ``aog_hil.controller_schemes``): the tracker of the trajectory in DIR."""
+    from hil.plugins import ControllerSpec
+
+    if not folder:
+        raise ConfigError(key, "controller", "track:DIR, DIR a hil oracle run folder", "track:")
+    path = Path(folder).expanduser().resolve()
+    return ControllerSpec(f"track:{path}", "track", tracker_class(str(path), key), False)

@@ -95,8 +95,8 @@ class Proxy:
     """rerun's gRPC server as a child process of the run, its output in ``log``."""
 
     def __init__(self, ep: Endpoint, log: Path):
-        from hil.nodes.process import die_with_parent
-        from hil.recording.render import viewer_binary
+        from hil.nodes.lifetime import die_with_parent
+        from hil.recording.viewer import viewer_binary
 
         check_free(ep)
         self.endpoint = ep
@@ -165,7 +165,7 @@ def saving_viewer(url: str, path: Path) -> subprocess.Popen:
     says what it did in ``path`` + ``.log``. ``--port 0``: a viewer also listens for SDKs, and
     rerun's default of 9876 (``auto``: 9876 unless taken) races with any other viewer started
     at the same moment, or with a user's own viewer."""
-    from hil.recording.render import viewer_binary
+    from hil.recording.viewer import viewer_binary
 
     with open(log_of(path), "w") as log:
         return subprocess.Popen([viewer_binary(), "--connect", url, "--save", str(path), "--bind", DEFAULT_HOST, "--port", "0"],

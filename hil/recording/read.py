@@ -7,7 +7,7 @@ import subprocess
 from collections import defaultdict
 from pathlib import Path
 
-from hil.recording.render import viewer_binary
+from hil.recording.viewer import viewer_binary
 
 
 def stores(path: Path) -> dict[str, list]:

@@ -19,21 +19,11 @@ from pathlib import Path
 
 from hil.errors import HilError
 from hil.recording.stream import SIM_TIME, rerun
+from hil.recording.viewer import viewer_binary
 
 LAVAPIPE = "/usr/share/vulkan/icd.d/lvp_icd.*.json"
 LOAD_TIMEOUT_S = 60.0
 SETTLE_S = 0.4  # the layout's plots animate into their ranges for a few frames
-
-
-def viewer_binary() -> str:
-    """The viewer executable that ships in rerun-sdk's wheel (the ``rerun`` on PATH is a
-    Python wrapper around it, and may not be on PATH in a venv)."""
-    import rerun_cli
-
-    exe = Path(rerun_cli.__file__).with_name("rerun")
-    if not exe.exists():
-        raise HilError(f"rerun's viewer is missing from rerun-sdk ({exe}); reinstall the project (./rig)")
-    return str(exe)
 
 
 def software_vulkan() -> str | None:

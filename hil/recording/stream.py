@@ -278,7 +278,7 @@ def merge(parts: list[Path], out: Path) -> Path:
     killed node are read up to their last complete message."""
     import subprocess
 
-    from hil.recording.render import viewer_binary
+    from hil.recording.viewer import viewer_binary
 
     parts = [p for p in parts if Path(p).exists() and Path(p).stat().st_size > 0]
     cmd = [viewer_binary(), "rrd", "merge", *map(str, parts), "-o", str(out)]

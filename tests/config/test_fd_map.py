@@ -22,7 +22,7 @@ from hil.bus.transport import parse_bus_spec
 from hil.errors import ConfigError
 from tests.bus.crc_reference import crc8_j1850_bitwise  # the independent CRC the codec is checked by
 from tests.conftest import hil as _hil
-from tests.nodes.test_rig import NOT_COMPARED
+from tests.metrics_equal import metrics_differ
 
 FD_MAP = shipped("examples") / "supplier_ecu_fd.toml"
 FD_DBC = shipped("examples") / "supplier_ecu_fd.dbc"
@@ -118,7 +118,7 @@ def test_lockstep_rig_on_an_fd_supplier_dbc_equals_sil_through_the_map(tmp_path,
         "--no-plot", "--out", str(sil_out), ok=True)  # fmt: skip
     bus = json.loads((run_out / "metrics.json").read_text())
     sil = json.loads((sil_out / "metrics.json").read_text())
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff, f"lockstep on the FD supplier DBC differs from hil sil --signal-map in {diff}"
     with can.LogReader(str(run_out / "bus.log")) as reader:
         frames = list(reader)

@@ -24,7 +24,7 @@ from hil.bus.e2e import E2EStatus, MessageSupervisor, SMState
 from hil.errors import ConfigError
 from tests.bus.crc_reference import crc8_j1850_bitwise  # the independent CRC the codec is checked by
 from tests.conftest import hil as _hil
-from tests.nodes.test_rig import NOT_COMPARED  # what differs between runs by design
+from tests.metrics_equal import metrics_differ
 
 EXAMPLES = shipped("examples")  # through the package, as an installed rig finds them
 MAP = EXAMPLES / "supplier_ecu.toml"
@@ -233,7 +233,7 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
         "--no-plot", "--out", str(sil_out))  # fmt: skip
     bus = json.loads((run_out / "metrics.json").read_text())
     sil = json.loads((sil_out / "metrics.json").read_text())
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff, f"lockstep on the supplier DBC differs from hil sil --signal-map in {diff}"
     # every frame on the wire is the supplier's (or the rig's kept PLANT_STATUS), sound by its scheme
     codec = load_codec(None, MAP)

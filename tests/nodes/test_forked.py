@@ -39,15 +39,16 @@ print(json.dumps({"sid": os.getsid(0) == os.getpid(), "fds": sorted(int(f) for f
 
 def test_a_forked_child_has_its_own_session_descriptors_environment_and_signals(tmp_path):
     """A parent holding a stray descriptor and a SIGTERM handler forks a child through
-    ForkedNode that runs a report in place of a node's command; the report comes back on the
-    stdout pipe, the child's stderr in its log, its exit status through ``wait``."""
+    ForkedNode that runs a report in place of a node's command; the report (its stdout) and
+    its stderr both come back in its log (hil run's channel is a pipe of its own, among the
+    descriptors it is given), its exit status through ``wait``."""
     script = tmp_path / "parent.py"
     script.write_text(f"""
 import os, signal, sys
 sys.path.insert(0, {str(REPO)!r})
 from hil import cli
 from hil.nodes.forked import ForkedNode
-from hil.nodes.process import die_with_parent
+from hil.nodes.lifetime import die_with_parent
 signal.signal(signal.SIGTERM, lambda *a: None)
 stray = os.open(os.devnull, os.O_RDONLY)  # a descriptor the child must not keep
 keep = os.open(os.devnull, os.O_RDONLY)
@@ -60,15 +61,15 @@ cli.main = report
 cli.end_process = lambda code: sys.exit(code)
 log = open({str(tmp_path / 'child.log')!r}, "w")
 child = ForkedNode(["plant", "--out", "x"], log=log, pass_fds=(keep,), env={{"PROBE": "yes"}}, before_exec=die_with_parent)
-print(child.stdout.readline().decode().strip())
 print("keep", keep, "exit", child.wait(30))
 """)
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
-    report_line, tail = p.stdout.strip().splitlines()
+    (tail,) = p.stdout.strip().splitlines()
+    report_line, said = (tmp_path / "child.log").read_text().strip().splitlines()
     got = json.loads(report_line)
     keep = int(tail.split()[1])
     assert got["sid"] and got["sigterm"] and got["env"] == "yes" and got["argv"] == ["plant", "--out", "x"], got
     assert got["fds"][:3] == [0, 1, 2] and keep in got["fds"] and len(got["fds"]) <= 5, got["fds"]  # 0-2, keep, listdir's own
     assert tail.endswith("exit 7"), tail
-    assert (tmp_path / "child.log").read_text().strip() == "to the log"
+    assert said == "to the log", said

@@ -19,16 +19,11 @@ from hil.bus.signals import Phase
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
 from tests.conftest import hil, short_scenario
+from tests.metrics_equal import metrics_differ
 from tests.rig_events import run_events_of
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
-# Not expected to match: wall-clock figures, and Mt*, which the plant sees only in CTRL_STATUS
-# (every 100 ms, 20 N m steps) where the SIL runner records every period's full value; and what
-# names the run rather than its result (its id, how it ran).
-NOT_COMPARED = {"wall_time_s", "realtime_factor", "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
-                "max_abs_yaw_moment_Nm", "controller", "run_id", "status", "status_reason", "mode", "bus", "brakes",
-                "nodes", "decel_given_up_mps2"}  # fmt: skip  (decel_given_up: the controller's own account, not on the bus)
 
 
 def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -48,7 +43,7 @@ def test_lockstep_gives_the_same_metrics_as_sil(tmp_path, controller):
     hil_run(out, "--controller", controller, "--brakes", "internal", "--mode", "lockstep")
     bus = json.loads((out / "metrics.json").read_text())
     sil = run_sil(load_scenario("paper-0.9-0.3"), controller).metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff, f"{controller}: lockstep differs from SIL in {diff}"
     assert not bus["left_runway"]
     # what hil test's specs are checked against (hil.artefacts.names) lists every key either writes
@@ -206,5 +201,5 @@ def test_a_controller_that_starts_20_s_late_still_gets_the_whole_run(tmp_path):
     assert plant["startup_s"] >= 15.0, f"the plant waited only {plant['startup_s']} s at the barrier for a controller 20 s late"
     bus = json.loads((out / "metrics.json").read_text())
     sil = run_sil(load_scenario(str(short)), "lqr").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff and bus["end_reason"] == "max_time", diff

@@ -14,7 +14,7 @@ from hil.bus.dbc import shipped
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
 from tests.conftest import hil, hil_start, short_scenario
-from tests.nodes.test_rig import NOT_COMPARED
+from tests.metrics_equal import metrics_differ
 from tests.vcan.peers import BUS, DURATION_S, RUN_TIMEOUT_S, VM_RUN_ARGS
 
 pytestmark = pytest.mark.vcan
@@ -37,7 +37,7 @@ def test_an_fd_map_runs_on_vcan0_as_in_sil_and_hil_check_lists_its_fd_frames(tmp
     assert p.returncode == 0, (p.stdout[-1500:], p.stderr[-2000:])
     bus = json.loads((tmp_path / "run" / "metrics.json").read_text())
     sil = run_sil(load_scenario(str(scenario)), "lqr", codec=load_codec(None, FD_MAP), brakes="ecu").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff, f"lockstep on vcan0 through the FD map differs from SIL through it (sil, bus) in {diff}"
     messages = json.loads(report.read_text())["messages"]
     for name, frame in (("WHEEL_SPEEDS", "CAN FD 16 B"), ("BRAKE_TORQUE_CMD", "CAN FD BRS 12 B"), ("BRAKE_STATUS", "CAN FD BRS 64 B")):

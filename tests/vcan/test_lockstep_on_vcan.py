@@ -12,7 +12,7 @@ import pytest
 
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
-from tests.nodes.test_rig import NOT_COMPARED
+from tests.metrics_equal import metrics_differ
 from tests.vcan.peers import (BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
                               read_log, without_injected)  # fmt: skip
 
@@ -31,7 +31,7 @@ def test_lockstep_on_vcan0_gives_the_metrics_of_sil(lockstep_run):
     brake-ECU model, ``hil sil --brakes ecu``), exactly."""
     bus = json.loads((lockstep_run.out / "metrics.json").read_text())
     sil = run_sil(dataclasses.replace(load_scenario(SCENARIO), max_time_s=DURATION_S), "lqr", brakes="ecu").metrics
-    diff = {k: (sil[k], bus.get(k)) for k in sil if k not in NOT_COMPARED and sil[k] != bus.get(k)}
+    diff = metrics_differ(sil, bus)
     assert not diff, f"lockstep on {BUS} differs from SIL (sil, bus) in {diff}"
     assert bus["end_reason"] == "max_time" and abs(bus["sim_time_s"] - DURATION_S) < 0.011, (bus["end_reason"], bus["sim_time_s"])
     assert f"on {BUS}" in lockstep_run.stdout, lockstep_run.stdout[:300]
