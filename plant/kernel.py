@@ -74,7 +74,6 @@ class KernelParameters:
 (P_DT, P_M, P_IZ, P_A, P_B, P_C, P_H, P_G, P_RN, P_RM, P_JN, P_JM, P_FN, P_FM, P_DRAG, P_RUD, P_RUD_ARM, P_FIN_Y, P_FIN_N,
  P_WIND, P_MU_L, P_MU_R, P_D_LIM, P_KP, P_KI, P_KD, P_T_LIM, P_RATE_LIM, P_HINGE, P_J_SURF, P_T_MAX, P_B_TAU, P_B_RATE,
  P_K_N, P_K_M, P_LON_N, P_LAT_N, P_LON_M, P_LAT_M) = slots(KernelParameters, *(f.name for f in fields(KernelParameters)))  # fmt: skip
-N_PARAMS = size(KernelParameters)
 
 (S_X, S_Y, S_PSI, S_VX, S_VY, S_R, S_WN, S_WL, S_WR, S_DR, S_DR_RATE, S_DR_INT, S_TB_L, S_TB_R, S_AX, S_AY,
  S_DIST) = slots(AircraftState, "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "yaw_rate_radps", "nose_wheel_radps",

@@ -116,15 +116,6 @@ def node_stats(out_dir: Path, run_id: str | None) -> dict[str, dict]:
     return stats
 
 
-def write_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str | None = None) -> dict:
-    """timing.json (``run_timing``) written into ``out_dir``; the dict."""
-    from hil.artefacts.folder import write_json
-
-    timing = run_timing(out_dir, codec, mode, bus, run_id)
-    write_json(timing, Path(out_dir) / "timing.json", run_id)
-    return timing
-
-
 def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str | None = None) -> dict:
     """From the nodes' files (``nodes/*.json`` of this run) and the recorder's ``bus.log``."""
     out_dir = Path(out_dir)

@@ -19,8 +19,8 @@ from hil.commands._args import (MODES, add_bus_argument, add_controller_argument
 from hil.commands.sil import BRAKES_SAID, print_headline
 from hil.config.fault_plan import check_mode
 from hil.config.scenario import load_scenario
-from hil.kernels.warm import ensure_warm
 from hil.errors import ConfigError
+from hil.kernels.warm import ensure_warm
 from hil.nodes.launcher import EXTERNAL, NODES, SILENT_S, RunFailed, RunPlan, launch
 from hil.nodes.node import STARTUP_TIMEOUT_S
 from hil.recording.live import Endpoint, announce, check_free, parse_endpoint

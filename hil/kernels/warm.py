@@ -57,7 +57,7 @@ def marker() -> Path:
 
     import numba
 
-    import plant.jit  # noqa: F401 - names the cache folder
+    import plant.jit  # names the cache folder
 
     here = hashlib.sha1(str(Path(plant.jit.__file__).resolve().parent).encode()).hexdigest()[:8]
     return Path(numba.config.CACHE_DIR) / f"warm-{here}.done"

@@ -277,7 +277,7 @@ def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> No
                     if running:
                         lose(n, text)
                 elif not n.reported and running and n.silence(now) > plan.silent_s:
-                    losses.silent[n.name] = silent = _silent(n, t0, now)
+                    losses.silent[n.name] = silent = _silent(n, t0)
                     losses.lost.append(silent["text"])
                     n.reported = True
                     lose(n, silent["text"])
@@ -294,7 +294,7 @@ def _supervise(plan, argvs, delays, nodes, losses: Losses, stop, out, fds) -> No
     return plant
 
 
-def _silent(n: NodeProcess, t0: float, now: float) -> dict:
+def _silent(n: NodeProcess, t0: float) -> dict:
     """What the report says of a node alive but silent: since when, its last frame, its state."""
     state = n.process_state()
     since = (n.alive_at if n.alive_at is not None else n.started) - t0

@@ -411,12 +411,12 @@ class PlantNode:
         self._end(reason, out)
         say(f"END {reason}")  # hil run: the run is over, the files follow
         try:
-            self._write_files(reason, out, wall_s)
+            self._write_files(reason, wall_s)
         finally:
             self._close_recording(reason)  # also when a write failed: its thread must not outlive the node
         log("plant", f"{reason} after {out.t_s:.2f} s simulated, {wall_s:.2f} s wall, {self.overruns} overruns")
 
-    def _write_files(self, reason: str, out: PlantOutputs, wall_s: float) -> None:
+    def _write_files(self, reason: str, wall_s: float) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.rows:
             self._write_run(reason, wall_s)
