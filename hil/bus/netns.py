@@ -159,35 +159,27 @@ DRAIN_S = 5.0
 BRIDGE_ENV = "HIL_LIVE_BRIDGE"  # the Unix socket the run's side listens on, handed to the re-executed child
 
 
-class PortForward:
-    """A TCP port here joined to 127.0.0.1 of a run's private network namespace. A network
-    namespace does not divide the file system, so the two sides meet at a Unix socket in a
-    folder of this process's: the run's side (``Bridge``, in the child, told the socket's path
-    by ``BRIDGE_ENV``) listens there and connects on to its own loopback. Nothing here has to
-    enter the child's namespace, which an ordinary user may not do (``setns`` needs
-    CAP_SYS_ADMIN where this process lives), so the live view works with and without root."""
+class _Relay:
+    """Connections accepted on ``_listener``, each joined to a connection ``_connect`` makes,
+    bytes pumped both ways until either side closes. ``close`` lets what the far side sent
+    last (the pumps toward the accepted side) drain for ``drain_s``, then every socket goes."""
 
-    def __init__(self, host: str, port: int):
-        from hil.errors import ConfigError
+    _listener: socket.socket
+    _name = "relay"
 
-        self.port = port
-        try:
-            self._listener = socket.create_server((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
-        except OSError as exc:
-            raise ConfigError("--live", "endpoint", "a free port for the live view (--live PORT picks another)",
-                              f"{host}:{port}: {exc.strerror or exc}") from None  # fmt: skip
-        self._dir = tempfile.mkdtemp(prefix="hil-live-")  # short: a Unix socket's path has 107 bytes at most
-        self.path = os.path.join(self._dir, "bridge")
+    def __init__(self):
         self._socks: list[socket.socket] = []
         self._pumps: list[threading.Thread] = []
         self._closed = False
 
-    def env(self) -> dict[str, str]:
-        """What the child is started with, so that its ``Bridge`` listens where this connects."""
-        return {BRIDGE_ENV: self.path}
-
     def start(self) -> None:
-        threading.Thread(target=self._accept, name="port-forward", daemon=True).start()
+        threading.Thread(target=self._accept, name=self._name, daemon=True).start()
+
+    def _connect(self) -> socket.socket:
+        raise NotImplementedError
+
+    def _unreachable(self, exc: OSError) -> None:
+        """The far side never answered this connection (it is closed: the viewer sees its end)."""
 
     def _accept(self) -> None:
         while not self._closed:
@@ -196,24 +188,22 @@ class PortForward:
             except OSError:
                 return  # closed
             self._socks.append(conn)
-            threading.Thread(target=self._join, args=(conn,), name="port-forward-conn", daemon=True).start()
+            threading.Thread(target=self._join, args=(conn,), name=f"{self._name}-conn", daemon=True).start()
 
     def _join(self, conn: socket.socket) -> None:
         try:
-            inner = _connect_retrying(lambda: _unix_connection(self.path), lambda: self._closed)
+            inner = _connect_retrying(self._connect, lambda: self._closed)
         except OSError as exc:
-            print(f"hil: live view: no way into the run's namespace ({exc}); the run goes on", file=sys.stderr, flush=True)
+            self._unreachable(exc)
             conn.close()
             return
         self._socks.append(inner)
         back = threading.Thread(target=_pump, args=(inner, conn), daemon=True)
-        self._pumps.append(back)  # inside to here: what close() lets finish
+        self._pumps.append(back)  # far side to here: what close() lets finish
         back.start()
         _pump(conn, inner)
 
     def close(self, drain_s: float = DRAIN_S) -> None:
-        """Stop listening; the bytes still coming out of the namespace (its side has closed)
-        get ``drain_s`` to reach the viewers, then every socket goes."""
         self._closed = True
         try:
             self._listener.close()
@@ -227,71 +217,76 @@ class PortForward:
                 s.close()
             except OSError:
                 pass
+
+
+class PortForward(_Relay):
+    """A TCP port here joined to 127.0.0.1 of a run's private network namespace. A network
+    namespace does not divide the file system, so the two sides meet at a Unix socket in a
+    folder of this process's: the run's side (``Bridge``, in the child, told the socket's path
+    by ``BRIDGE_ENV``) listens there and connects on to its own loopback. Nothing here has to
+    enter the child's namespace, which an ordinary user may not do (``setns`` needs
+    CAP_SYS_ADMIN where this process lives), so the live view works with and without root."""
+
+    _name = "port-forward"
+
+    def __init__(self, host: str, port: int):
+        from hil.errors import ConfigError
+
+        super().__init__()
+        self.port = port
+        try:
+            self._listener = socket.create_server((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
+        except OSError as exc:
+            raise ConfigError("--live", "endpoint", "a free port for the live view (--live PORT picks another)",
+                              f"{host}:{port}: {exc.strerror or exc}") from None  # fmt: skip
+        self._dir = tempfile.mkdtemp(prefix="hil-live-")  # short: a Unix socket's path has 107 bytes at most
+        self.path = os.path.join(self._dir, "bridge")
+
+    def env(self) -> dict[str, str]:
+        """What the child is started with, so that its ``Bridge`` listens where this connects."""
+        return {BRIDGE_ENV: self.path}
+
+    def _connect(self) -> socket.socket:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            s.connect(self.path)
+        except OSError:
+            s.close()
+            raise
+        return s
+
+    def _unreachable(self, exc: OSError) -> None:
+        print(f"hil: live view: no way into the run's namespace ({exc}); the run goes on", file=sys.stderr, flush=True)
+
+    def close(self, drain_s: float = DRAIN_S) -> None:
+        """Stop listening; the bytes still coming out of the namespace (its side has closed)
+        get ``drain_s`` to reach the viewers, then every socket goes."""
+        super().close(drain_s)
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
-class Bridge:
+class Bridge(_Relay):
     """The run's side of a ``PortForward``: the Unix socket at ``path`` joined to
-    127.0.0.1:``port`` of this namespace (the live view's proxy), one pair of pumps a viewer."""
+    127.0.0.1:``port`` of this namespace (the live view's proxy), one pair of pumps a viewer.
+    Started at once; closed after the proxy has gone."""
+
+    _name = "live-bridge"
 
     def __init__(self, path: str, port: int):
+        super().__init__()
         self.port = port
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._listener.bind(path)
         self._listener.listen()
-        self._socks: list[socket.socket] = []
-        self._pumps: list[threading.Thread] = []
-        self._closed = False
-        threading.Thread(target=self._accept, name="live-bridge", daemon=True).start()
+        self.start()
 
     @classmethod
     def from_env(cls, port: int) -> Bridge | None:
         path = os.environ.get(BRIDGE_ENV)
         return None if not path else cls(path, port)
 
-    def _accept(self) -> None:
-        while not self._closed:
-            try:
-                conn, _ = self._listener.accept()
-            except OSError:
-                return
-            self._socks.append(conn)
-            threading.Thread(target=self._join, args=(conn,), daemon=True).start()
-
-    def _join(self, conn: socket.socket) -> None:
-        try:  # the proxy may not listen yet
-            inner = _connect_retrying(lambda: socket.create_connection(("127.0.0.1", self.port), timeout=2.0),
-                                      lambda: self._closed)  # fmt: skip
-        except OSError:
-            conn.close()
-            return
-        self._socks.append(inner)
-        back = threading.Thread(target=_pump, args=(inner, conn), daemon=True)
-        self._pumps.append(back)
-        back.start()
-        _pump(conn, inner)
-
-    def close(self, drain_s: float = DRAIN_S) -> None:
-        """After the proxy has gone: what it sent last gets ``drain_s`` to leave, then every socket goes."""
-        self._closed = True
-        deadline = time.monotonic() + drain_s
-        for pump in list(self._pumps):
-            pump.join(max(0.0, deadline - time.monotonic()))
-        for s in (self._listener, *self._socks):
-            try:
-                s.close()
-            except OSError:
-                pass
-
-
-def _unix_connection(path: str) -> socket.socket:
-    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        s.connect(path)
-    except OSError:
-        s.close()
-        raise
-    return s
+    def _connect(self) -> socket.socket:  # the proxy may not listen yet: retried
+        return socket.create_connection(("127.0.0.1", self.port), timeout=2.0)
 
 
 def _connect_retrying(connect, closed) -> socket.socket:

@@ -216,8 +216,9 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     study = c.get("study_brakes", False)
     if not isinstance(study, bool) or study and (ctrl not in ("lqr", "mpc-paper", "mpc") or not sc):
         r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only, in a scenario check)", study)
-    if campaign:
-        runs = _campaign(r, cw, campaign).controllers
+    loaded = _campaign(r, cw, campaign) if campaign else None
+    if loaded is not None:
+        runs = loaded.controllers
         if ctrl not in runs:
             r.fail(f"{cw}.controller", f"a controller the campaign runs ({', '.join(runs)})", ctrl)
     allowed, why = _allowed(study, bus, react, fault, campaign)
@@ -228,7 +229,7 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
         if m not in allowed:
             r.fail(f"{cw}.modes", f"modes from {', '.join(allowed)}{why}", m)
     # the names last: what a run cannot judge (a misspelt metric) is the spec's error, not a failed check
-    known = _metric_names(r, cw, fault, campaign)
+    known = _metric_names(fault, loaded)
     for p in expect:
         _known(r, f"{cw}.expect", p.quantity, known, "a metric of what the check runs")
     for p in over:
@@ -328,12 +329,12 @@ def _campaign(r: Reader, cw: str, campaign: str):
            "spec)", Said(f"{campaign}: no such file"))  # fmt: skip
 
 
-def _metric_names(r: Reader, cw: str, fault: str, campaign: str) -> tuple[str, ...]:
+def _metric_names(fault: str, campaign) -> tuple[str, ...]:
     """What ``expect`` may name: a run's metrics, a fault case's row, or a campaign case's row."""
     if fault:
         return FAULT_ROW_KEYS
-    if campaign:
-        c = _campaign(r, cw, campaign)
+    if campaign is not None:
+        c = campaign
         return RUN_METRICS + ORACLE_METRICS + CAMPAIGN_ROW_KEYS + tuple(c.grid_keys) + tuple(c.mc_keys) + tuple(dict(c.fixed))
     return RUN_METRICS + BUS_METRICS
 

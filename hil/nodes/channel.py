@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import sys
 import threading
 import time
 
 CHANNEL_ENV = "HIL_CHANNEL_FD"
+STAMP = re.compile(r"^\d\d:\d\d:\d\d\.\d{3} ")  # what StampedLines puts before each line of a log
 _lock = threading.Lock()  # the heartbeat's thread and the node's loop both speak
 
 

@@ -33,7 +33,7 @@ from hil.bus.e2e import E2EStatus, MessageSupervisor, SupervisionConfig
 from hil.bus.signals import SignalRanges
 from hil.bus.sockopts import drop_in_kernel
 from hil.errors import ConfigError
-from hil.nodes.channel import say
+from hil.nodes.channel import channel_fd, say
 
 _ACCEPTED = (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 # A dead peer, from the DBC's cycle time of the message it should send (docs/nodes.md, "Supervision and safe states"):
@@ -51,19 +51,18 @@ PEER_LOST_EXIT = 3  # a node's exit status when it ends because a peer it needs 
 ECHO_MEMORY = 64  # sends remembered per own id: covers the echo delay at 100 frames/s with room
 ENOBUFS_RETRIES = 20  # a full transmit queue drains in well under a frame time per retry...
 ENOBUFS_BACKOFF_S = 0.0005  # ... so 20 retries 0.5 ms apart (10 ms, one cycle) before giving up
-HEARTBEAT_ENV = "HIL_HEARTBEAT"  # set by hil run: its nodes say on stdout that their loop turns
 HEARTBEAT_S = 0.2  # a line at most this often: 100 bytes a second per node, a syscall every 200 ms
 
 
 class Heartbeat:
-    """``ALIVE <frames sent> <simulated time of the last send>`` on stdout, at most every
-    HEARTBEAT_S, from the node's own loop (never a thread: a deadlocked loop must fall silent).
-    hil run tells a node that is alive but stuck (stopped, deadlocked) from one that died by
-    these lines (``hil.nodes.process``). Only under hil run (HEARTBEAT_ENV): a node run by hand
-    keeps its stdout quiet."""
+    """``ALIVE <frames sent> <simulated time of the last send>`` on hil run's channel, at most
+    every HEARTBEAT_S, from the node's own loop (never a thread: a deadlocked loop must fall
+    silent). hil run tells a node that is alive but stuck (stopped, deadlocked) from one that
+    died by these lines (``hil.nodes.process``). Only where there is a channel (under hil run):
+    a node run by hand keeps its stdout quiet."""
 
     def __init__(self):
-        self.on = os.environ.get(HEARTBEAT_ENV) == "1"
+        self.on = channel_fd() is not None
         self._next = 0.0
 
     def __call__(self, sent: int, last_sent_sim_s: float) -> None:

@@ -19,7 +19,6 @@
 from __future__ import annotations
 
 import os
-import re
 import select
 import signal
 import subprocess
@@ -28,12 +27,10 @@ import time
 from pathlib import Path
 
 from hil.errors import HilError, PeerLostError
-from hil.nodes.channel import CHANNEL_ENV
+from hil.nodes.channel import CHANNEL_ENV, STAMP
 from hil.nodes.lifetime import NAME_PREFIX, die_with_parent
 from hil.nodes.forked import ForkedNode, can_fork
-from hil.nodes.node import HEARTBEAT_ENV
 
-_STAMP = re.compile(r"^\d\d:\d\d:\d\d\.\d{3} ")  # a log line's time (hil.nodes.channel.StampedLines)
 _STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped by a signal",
            "t": "stopped by a debugger", "Z": "exited, not reaped", "X": "dead"}  # proc(5)  # fmt: skip
 # the order a stop goes in: commands to safe first, then the plant (it writes the run), then
@@ -69,7 +66,7 @@ class NodeProcess:
         self.log_path = logs / f"{name}.log"
         self._log = open(self.log_path, "w")
         read_end, write_end = os.pipe()  # the node's channel: its words, apart from whatever it prints
-        env = {**os.environ, HEARTBEAT_ENV: "1", CHANNEL_ENV: str(write_end)}
+        env = {**os.environ, CHANNEL_ENV: str(write_end)}
         fds = (*pass_fds, write_end)
         try:
             if can_fork():  # hil run's own imports are the node's: no new interpreter (hil.nodes.forked)
@@ -204,7 +201,7 @@ class NodeProcess:
         try:
             if not self._log.closed:
                 self._log.flush()
-            lines = [_STAMP.sub("", line) for line in self.log_path.read_text(errors="replace").strip().splitlines()[-n:]]
+            lines = [STAMP.sub("", line) for line in self.log_path.read_text(errors="replace").strip().splitlines()[-n:]]
         except OSError:
             lines = []
         if self.error and self.error not in lines:
