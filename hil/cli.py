@@ -9,6 +9,7 @@ import os
 import sys
 
 from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
+from hil.artefacts.names import RunStatus
 
 NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes hil run starts
 
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         io = isinstance(exc, RunIOError) or (isinstance(exc, OSError) and not isinstance(exc, HilError))
         text = str(exc) if not io or isinstance(exc, RunIOError) else _os_error(exc)
         _say(args.command, text)
-        _disk_failed = io or getattr(exc, "result", {}).get("status") == "io_error"  # hil run's RunFailed
+        _disk_failed = io or getattr(exc, "result", {}).get("status") == RunStatus.IO_ERROR  # hil run's RunFailed
         return IO_ERROR_EXIT if io else getattr(exc, "exit_code", 2)  # 2: bad input; a run that ran and failed says its own
     except KeyboardInterrupt:
         return 130

@@ -20,8 +20,9 @@ from pathlib import Path
 from hil.acceptance.judge import Judged, judge_metric, judge_reactions, judge_rows, judge_series
 from hil.config.scenario import varied_text
 from hil.config.spec import Check, Spec
+from hil.artefacts.names import RunStatus
 
-JUDGED_STATUSES = ("completed", "controller_error")  # a run whose predicates mean something
+JUDGED_STATUSES = (RunStatus.COMPLETED, RunStatus.CONTROLLER_ERROR)  # a run whose predicates mean something
 
 
 @dataclass
@@ -109,14 +110,14 @@ def run_on_bus(scenario_file: Path, controller: str, out: Path, *, mode: str, bu
 
 
 def _judge(v: Verdict, check: Check, metrics: dict, series: dict) -> None:
-    status = metrics.get("status", "completed")
+    status = metrics.get("status", RunStatus.COMPLETED)
     if status not in JUDGED_STATUSES:
         v.verdict, v.why = "error", f"the run ended {status}: {metrics.get('status_reason', '')}"
         return
     v.judged = [judge_metric(p, metrics) for p in check.expect] + [judge_series(p, series) for p in check.over]
-    if status != "completed":
+    if status != RunStatus.COMPLETED:
         v.why = f"the run ended {status}: {metrics.get('status_reason', '')}"
-    v.verdict = "pass" if status == "completed" and all(j.passed for j in v.judged) else "fail"
+    v.verdict = "pass" if status == RunStatus.COMPLETED and all(j.passed for j in v.judged) else "fail"
 
 
 def _run_sil(jobs, dask: str | None, progress) -> None:

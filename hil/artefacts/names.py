@@ -5,6 +5,20 @@ Light on purpose (no numpy, no kernels): the spec reader imports it."""
 
 from __future__ import annotations
 
+from enum import StrEnum
+
+
+class RunStatus(StrEnum):
+    """A run's ``status`` in metrics.json (written as the string: ``completed``...)."""
+
+    COMPLETED = "completed"  # the plant ended the run (stopped, time up, off the runway...)
+    CONTROLLER_ERROR = "controller_error"  # completed, but the controller failed and its guard held it safe
+    ABORTED = "aborted"  # the plant ended it early (a peer lost in lockstep, its own failure)
+    NODE_LOST = "node_lost"  # a node exited or went silent before the run ended
+    INTERRUPTED = "interrupted"  # SIGTERM, SIGINT or SIGHUP to hil run
+    IO_ERROR = "io_error"  # a file of the run that the disk refused
+
+
 # a run's time series (hil.sil.loop's rows, timeseries.csv), in column order
 SERIES_COLUMNS = (
     "t_s", "x_m", "y_m", "heading_deg", "sideslip_deg", "speed_mps", "vx_mps", "vy_mps",

@@ -32,77 +32,21 @@ def spread(values) -> list[float]:
 
 
 def measure(args, scenario, names, sweep_repeat: int) -> dict:
-    from hil.bus.codec import RigCodec
-    from hil.recording.runs import write_sil
-    from hil.bench import jsbsim as js
-    from hil.bench import measure as bm
-    from hil.sil.loop import run_sil
-
+    """Every figure of ``hil bench``, each measurement repeated ``args.repeat`` times and
+    interleaved with the others (so that a slow minute of the host hits all alike)."""
     t_start = time.time()
-    say(f"warming up ({', '.join(names)}: one short loop each; rerun's import)")
-    with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
-        write_sil(run_sil(scenario, "none", diagnostics=True), Path(tmp))
-    bm.warm_up(scenario, names)
-    version = js.available()
-    ground = None
-    if version:
-        ground = js.ground_check()
-        say(f"JSBSim {version} 737: {js.START_SPEED_MPS:g} -> {ground['final_speed_mps']:.2f} m/s in "
-            f"{ground['sim_time_s']:.2f} s, {ground['distance_m']:.0f} m, on its wheels every step: {ground['wow_every_step']}")  # fmt: skip
-    else:
-        say("JSBSim is not installed (pip install '.[bench]'): its row stays empty")
-    codec = RigCodec()
-    sil = {n: [] for n in names}
-    floor = {n: [] for n in names}
-    jsb, jsb_io, cod = [], [], []
-    for i in range(args.repeat):
-        if version:
-            jsb.append(bm.jsbsim_once())
-            jsb_io.append(bm.jsbsim_once(io=True))
-        for name in names:
-            sil[name].append(bm.sil_once(scenario, name))
-            floor[name].append(bm.floor_once(scenario, name))
-        cod.append(bm.codec_costs(codec))
-        say(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{n} RTF {sil[n][-1]['rtf']:.1f}" for n in names)
-            + (f", JSBSim RTF {jsb[-1]['realtime_factor']:.0f} ({jsb_io[-1]['realtime_factor']:.0f} with I/O)" if jsb else "")
-            + f", codec {cod[-1]['encode_us']:.1f}/{cod[-1]['decode_us']:.1f} us")  # fmt: skip
+    version, ground = _warm_up(scenario, names)
+    runs = _repeat(args.repeat, scenario, names, version)
     report: dict = {
         "scenario": scenario.name,
         "repeat": args.repeat,
         "started": time.strftime("%Y-%m-%d %H:%M:%S %z", time.localtime(t_start)),
         "host": {"cpus": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine()},
     }
-    jrtf = [r["realtime_factor"] for r in jsb]
-    controllers = {}
-    period_us = scenario.control_period_s * 1e6
-    for name, runs in sil.items():
-        rtf = [r["rtf"] for r in runs]
-        floors = floor[name]
-        controllers[name] = {
-            "realtime_factor_median": med(rtf),
-            "realtime_factor_min": min(rtf),
-            "realtime_factor_max": max(rtf),
-            # paired: each repeat's SIL loop over the JSBSim rollout of the same repeat
-            "vs_jsbsim": med([r / j for r, j in zip(rtf, jrtf)]) if jrtf else None,
-            "realtime_factor_recorded_median": med(r["rtf_recorded"] for r in runs),
-            # what recording adds inside the loop (the controller's diagnostics each step), and in
-            # all (that, and writing the file at the end: a fixed cost of tens of ms a file)
-            "recording_loop_cost_pct": (med(rtf) / med(r["rtf_loop"] for r in runs) - 1.0) * 100.0,
-            "recording_cost_pct": (med(rtf) / med(r["rtf_recorded"] for r in runs) - 1.0) * 100.0,
-            "recording_file_ms_median": med(r["file_ms"] for r in runs),
-            "plant_us_per_physics_step_median": med(r["plant_us"] for r in runs),
-            "controller_solve_p50_us_median": med(r["solve_p50_us"] for r in runs),
-            "controller_solve_p99_us_median": med(r["solve_p99_us"] for r in runs),
-            # the loop against its floor (measure.floor_once), repeat by repeat: what the loop adds to the
-            # controller's core, the plant's physics and the wire
-            "loop_us_median": med(period_us / r for r in rtf),
-            "floor_core": floors[-1]["core"],
-            **{f"floor_{k}_median": med(f[k] for f in floors) for k in ("core_us", "plant_us", "wire_us", "floor_us")},
-            "floor_ratio_median": med((period_us / r) / f["floor_us"] for r, f in zip(rtf, floors, strict=True)),
-            "sim_time_s": runs[-1]["sim_time_s"],
-            "end_reason": runs[-1]["end_reason"],
-        }
-    report["controllers"] = controllers
+    jrtf = [r["realtime_factor"] for r in runs["jsb"]]
+    report["controllers"] = controllers = {
+        name: _controller_figures(sil, runs["floor"][name], jrtf, scenario.control_period_s * 1e6) for name, sil in runs["sil"].items()
+    }
     for name in controller_names():
         report[f"sil_rtf_{name.replace('-', '_')}"] = controllers.get(name, {}).get("realtime_factor_median")
     for name, c in controllers.items():
@@ -110,27 +54,9 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
         report[f"floor_us_{key}"], report[f"loop_us_{key}"] = c["floor_floor_us_median"], c["loop_us_median"]
         report[f"floor_ratio_{key}"] = c["floor_ratio_median"]
     report["jsbsim_rtf"] = med(jrtf)
-    report["jsbsim_io_rtf"] = med(r["realtime_factor"] for r in jsb_io)
-    report["jsbsim"] = None if not jsb else {
-        "version": version, "model": jsb[-1]["model"], "dt_s": jsb[-1]["dt_s"],
-        "realtime_factor_median": med(jrtf), "realtime_factor_min": min(jrtf), "realtime_factor_max": max(jrtf),
-        "io_realtime_factor_median": report["jsbsim_io_rtf"], "io": jsb_io[-1]["io"],
-        "io_exchanges": jsb_io[-1]["io_exchanges"], "io_steps": jsb_io[-1]["steps"], "io_end": jsb_io[-1]["end"],
-        "rollouts_per_repeat": jsb[-1]["rollouts"], "steps": jsb[-1]["steps"], "sim_time_s": jsb[-1]["sim_time_s"],
-        "loop_wall_s_median": med(r["wall_s"] / r["rollouts"] for r in jsb), "setup_s_median": med(r["setup_s"] for r in jsb),
-        "start": jsb[-1]["start"], "end": jsb[-1]["end"], "ground_check": ground,
-        "setup": "bundled 737 (network <input> elements left out), ic/u-fps = 72 m/s, ic/h-agl-ft 0 then "
-                 "do_trim(2) (ground trim), engines running, throttle 0 (idle), left and right brakes 1, "
-                 "run() at the default dt until ground speed < 1 m/s or 120 s; loop timed, load and trim apart",
-    }  # fmt: skip
-    report["codec"] = {
-        "frames_per_message": bm.CODEC_FRAMES,
-        "encode_us_per_frame": med(c["encode_us"] for c in cod),
-        "decode_us_per_frame": med(c["decode_us"] for c in cod),
-        "quantise_us_per_frame": med(c["quantise_us"] for c in cod),
-        "messages": {m: {k: med(c["messages"][m][k] for c in cod) for k in ("encode_us", "decode_us", "quantise_us")}
-                     for m in cod[0]["messages"]},
-    }  # fmt: skip
+    report["jsbsim_io_rtf"] = med(r["realtime_factor"] for r in runs["jsb_io"])
+    report["jsbsim"] = _jsbsim_figures(runs["jsb"], runs["jsb_io"], version, ground) if runs["jsb"] else None
+    report["codec"] = _codec_figures(runs["codec"])
     report["codec_encode_us"] = report["codec"]["encode_us_per_frame"]
     report["codec_decode_us"] = report["codec"]["decode_us_per_frame"]
     report["sweep"] = sweep(args, scenario, sweep_repeat) if sweep_repeat else None
@@ -144,6 +70,109 @@ def measure(args, scenario, names, sweep_repeat: int) -> dict:
         report[f"rig_{k}"] = r.get(k)
     report["wall_s"] = time.time() - t_start
     return report
+
+
+def _warm_up(scenario, names) -> tuple[str | None, dict | None]:
+    """One short loop of each controller and a recording written (imports and kernels loaded
+    before anything is timed); JSBSim's version and its ground check, where it is installed."""
+    from hil.bench import jsbsim as js
+    from hil.bench import measure as bm
+    from hil.recording.runs import write_sil
+    from hil.sil.loop import run_sil
+
+    say(f"warming up ({', '.join(names)}: one short loop each; rerun's import)")
+    with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
+        write_sil(run_sil(scenario, "none", diagnostics=True), Path(tmp))
+    bm.warm_up(scenario, names)
+    version = js.available()
+    if not version:
+        say("JSBSim is not installed (pip install '.[bench]'): its row stays empty")
+        return None, None
+    ground = js.ground_check()
+    say(f"JSBSim {version} 737: {js.START_SPEED_MPS:g} -> {ground['final_speed_mps']:.2f} m/s in "
+        f"{ground['sim_time_s']:.2f} s, {ground['distance_m']:.0f} m, on its wheels every step: {ground['wow_every_step']}")  # fmt: skip
+    return version, ground
+
+
+def _repeat(repeat: int, scenario, names, jsbsim: str | None) -> dict:
+    """The measurements, interleaved: per repeat JSBSim (plain and with I/O), each controller's
+    SIL loop and its floor, the codec."""
+    from hil.bench import measure as bm
+    from hil.bus.codec import RigCodec
+
+    codec = RigCodec()
+    runs: dict = {"sil": {n: [] for n in names}, "floor": {n: [] for n in names}, "jsb": [], "jsb_io": [], "codec": []}
+    for i in range(repeat):
+        if jsbsim:
+            runs["jsb"].append(bm.jsbsim_once())
+            runs["jsb_io"].append(bm.jsbsim_once(io=True))
+        for name in names:
+            runs["sil"][name].append(bm.sil_once(scenario, name))
+            runs["floor"][name].append(bm.floor_once(scenario, name))
+        runs["codec"].append(cod := bm.codec_costs(codec))
+        jsb, jsb_io = runs["jsb"], runs["jsb_io"]
+        say(f"[{i + 1}/{repeat}] " + ", ".join(f"{n} RTF {runs['sil'][n][-1]['rtf']:.1f}" for n in names)
+            + (f", JSBSim RTF {jsb[-1]['realtime_factor']:.0f} ({jsb_io[-1]['realtime_factor']:.0f} with I/O)" if jsb else "")
+            + f", codec {cod['encode_us']:.1f}/{cod['decode_us']:.1f} us")  # fmt: skip
+    return runs
+
+
+def _controller_figures(runs: list[dict], floors: list[dict], jrtf: list[float], period_us: float) -> dict:
+    """One controller's medians over the repeats."""
+    rtf = [r["rtf"] for r in runs]
+    return {
+        "realtime_factor_median": med(rtf),
+        "realtime_factor_min": min(rtf),
+        "realtime_factor_max": max(rtf),
+        # paired: each repeat's SIL loop over the JSBSim rollout of the same repeat
+        "vs_jsbsim": med([r / j for r, j in zip(rtf, jrtf)]) if jrtf else None,
+        "realtime_factor_recorded_median": med(r["rtf_recorded"] for r in runs),
+        # what recording adds inside the loop (the controller's diagnostics each step), and in
+        # all (that, and writing the file at the end: a fixed cost of tens of ms a file)
+        "recording_loop_cost_pct": (med(rtf) / med(r["rtf_loop"] for r in runs) - 1.0) * 100.0,
+        "recording_cost_pct": (med(rtf) / med(r["rtf_recorded"] for r in runs) - 1.0) * 100.0,
+        "recording_file_ms_median": med(r["file_ms"] for r in runs),
+        "plant_us_per_physics_step_median": med(r["plant_us"] for r in runs),
+        "controller_solve_p50_us_median": med(r["solve_p50_us"] for r in runs),
+        "controller_solve_p99_us_median": med(r["solve_p99_us"] for r in runs),
+        # the loop against its floor (measure.floor_once), repeat by repeat: what the loop adds to the
+        # controller's core, the plant's physics and the wire
+        "loop_us_median": med(period_us / r for r in rtf),
+        "floor_core": floors[-1]["core"],
+        **{f"floor_{k}_median": med(f[k] for f in floors) for k in ("core_us", "plant_us", "wire_us", "floor_us")},
+        "floor_ratio_median": med((period_us / r) / f["floor_us"] for r, f in zip(rtf, floors, strict=True)),
+        "sim_time_s": runs[-1]["sim_time_s"],
+        "end_reason": runs[-1]["end_reason"],
+    }
+
+
+def _jsbsim_figures(jsb: list[dict], jsb_io: list[dict], version: str, ground: dict | None) -> dict:
+    jrtf = [r["realtime_factor"] for r in jsb]
+    return {
+        "version": version, "model": jsb[-1]["model"], "dt_s": jsb[-1]["dt_s"],
+        "realtime_factor_median": med(jrtf), "realtime_factor_min": min(jrtf), "realtime_factor_max": max(jrtf),
+        "io_realtime_factor_median": med(r["realtime_factor"] for r in jsb_io), "io": jsb_io[-1]["io"],
+        "io_exchanges": jsb_io[-1]["io_exchanges"], "io_steps": jsb_io[-1]["steps"], "io_end": jsb_io[-1]["end"],
+        "rollouts_per_repeat": jsb[-1]["rollouts"], "steps": jsb[-1]["steps"], "sim_time_s": jsb[-1]["sim_time_s"],
+        "loop_wall_s_median": med(r["wall_s"] / r["rollouts"] for r in jsb), "setup_s_median": med(r["setup_s"] for r in jsb),
+        "start": jsb[-1]["start"], "end": jsb[-1]["end"], "ground_check": ground,
+        "setup": "bundled 737 (network <input> elements left out), ic/u-fps = 72 m/s, ic/h-agl-ft 0 then "
+                 "do_trim(2) (ground trim), engines running, throttle 0 (idle), left and right brakes 1, "
+                 "run() at the default dt until ground speed < 1 m/s or 120 s; loop timed, load and trim apart",
+    }  # fmt: skip
+
+
+def _codec_figures(cod: list[dict]) -> dict:
+    from hil.bench import measure as bm
+
+    return {
+        "frames_per_message": bm.CODEC_FRAMES,
+        "encode_us_per_frame": med(c["encode_us"] for c in cod),
+        "decode_us_per_frame": med(c["decode_us"] for c in cod),
+        "quantise_us_per_frame": med(c["quantise_us"] for c in cod),
+        "messages": {m: {k: med(c["messages"][m][k] for c in cod) for k in ("encode_us", "decode_us", "quantise_us")}
+                     for m in cod[0]["messages"]},
+    }  # fmt: skip
 
 
 def sweep(args, scenario, repeat: int) -> dict:
@@ -250,7 +279,14 @@ def table(rep: dict) -> str:
     c = rep["codec"]
     lines.append(f"{'codec per frame':28s} encode {c['encode_us_per_frame']:.1f} us, decode {c['decode_us_per_frame']:.1f} us, "
                  f"quantise (the SIL's wire) {c['quantise_us_per_frame']:.1f} us  (mean over the {len(c['messages'])} rig messages)")  # fmt: skip
-    r = rep["rig"]
+    lines += _rig_rows(rep["rig"]) + _sweep_rows(rep["sweep"])
+    lines += ["", "RTF = simulated s / wall s. 'x JSBSim': each repeat's SIL RTF over the JSBSim rollout's of the same repeat.",
+              "recording cost: 'in loop' = the controller's diagnostics each step; 'in all' = that and writing recording.rrd"]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _rig_rows(r: dict | None) -> list[str]:
+    lines: list[str] = []
     if r is None:
         lines.append(f"{'rig in real time':28s} not run (--rig-duration 0)")
     elif "error" in r:
@@ -261,7 +297,11 @@ def table(rep: dict) -> str:
                      f"worst p99 {_ms(r['jitter_worst_p99_ms'], 3)} ms ({r['jitter_worst_message']})")  # fmt: skip
         lines.append(f"{'  sensor-to-command latency':28s} p50 {_ms(r['latency_p50_ms'])} ms, p99 {_ms(r['latency_p99_ms'])} ms, "
                      f"max {_ms(r['latency_max_ms'], 1)} ms; deadline misses {r['deadline_misses']}")  # fmt: skip
-    s = rep["sweep"]
+    return lines
+
+
+def _sweep_rows(s: dict | None) -> list[str]:
+    lines: list[str] = []
     if s is None:
         lines.append(f"{'campaign throughput':28s} not run (--sweep-repeat 0)")
     else:
@@ -274,9 +314,7 @@ def table(rep: dict) -> str:
                      f"{s['cpu_parallel_speedup_median']:.2f} x the work of one after the other (median before each repeat)")  # fmt: skip
         lines.append(f"{'':28s} cases/min over the cases' execution (first dispatched to last done); the whole "
                      f"run_campaign call: {e['1']:.1f} / {e['2']:.1f}; cluster start-up (in neither) {st['1']:.1f} s / {st['2']:.1f} s")  # fmt: skip
-    lines += ["", "RTF = simulated s / wall s. 'x JSBSim': each repeat's SIL RTF over the JSBSim rollout's of the same repeat.",
-              "recording cost: 'in loop' = the controller's diagnostics each step; 'in all' = that and writing recording.rrd"]  # fmt: skip
-    return "\n".join(lines)
+    return lines
 
 
 def _ms(value, digits: int = 2) -> str:

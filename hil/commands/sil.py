@@ -18,6 +18,7 @@ from hil.progress import Progress
 from hil.plugins import build_controller
 from hil.sil.loop import controller_context, run_sil
 from hil.sil.outputs import write_run
+from hil.artefacts.names import RunStatus
 
 HEADLINE = ("left_runway", "exit_distance_m", "max_abs_lateral_m", "max_abs_heading_deg", "max_abs_rudder_deg",
             "min_tlc_s", "stop_distance_m", "mean_decel_mps2", "realtime_factor")  # fmt: skip
@@ -87,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {'commands limited':22s} {result.metrics['commands_limited']} (periods sent clamped to the aircraft's limits)")
     for kind, path in files.items():
         print(f"  {kind:22s} {path}")
-    if result.metrics["status"] != "completed":
+    if result.metrics["status"] != RunStatus.COMPLETED:
         print(f"hil sil: {result.metrics['status']}: {result.metrics['status_reason']}", file=sys.stderr)
         return 1
     return 0

@@ -126,116 +126,25 @@ def load_campaign(name_or_path: str) -> Campaign:
 
 
 def parse_campaign(data: dict, source: str) -> Campaign:
-    fail = functools.partial(Reader(source).fail, as_is=True)  # a campaign shows the arrays it refuses
-
+    """The campaign in ``data`` (a parsed TOML document from ``source``), every case expanded."""
+    r = _CampaignReader(data, source)
     for k in data:
         if k not in _TOP_KEYS:
-            fail(k, f"a key of the top level (one of: {', '.join(_TOP_KEYS)})", "an unknown key")
-    base = data.get("base")
-    if not isinstance(base, str) or not base:
-        fail("base", "a builtin scenario name or a scenario file", base if base is not None else "nothing")
-    base_path = base
-    if base not in builtin_names() and not Path(base).is_absolute() and not source.startswith(BUILTIN_PREFIX):
-        base_path = str(Path(source).parent / base)  # a file next to the campaign, wherever hil runs
-    base_source, base_text = read_source(base_path, "scenarios", "scenario")
-    base_doc = parse_toml(base_source, base_text)
-
-    ctrls = data.get("controllers")
-    if not isinstance(ctrls, list) or not ctrls or not all(isinstance(c, str) for c in ctrls):
-        fail("controllers", "a non-empty array of controller names", ctrls)
-    ctrls = list(ctrls)
-    for i, c in enumerate(ctrls):
-        try:
-            ctrls[i] = resolve(c, f"{source}: controllers").spec  # a plugin too (hil.plugins), as the workers resolve it
-        except ConfigError as exc:
-            raise ConfigError(source, "controllers", exc.expected, exc.got) from None
-    if len(set(ctrls)) != len(ctrls):
-        fail("controllers", "each controller once", ctrls)
-
-    seen: dict[str, str] = {}  # scenario key -> the campaign table that sets it
-
-    def table(name: str) -> dict:
-        t = data.get(name, {})
-        if not isinstance(t, dict):
-            fail(name, f"a table, written [{name}]", t)
-        return t
-
-    def claim(section: str, key: str) -> None:
-        if key.count(".") != 1:
-            fail(f'{section}."{key}"', 'a scenario key "table.key", e.g. "surface.mu_right"', key)
-        if key in seen:
-            fail(f'{section}."{key}"', f"a key set in one table only (also in [{seen[key]}])", key)
-        seen[key] = section
-
-    fixed = []
-    for key, value in table("set").items():
-        claim("set", key)
-        fixed.append((key, value))
-
-    grid = []
-    for key, values in table("grid").items():
-        # "a,b" = [[a1, b1], [a2, b2]]: several keys that move together, one axis (e.g. the
-        # mu pairs of an envelope, both orientations of a split)
-        keys = [k.strip() for k in key.split(",")]
-        for k in keys:
-            claim("grid", k)
-        if not isinstance(values, list) or not values:
-            fail(f'grid."{key}"', "a non-empty array of values", values)
-        if len(keys) > 1:
-            if not all(isinstance(v, list) and len(v) == len(keys) for v in values):
-                fail(f'grid."{key}"', f"an array of [{', '.join(keys)}] arrays, {len(keys)} values each", values)
-            values = [tuple(v) for v in values]
-        if len(set(map(repr, values))) != len(values):
-            fail(f'grid."{key}"', "each value once", values)
-        grid.append((",".join(keys), tuple(values)))
-
-    mc = table("montecarlo")
-    dists = []
-    samples, seed = 0, 0
-    if mc:
-        samples, seed = mc.get("samples"), mc.get("seed")
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            fail("montecarlo.samples", "a whole number >= 1", samples)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            fail("montecarlo.seed", "a whole number >= 0 (the draws repeat for the same seed)", seed)
-        for key, spec in mc.items():
-            if key in _MC_KEYS:
-                continue
-            claim("montecarlo", key)
-            dists.append((key, _distribution(spec, f'montecarlo."{key}"', fail)))
-        if not dists:
-            fail("montecarlo", 'at least one distribution, e.g. "aircraft.mass_kg" = { uniform = [55000.0, 66000.0] }',
-                 "only samples and seed")  # fmt: skip
-
+            r.fail(k, f"a key of the top level (one of: {', '.join(_TOP_KEYS)})", "an unknown key")
+    base_source, base_doc = r.base()
+    ctrls = r.controllers()
+    fixed = r.fixed()
+    grid = r.grid()
+    samples, seed, dists = r.montecarlo()
     n = math.prod(len(v) for _, v in grid) * max(samples, 1) * len(ctrls)
     if n > MAX_CASES:
-        fail("grid", f"at most {MAX_CASES} cases (grid points x samples x controllers)", n)
-
-    draws = {k: d.draw(seed, k, samples) for k, d in dists}
-    cases = []
-    points = list(itertools.product(*[v for _, v in grid]))
-    for p_index, point in enumerate(points):
-        for s in range(samples) if samples else [None]:
-            params = tuple(_axis_params(grid, point)) + tuple((k, draws[k][s]) for k, _ in dists)
-            doc = copy.deepcopy(base_doc)
-            for key, value in (*fixed, *params):
-                tbl, field = key.split(".")
-                if tbl in doc and not isinstance(doc[tbl], dict):
-                    fail(f'{seen[key]}."{key}"', f"a key inside a scenario table ([{tbl}] is not a table)", key)
-                doc.setdefault(tbl, {})[field] = value
-            where = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in params)
-            scenario = _build(doc, source, base_source, seen, where, s)
-            canon = json.dumps(doc, sort_keys=True, separators=(",", ":"))
-            physics = hashlib.sha256(canon.encode()).hexdigest()[:16]
-            for c in ctrls:
-                digest = hashlib.sha256(f"{canon}|{c}".encode()).hexdigest()[:16]
-                cases.append(Case(digest, c, p_index, s, params, scenario, physics))
-
+        r.fail("grid", f"at most {MAX_CASES} cases (grid points x samples x controllers)", n)
+    cases = r.cases(base_source, base_doc, ctrls, fixed, grid, (samples, seed, dists))
     content = json.dumps({"campaign": data, "base": base_doc}, sort_keys=True, default=str)
     return Campaign(
         source=source,
         name=str(data.get("name") or Path(source.removeprefix(BUILTIN_PREFIX)).stem),
-        base=base,
+        base=data["base"],
         controllers=tuple(ctrls),
         fixed=tuple(fixed),
         grid=tuple(grid),
@@ -245,6 +154,121 @@ def parse_campaign(data: dict, source: str) -> Campaign:
         fingerprint=hashlib.sha256(content.encode()).hexdigest(),
         cases=tuple(cases),
     )
+
+
+class _CampaignReader:
+    """One reader per table of a campaign file; each refusal names the file, key and value."""
+
+    def __init__(self, data: dict, source: str):
+        self.data, self.source = data, source
+        self.fail = functools.partial(Reader(source).fail, as_is=True)  # a campaign shows the arrays it refuses
+        self.seen: dict[str, str] = {}  # scenario key -> the campaign table that sets it
+
+    def base(self) -> tuple[str, dict]:
+        """The base scenario's source and its TOML document (a file beside the campaign too)."""
+        base = self.data.get("base")
+        if not isinstance(base, str) or not base:
+            self.fail("base", "a builtin scenario name or a scenario file", base if base is not None else "nothing")
+        path = base
+        if base not in builtin_names() and not Path(base).is_absolute() and not self.source.startswith(BUILTIN_PREFIX):
+            path = str(Path(self.source).parent / base)  # a file next to the campaign, wherever hil runs
+        base_source, base_text = read_source(path, "scenarios", "scenario")
+        return base_source, parse_toml(base_source, base_text)
+
+    def controllers(self) -> list[str]:
+        ctrls = self.data.get("controllers")
+        if not isinstance(ctrls, list) or not ctrls or not all(isinstance(c, str) for c in ctrls):
+            self.fail("controllers", "a non-empty array of controller names", ctrls)
+        resolved = []
+        for c in ctrls:
+            try:
+                resolved.append(resolve(c, f"{self.source}: controllers").spec)  # a plugin too, as the workers resolve it
+            except ConfigError as exc:
+                raise ConfigError(self.source, "controllers", exc.expected, exc.got) from None
+        if len(set(resolved)) != len(resolved):
+            self.fail("controllers", "each controller once", ctrls)
+        return resolved
+
+    def table(self, name: str) -> dict:
+        t = self.data.get(name, {})
+        if not isinstance(t, dict):
+            self.fail(name, f"a table, written [{name}]", t)
+        return t
+
+    def claim(self, section: str, key: str) -> None:
+        if key.count(".") != 1:
+            self.fail(f'{section}."{key}"', 'a scenario key "table.key", e.g. "surface.mu_right"', key)
+        if key in self.seen:
+            self.fail(f'{section}."{key}"', f"a key set in one table only (also in [{self.seen[key]}])", key)
+        self.seen[key] = section
+
+    def fixed(self) -> list[tuple[str, Any]]:
+        """[set]: (key, value) written into every case."""
+        for key in self.table("set"):
+            self.claim("set", key)
+        return list(self.table("set").items())
+
+    def grid(self) -> list[tuple[str, tuple]]:
+        """[grid]: (axis, values). "a,b" = [[a1, b1], [a2, b2]] is several keys that move
+        together, one axis (e.g. the mu pairs of an envelope, both orientations of a split)."""
+        grid = []
+        for key, values in self.table("grid").items():
+            keys = [k.strip() for k in key.split(",")]
+            for k in keys:
+                self.claim("grid", k)
+            if not isinstance(values, list) or not values:
+                self.fail(f'grid."{key}"', "a non-empty array of values", values)
+            if len(keys) > 1:
+                if not all(isinstance(v, list) and len(v) == len(keys) for v in values):
+                    self.fail(f'grid."{key}"', f"an array of [{', '.join(keys)}] arrays, {len(keys)} values each", values)
+                values = [tuple(v) for v in values]
+            if len(set(map(repr, values))) != len(values):
+                self.fail(f'grid."{key}"', "each value once", values)
+            grid.append((",".join(keys), tuple(values)))
+        return grid
+
+    def montecarlo(self) -> tuple[int, int, list[tuple[str, Distribution]]]:
+        """[montecarlo]: samples, seed and (key, distribution); 0, 0, [] without it."""
+        mc = self.table("montecarlo")
+        if not mc:
+            return 0, 0, []
+        samples, seed = mc.get("samples"), mc.get("seed")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            self.fail("montecarlo.samples", "a whole number >= 1", samples)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            self.fail("montecarlo.seed", "a whole number >= 0 (the draws repeat for the same seed)", seed)
+        dists = []
+        for key, spec in mc.items():
+            if key not in _MC_KEYS:
+                self.claim("montecarlo", key)
+                dists.append((key, _distribution(spec, f'montecarlo."{key}"', self.fail)))
+        if not dists:
+            self.fail("montecarlo", 'at least one distribution, e.g. "aircraft.mass_kg" = { uniform = [55000.0, 66000.0] }',
+                      "only samples and seed")  # fmt: skip
+        return samples, seed, dists
+
+    def cases(self, base_source: str, base_doc: dict, ctrls, fixed, grid, mc) -> list[Case]:
+        """Every grid point x sample x controller, each point's scenario built (and so checked) once."""
+        samples, seed, dists = mc
+        draws = {k: d.draw(seed, k, samples) for k, d in dists}
+        cases = []
+        for p_index, point in enumerate(itertools.product(*[v for _, v in grid])):
+            for s in range(samples) if samples else [None]:
+                params = tuple(_axis_params(grid, point)) + tuple((k, draws[k][s]) for k, _ in dists)
+                doc = copy.deepcopy(base_doc)
+                for key, value in (*fixed, *params):
+                    tbl, field = key.split(".")
+                    if tbl in doc and not isinstance(doc[tbl], dict):
+                        self.fail(f'{self.seen[key]}."{key}"', f"a key inside a scenario table ([{tbl}] is not a table)", key)
+                    doc.setdefault(tbl, {})[field] = value
+                where = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in params)
+                scenario = _build(doc, self.source, base_source, self.seen, where, s)
+                canon = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+                physics = hashlib.sha256(canon.encode()).hexdigest()[:16]
+                for c in ctrls:
+                    digest = hashlib.sha256(f"{canon}|{c}".encode()).hexdigest()[:16]
+                    cases.append(Case(digest, c, p_index, s, params, scenario, physics))
+        return cases
 
 
 def _axis_params(grid, point):

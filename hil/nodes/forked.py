@@ -35,15 +35,14 @@ import time
 START_ENV = "HIL_NODE_START"  # "exec": every node a new interpreter, as before forking
 
 
-# libraries whose native runtime cannot cross a fork: rerun's (tokio) fails in the child ("Fork
-# detected"), pyarrow's thread pools would be missing there. A hil run that has loaded one
-# before its nodes start (a live view sends its layout first) starts them by exec.
-NOT_ACROSS_FORK = ("rerun", "pyarrow")
-
-
+# rerun and pyarrow cross a fork: rerun's at-fork hook makes the child forget the parent's
+# recordings (rerun/__init__.py, register_at_fork) and Arrow re-creates its thread pools in the
+# child (apache/arrow#2363, #14594), so hil run imports rerun, and with it pyarrow, before it
+# forks the nodes that record. A rerun stream open in hil run (a live view's layout, sent first)
+# does not cross one: a hil run that has opened one starts its nodes by exec.
 def can_fork() -> bool:
-    return (hasattr(os, "fork") and os.environ.get(START_ENV, "fork") != "exec" and threading.active_count() == 1
-            and not any(m in sys.modules for m in NOT_ACROSS_FORK))  # fmt: skip
+    streams = getattr(sys.modules.get("hil.recording.stream"), "streams_made", 0)
+    return hasattr(os, "fork") and os.environ.get(START_ENV, "fork") != "exec" and threading.active_count() == 1 and not streams
 
 
 class ForkedNode:

@@ -65,3 +65,29 @@ def ecu_first_step(scenario: Scenario) -> None:
     period = scenario.control_period_s
     ecu.step(0.0, period, (0.0, 0.0), (0.0, 0.0, 0.0))
     ecu.step(period, period, None, None)
+
+
+def before_fork(scenario: Scenario, controller: str | None, codec: RigCodec, *, realtime: bool, brakes: str,
+                recording: bool) -> None:  # fmt: skip
+    """What each node of a run would load for itself, loaded once in ``hil run`` before it forks
+    them (``hil.nodes.forked``): rerun where the nodes record, and the kernels and the solver's
+    modules through the same first steps the nodes take (then a node's own first step finds
+    them in memory). ``controller`` None: no controller node (one outside the rig). A failure
+    here is left for the node to meet and report, as it would without this."""
+    import dataclasses
+
+    from hil.sil.loop import controller_context
+
+    if recording:
+        from hil.recording import stream
+
+        stream.rerun()
+    try:
+        plant_first_step(scenario, realtime=realtime, brakes="ecu" if brakes != "internal" else "internal")
+        if brakes == "ecu":
+            ecu_first_step(scenario)
+        if controller is not None:
+            ctx = dataclasses.replace(controller_context(scenario), realtime=realtime)
+            controller_first_step(scenario, controller, ctx, codec, diagnostics=recording)
+    except Exception:  # noqa: BLE001 - a plugin that fails to build fails in its node, where the guard and the report are
+        pass

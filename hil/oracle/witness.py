@@ -17,6 +17,7 @@ from hil.artefacts.metrics import STOP_SPEED_MPS, compute_metrics, trade_metrics
 from hil.oracle.problem import DEFECT_TOL, OracleAnswer, gear_margin_m, scale, steps_per_period
 from hil.sil.loop import COLUMNS, RunResult, row
 from hil.config.scenario import Scenario
+from hil.artefacts.names import RunStatus
 from plant.aircraft import AircraftPlant
 from plant.records import PlantInputs
 
@@ -58,7 +59,7 @@ def witness_run(scenario: Scenario, answer: OracleAnswer, *, solve_s: float, war
     if verdict == "keepable" and defect > DEFECT_TOL:  # the optimiser's trajectory is not one the kernel flies
         verdict = "not_converged"
     metrics.update(
-        end_reason=reason, status="completed", status_reason=None, controller_failed_at_s=None,
+        end_reason=reason, status=RunStatus.COMPLETED, status_reason=None, controller_failed_at_s=None,
         oracle_verdict=verdict, oracle_objective=answer.objective_m, oracle_solve_s=solve_s,
         oracle_status=answer.status, oracle_iterations=answer.iterations, oracle_decel_mps2=answer.decel_mps2,
         oracle_horizon_s=answer.horizon_s, oracle_margin_m=gear_margin_m(scenario, answer.states) if answer.solved else None,

@@ -22,6 +22,7 @@ TABLE_GROUP = 8
 LIVE_FLUSH_S = 3.0  # a live endpoint that has not taken the data by then is a lost view, not a lost run
 
 _rr = None
+streams_made = 0  # rerun streams this process has opened: a process that has one must not fork (hil.nodes.forked)
 
 
 def rerun():
@@ -51,7 +52,9 @@ class Recording:
     sink. A live endpoint that goes away is said once and dropped; the file goes on."""
 
     def __init__(self, path: Path | None, recording_id: str, live: str | None = None, *, prefix: str = ""):
+        global streams_made
         rr = rerun()
+        streams_made += 1
         self.path = None if path is None else Path(path)  # None: the live view only
         self.prefix = prefix.strip("/")
         self.live = None

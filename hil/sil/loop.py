@@ -23,6 +23,7 @@ from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, 
                              sensor_frames)  # fmt: skip
 from hil.config.scenario import Scenario
 from hil.plugins import build_controller
+from hil.artefacts.names import RunStatus
 from plant.aircraft import AircraftPlant
 from plant.records import PlantInputs, PlantOutputs, Sensors
 from plant.ecu_model import BrakeEcu
@@ -201,7 +202,7 @@ def run_sil(
     metrics.update(trade_metrics(metrics, series, target_decel_mps2=scenario.target_decel_mps2, mass_kg=cfg.aircraft.mass_kg))
     metrics["end_reason"] = reason
     failed = ctrl.report()
-    metrics.update(status="controller_error" if failed["controller_error"] else "completed", status_reason=failed["controller_error"],
+    metrics.update(status=RunStatus.CONTROLLER_ERROR if failed["controller_error"] else RunStatus.COMPLETED, status_reason=failed["controller_error"],
                    controller_failed_at_s=failed["controller_failed_at_s"], commands_limited=failed["commands_limited"])  # fmt: skip
     return RunResult(scenario=scenario, controller=ctrl.name, series=series, metrics=metrics, end_reason=reason,
                      diagnostics=diags, brakes=brakes)  # fmt: skip

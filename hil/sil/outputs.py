@@ -8,6 +8,7 @@ from pathlib import Path
 
 from hil.artefacts.folder import write_json, write_timeseries
 from hil.sil.loop import RunResult
+from hil.artefacts.names import RunStatus
 
 
 def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = True, record: bool = True) -> dict[str, Path]:
@@ -16,7 +17,7 @@ def write_run(result: RunResult, out_dir: Path, *, run_id: str, plot: bool = Tru
     out.mkdir(parents=True, exist_ok=True)
     csv_path = write_timeseries(result.series, out / "timeseries.csv")
     files = {
-        "metrics": write_json({"status": "completed", **result.metrics, "brakes": result.brakes}, out / "metrics.json", run_id),
+        "metrics": write_json({"status": RunStatus.COMPLETED, **result.metrics, "brakes": result.brakes}, out / "metrics.json", run_id),
         "timeseries": csv_path,
         "timeseries (parquet)": csv_path.with_suffix(".parquet"),
     }

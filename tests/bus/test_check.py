@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -205,30 +206,34 @@ def _sender_bound_pct(res: dict, m: dict) -> float:
     return 100 * res["sender"]["max_late_s"] / max(m["frames"] - 1, 1) / (m["cycle_ms"] * 1e-3)
 
 
+# three faults at once, each on a message of its own: hil check must name each, with its reason,
+# and no other (one sender's run for the three, where one each cost two more runs)
+FAULTS = {
+    "BRAKE_STATUS": ("--skip", r"missing"),
+    "WHEEL_SPEEDS": ("--late", r"\(\+\d+\.\d %\)"),  # its figure is judged below: 50 % late
+    "RUDDER_CMD": ("--corrupt", r"CRC errors"),
+}
+
+
 @pytest.mark.realtime
 @pytest.mark.bus
-@pytest.mark.parametrize("fault, message, expected", [
-    ("--skip", "BRAKE_STATUS", r"missing"),
-    ("--late", "BRAKE_STATUS", r"\(\+\d+\.\d %\)"),  # its figure is judged below: 50 % late
-    ("--corrupt", "RUDDER_CMD", r"CRC errors"),
-])  # fmt: skip
-def test_check_fails_on_a_faulty_bus_and_names_the_message(tmp_path, fault, message, expected):
-    res = _in_netns("sender", str(tmp_path), fault, message)
+def test_check_fails_on_a_faulty_bus_and_names_each_faulty_message(tmp_path):
+    res = _in_netns("sender", str(tmp_path), *[a for message, (fault, _) in FAULTS.items() for a in (fault, message)])
     print(f"\n{res['stdout']}\n{_window_text(res)}; the sender at most {res['sender']['max_late_s'] * 1e3:.1f} ms late")
     assert res["outside"] is None, f"hil check's window was not inside the sender's sending: {res['outside']}; {_window_text(res)}"
     assert res["rc"] == 1, f"hil check exit {res['rc']} (1 expected):\n{res['stdout']}\n{res['stderr']}"
     report = json.loads(Path(res["json"]).read_text())
-    bad = [n for n, m in report["messages"].items() if not m["ok"]]
-    assert bad == [message], f"{res['stdout']}\nthe sender at most {res['sender']['max_late_s'] * 1e3:.1f} ms late"
-    line = next(li for li in res["stdout"].splitlines() if li.startswith(message))
-    assert re.search(expected, line), line
-    if fault == "--late":
-        m = report["messages"][message]
-        # 50 % late as the sender sent it, within what the sender's own lateness can move it
-        # (on an idle machine about 0.1 %), plus 0.5 % for the stamps
-        allowed = 0.5 + _sender_bound_pct(res, m)
-        print(f"{message}: {m['rate_error_pct']:+.2f} % measured, 50 +- {allowed:.2f} % allowed")
-        assert abs(m["rate_error_pct"] - 50.0) <= allowed, (m["rate_error_pct"], allowed, res["sender"])
+    bad = sorted(n for n, m in report["messages"].items() if not m["ok"])
+    assert bad == sorted(FAULTS), f"{res['stdout']}\nthe sender at most {res['sender']['max_late_s'] * 1e3:.1f} ms late"
+    for message, (fault, expected) in FAULTS.items():
+        line = next(li for li in res["stdout"].splitlines() if li.startswith(message))
+        assert re.search(expected, line), (fault, line)
+    m = report["messages"]["WHEEL_SPEEDS"]
+    # 50 % late as the sender sent it, within what the sender's own lateness can move it
+    # (on an idle machine about 0.1 %), plus 0.5 % for the stamps
+    allowed = 0.5 + _sender_bound_pct(res, m)
+    print(f"WHEEL_SPEEDS: {m['rate_error_pct']:+.2f} % measured, 50 +- {allowed:.2f} % allowed")
+    assert abs(m["rate_error_pct"] - 50.0) <= allowed, (m["rate_error_pct"], allowed, res["sender"])
 
 
 @pytest.mark.realtime
@@ -249,7 +254,7 @@ CHECK_S = 2.0
 # exit, must lie inside it. Measured here 3.4-15.5 s in all with a core busy beside another
 # engineer's work (docs/testing.md, "Real-time tests"), so twice the worst; the test asserts it did.
 RIG_S = 30.0
-SENDER_S = CHECK_S + 10.0  # the test sender's sending, from its READY: the same room
+SENDER_S = CHECK_S + 10.0  # the test sender's sending at most, from its READY: the same room (it stops once hil check exits)
 STARTUP_S = 300.0  # the rig's own start-up limit (--startup-timeout's default)
 
 
@@ -267,7 +272,7 @@ def _check(out: Path, *extra: str) -> dict:
 
 
 def _send(args: list[str]) -> None:
-    """The test sender: every message of the codec at its cycle time, one of them faulty. Its
+    """The test sender: every message of the codec at its cycle time, some of them faulty. Its
     last line says when it sent its first and last frame (wall clock) and how late it ever was."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=SENDER_S)
@@ -282,10 +287,12 @@ def _send(args: list[str]) -> None:
     count = dict.fromkeys(names, 0)
     first = last = None
     max_late, ready = 0.0, False
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))  # the driver's word: hil check has exited
     with open_bus(parse_bus_spec("udp_multicast")) as bus:
         t0 = time.monotonic()
         due = dict.fromkeys(names, t0)
-        while (now := time.monotonic()) < t0 + a.seconds:
+        while (now := time.monotonic()) < t0 + a.seconds and not stop:
             for n in names:
                 if now >= due[n]:
                     msg = codec.encode(n, neutral_values(codec, n), count[n] & 0xF)
@@ -309,6 +316,8 @@ def _drive_sender(out: Path, args: list[str]) -> dict:
     sender.stdout.readline()  # READY: its bus is open, its first frames are out
     extra = args[args.index("--signal-map") : args.index("--signal-map") + 2] if "--signal-map" in args else []
     res = _check(out, *extra)
+    time.sleep(0.5)  # hil check's exit is stamped: the sender's frames go on past the stamp
+    sender.terminate()  # then it stops, its last frame after hil check's exit
     said = json.loads(sender.communicate(timeout=60)[0].strip().splitlines()[-1])
     c = res["check"]
     # the sender's sending is the run here: its first and last frame

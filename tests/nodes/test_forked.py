@@ -16,12 +16,14 @@ CASES = {
     "plain": ("", {}, True),
     "asked for exec": ("", {"HIL_NODE_START": "exec"}, False),
     "a second thread": ("import threading; threading.Thread(target=threading.Event().wait, daemon=True).start()", {}, False),
-    "rerun loaded": ("import rerun", {}, False),
+    "rerun loaded": ("import rerun", {}, True),  # it crosses a fork: hil run loads it for its nodes
+    "a rerun stream open": ("from hil.recording.stream import Recording; Recording(None, 'x')", {}, False),
+    "pyarrow loaded": ("import pyarrow", {}, True),
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_a_launcher_forks_only_from_one_thread_without_rerun(case):
+def test_a_launcher_forks_only_from_one_thread_without_a_rerun_stream(case):
     prelude, env, want = CASES[case]
     code = f"{prelude}\nfrom hil.nodes.forked import can_fork; print(can_fork())"
     env = {k: v for k, v in os.environ.items() if k != "HIL_NODE_START"} | env

@@ -11,6 +11,7 @@ import pytest
 from tests.vcan.peers import CHANNEL, Candump, key, read_log
 
 pytestmark = pytest.mark.vcan
+PLAYER = "import sys; sys.modules['asammdf'] = None; sys.argv[0] = 'can.player'; from can.player import main; main()"
 
 
 def _replay_and_compare(original, player_cmd, capture_path, *, error_frames: bool = True):
@@ -37,5 +38,8 @@ def test_canplayer_replays_the_candump_log(lockstep_run, tmp_path):
 @pytest.mark.parametrize("suffix", ["asc", "blf"])
 def test_python_can_player_replays_asc_and_blf(lockstep_run, tmp_path, suffix):
     (log,) = [p for p in lockstep_run.recordings if p.suffix == f".{suffix}"]
-    cmd = [sys.executable, "-m", "can.player", "-i", "socketcan", "-c", CHANNEL, "--ignore-timestamps", str(log)]
+    # python-can's own player, its main() as `python -m can.player` runs it, with asammdf hidden:
+    # it reads .asc and .blf here, and `import can` would otherwise load asammdf and pandas for
+    # its MF4 reader, half a minute of the emulated CPU for nothing (docs/testing.md)
+    cmd = [sys.executable, "-c", PLAYER, "-i", "socketcan", "-c", CHANNEL, "--ignore-timestamps", str(log)]
     _replay_and_compare(log, cmd, tmp_path / f"replayed-{suffix}.log", error_frames=False)
