@@ -125,6 +125,11 @@ class ConstrainedMpc(LateralController):
 
         a_csc = self._constraints(weights, tuning, starts)
         self._setup_solver(tuning, a_csc, solver_settings)
+        # build's inputs by name, holding the arrays above (it writes into the work's in place)
+        self._hold = mpc_qp.Hold(self._coeffs_flat, float(tuning.step_s / 2**tuning.squarings), int(tuning.taylor_order), int(tuning.squarings))
+        self._qp_cost = mpc_qp.Cost(self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
+                                    float(self._cost_norm), *self._triu)  # fmt: skip
+        self._qp_work = mpc_qp.Work(self._phi, self._gam, self._resp, self._px_inputs, self._q)
         self.plan = np.zeros((nb, N_INPUTS))  # the last solved input blocks [delta_r, Mt]
         # the line held (controllers/lane.py); the study's brakes assume each gear on its own half
         self.lanes = LanePlanner(ctx.mu_left, ctx.mu_right, ctx.aircraft.half_track_m, ctx.runway_width_m, self.ts,
@@ -254,15 +259,15 @@ class ConstrainedMpc(LateralController):
         """(Phi_k, Gamma_k) of every prediction step along the deceleration profile, stacked:
         x_{k+1} = Phi_k x_k + Gamma_k [u_k; d]. Zero-order hold by Taylor series of the
         augmented matrix exponential, with scaling and squaring (``mpc_qp.discretise``)."""
-        tn = self.tuning
-        mpc_qp.discretise(self._coeffs_flat, self._step_speeds(vx_mps), tn.step_s / 2**tn.squarings, tn.taylor_order,
-                          tn.squarings, self._phi, self._gam)  # fmt: skip
+        hold = self._hold
+        mpc_qp.discretise(hold.coeffs, self._step_speeds(vx_mps), hold.dt_scaled, hold.taylor_order, hold.squarings, self._phi, self._gam)
         return self._phi, self._gam
 
     def _step_speeds(self, vx_mps: float) -> np.ndarray:
         return np.maximum(vx_mps - self.decel * self._t_mid, MIN_SPEED_MPS)
 
-    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate, x_true: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def qp(self, x: np.ndarray, vx_mps: float, est: LateralEstimate,
+           x_true: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(P's upper triangle column by column, q, l, u) of this period's programme in scaled
         variables U / scale: min 0.5 U'PU + q'U with l <= A U <= u.
 
@@ -281,10 +286,7 @@ class ConstrainedMpc(LateralController):
         u_prev = np.asarray(self.u_prev, dtype=float)
         x = np.asarray(x, dtype=float)
         v_steps = self._step_speeds(vx_mps)
-        mpc_qp.build(self._coeffs_flat, v_steps, tn.step_s / 2**tn.squarings, tn.taylor_order,
-                     tn.squarings, self.block_of_step, self._sqrt_qz, self._h_fixed, self._move_first, self._scale,
-                     self._cost_norm, self._triu[0], self._triu[1], x, d, u_prev, self._phi,
-                     self._gam, self._resp, self._px_inputs, self._q)  # fmt: skip
+        mpc_qp.build(self._hold, self._qp_cost, v_steps, x, d, u_prev, self._qp_work)
         self._px[: self._px_inputs.size] = self._px_inputs
         self._q_all[: self.n_var] = self._q
         lo, hi = self._l.copy(), self._u.copy()

@@ -7,12 +7,48 @@ hundred small numpy calls did. The layouts follow the numpy form line by line.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from controllers.braking_kernel import B_GEAR_FMAX_L, B_GEAR_FMAX_R, needed_force, yaw_moment_bounds
 from plant.jit import njit
 
 N_STATES, N_INPUTS, N_DIST = 5, 2, 2
+
+
+class Hold(NamedTuple):
+    """The zero-order hold's numbers (``discretise``), fixed at set-up."""
+
+    coeffs: np.ndarray  # [A | G] over the basis [1, 1/v, v, v^2], (4, 5 * (5 + 2 + 2))
+    dt_scaled: float  # the step over 2^squarings, s
+    taylor_order: int
+    squarings: int
+
+
+class Cost(NamedTuple):
+    """The cost's fixed parts (``build``), in the scaled variables U / scale."""
+
+    block_of_step: np.ndarray  # each prediction step's input block
+    sqrt_qz: np.ndarray  # (4, 1): the weights' square roots on z = x[1:]
+    h_fixed: np.ndarray  # (nv, nv): the inputs' own weights and the block-to-block moves'
+    move_first: np.ndarray  # (2,): the first block's move weights (against u_prev)
+    scale: np.ndarray  # (nv,): the sizes one accepts of each input
+    cost_norm: float  # 1 / steps
+    triu_rows: np.ndarray  # P's upper triangle, column by column
+    triu_cols: np.ndarray
+
+
+class Work(NamedTuple):
+    """What ``build`` writes, in place: every step's (Phi, Gamma), the response of each predicted
+    state to [x0 | U | d] (kept for the diagnostics and the edge and grip rows), P's upper
+    triangle and q."""
+
+    phi: np.ndarray  # (steps, 5, 5)
+    gam: np.ndarray  # (steps, 5, 2 + 2)
+    resp: np.ndarray  # (steps, 5, 5 + nv + 2)
+    px: np.ndarray
+    q: np.ndarray
 
 
 @njit
@@ -81,16 +117,18 @@ def discretise(coeffs, v, dt_scaled, taylor_order, squarings, phi, gam):
 
 
 @njit
-def build(coeffs, v_steps, dt_scaled, taylor_order, squarings, block_of_step, sqrt_qz, h_fixed, move_first, scale,
-          cost_norm, triu_rows, triu_cols, x, d, u_prev, phi, gam, resp, px, q):  # fmt: skip
-    """This period's cost: ``px`` (P's upper triangle, column by column) and ``q``, in the
-    scaled variables; ``resp`` (n_steps, 5, 5 + nv + 2) the response of each predicted state
-    to [x0 | U | d], kept for the diagnostics."""
+def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work):
+    """This period's cost into ``work``: ``px`` (P's upper triangle, column by column) and
+    ``q``, in the scaled variables; ``resp`` (n_steps, 5, 5 + nv + 2) the response of each
+    predicted state to [x0 | U | d]. ``v_steps``: each step's speed; ``x`` the state, ``d`` the
+    disturbance estimate, ``u_prev`` the last command."""
+    block_of_step, sqrt_qz, h_fixed, move_first, scale = cost.block_of_step, cost.sqrt_qz, cost.h_fixed, cost.move_first, cost.scale
+    phi, gam, resp, px, q = work.phi, work.gam, work.resp, work.px, work.q
     n_steps = v_steps.shape[0]
     nv = scale.shape[0]
     n_col = resp.shape[2]
     c_d = N_STATES + nv
-    discretise(coeffs, v_steps, dt_scaled, taylor_order, squarings, phi, gam)
+    discretise(hold.coeffs, v_steps, hold.dt_scaled, hold.taylor_order, hold.squarings, phi, gam)
     # resp_{k+1} = Phi_k resp_k + drive_k; drive_k: Gamma_k's input columns in step k's block
     # and its disturbance columns; resp_{-1} = [I | 0 | 0]
     # step k depends on the blocks up to its own only: columns of later blocks stay zero, and
@@ -129,9 +167,9 @@ def build(coeffs, v_steps, dt_scaled, taylor_order, squarings, block_of_step, sq
                     gram[a_, N_STATES + j] += za * resp[k, i, N_STATES + j]
                 for j in range(c_d, n_col):
                     gram[a_, j] += za * resp[k, i, j]
-    for n in range(triu_rows.shape[0]):
-        i, j = triu_rows[n], triu_cols[n]
-        px[n] = (scale[i] * (gram[i, N_STATES + j] + h_fixed[i, j]) * scale[j]) * cost_norm
+    for n in range(cost.triu_rows.shape[0]):
+        i, j = cost.triu_rows[n], cost.triu_cols[n]
+        px[n] = (scale[i] * (gram[i, N_STATES + j] + h_fixed[i, j]) * scale[j]) * cost.cost_norm
     for i in range(nv):
         acc = 0.0
         for j in range(N_STATES):
@@ -140,7 +178,7 @@ def build(coeffs, v_steps, dt_scaled, taylor_order, squarings, block_of_step, sq
             acc += gram[i, c_d + j] * d[j]
         if i < N_INPUTS:
             acc -= move_first[i] * u_prev[i]
-        q[i] = (scale[i] * acc) * cost_norm
+        q[i] = (scale[i] * acc) * cost.cost_norm
 
 
 @njit

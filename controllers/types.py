@@ -6,6 +6,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
+from plant.records import Sensors
+
 
 class Mode(IntEnum):
     """CTRL_STATUS.Mode on the bus."""
@@ -28,22 +30,10 @@ class Fault(IntFlag):
     COMMAND_LIMITED = 32  # a command past the aircraft's limits, sent clamped to them (controllers/guard.py); this period only
 
 
-# not frozen, as PlantInputs (plant/aircraft.py): built every control period
-@dataclass(slots=True)
-class Measurement:
-    """One control period's inputs, as the DBC carries them (WHEEL_SPEEDS, INERTIAL,
-    RUNWAY_POSITION)."""
-
-    nose_wheel_speed_radps: float
-    left_wheel_speed_radps: float
-    right_wheel_speed_radps: float
-    yaw_rate_radps: float
-    longitudinal_accel_mps2: float
-    lateral_accel_mps2: float
-    lateral_position_m: float  # +y left of the centre line
-    heading_rad: float  # +: nose toward +y
-    ground_speed_mps: float
-    valid: bool = True  # False: the node's supervision does not hold these inputs VALID
+# One control period's inputs, as the DBC carries them (WHEEL_SPEEDS, INERTIAL, RUNWAY_POSITION):
+# the plant's sensor record itself, so that the plant's readings reach a controller without a copy
+# or a field-by-field bridge (plant.records.Sensors; ``valid`` is the node's word on them).
+Measurement = Sensors
 
 
 # not frozen, as PlantInputs (plant/aircraft.py): built every control period

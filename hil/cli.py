@@ -57,7 +57,7 @@ if _without_mf4(sys.argv[1:]) and __name__ == "__main__":
 COMMANDS = {"run": "run", "sil": "sil", "compare": "compare", "sweep": "sweep", "sweep-m": "sweep_m", "test": "test",
             "review": "review", "snapshot": "snapshot", "export": "export", "plant": "plant", "controller": "controller",
             "brake-ecu": "brake_ecu", "record": "record", "check": "check", "busload": "busload", "bench": "bench",
-            "faults": "faults", "results": "results", "oracle": "oracle"}  # fmt: skip
+            "faults": "faults", "results": "results", "oracle": "oracle", "diag": "diag"}  # fmt: skip
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

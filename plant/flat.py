@@ -45,7 +45,7 @@ def slots(record, *names: str, skip: int = 0) -> tuple[int, ...]:
 def flatten(values) -> np.ndarray:
     """An instance of a layout dataclass as its array: every field at its offset."""
     out = np.empty(size(type(values)))
-    for f, at in zip(dataclasses.fields(values), offsets(type(values)).values()):
+    for f, at in zip(dataclasses.fields(values), offsets(type(values)).values(), strict=True):
         v = getattr(values, f.name)
         w = _width(f)
         if w == 1:

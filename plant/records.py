@@ -49,7 +49,9 @@ class PlantInputs:
 # not frozen, as PlantInputs: built every control period
 @dataclass(slots=True)
 class Sensors:
-    """What the aircraft's sensors read; ideal sensors, in the units of the DBC's physical values."""
+    """What the aircraft's sensors read, in the units of the DBC's physical values: the plant's
+    own (ideal), and, as ``controllers.types.Measurement``, what a controller gets each period
+    (WHEEL_SPEEDS, INERTIAL and RUNWAY_POSITION decoded)."""
 
     nose_wheel_speed_radps: float
     left_wheel_speed_radps: float
@@ -57,9 +59,10 @@ class Sensors:
     yaw_rate_radps: float
     longitudinal_accel_mps2: float
     lateral_accel_mps2: float
-    lateral_position_m: float
-    heading_rad: float
+    lateral_position_m: float  # +y left of the centre line
+    heading_rad: float  # +: nose toward +y
     ground_speed_mps: float
+    valid: bool = True  # False: the controller node's supervision does not hold these readings VALID
 
 
 # not frozen, as PlantInputs: built every control period

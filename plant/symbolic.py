@@ -63,68 +63,17 @@ def _combined(ca, lon, lat, slip, alpha, fz, mu):
 def step_expression(p: np.ndarray, patches: np.ndarray, s, u):
     """One physics step: the next state (``K.N_STATE`` entries, the kernel's order) from state
     ``s`` and controls ``u`` (``N_CONTROLS``), both CasADi symbols or numbers; ``p`` and
-    ``patches`` as ``plant.kernel.pack_parameters`` / ``pack_patches`` give them."""
+    ``patches`` as ``plant.kernel.pack_parameters`` / ``pack_patches`` give them. The parts
+    follow ``plant.kernel.advance``'s order: loads and tyres, the rigid body, the wheels, the
+    rudder's actuator, the brakes."""
     ca = _ca()
     p = [float(v) for v in p]
     dt, m, iz = p[K.P_DT], p[K.P_M], p[K.P_IZ]
-    a, b, c, h = p[K.P_A], p[K.P_B], p[K.P_C], p[K.P_H]
-    wheelbase, weight = a + b, m * p[K.P_G]
-    r_n, r_m, j_n, j_m, f_n, f_m = p[K.P_RN], p[K.P_RM], p[K.P_JN], p[K.P_JM], p[K.P_FN], p[K.P_FM]
-    lon_n, lat_n = p[K.P_LON_N:K.P_LON_N + 4], p[K.P_LAT_N:K.P_LAT_N + 4]
-    lon_m, lat_m = p[K.P_LON_M:K.P_LON_M + 4], p[K.P_LAT_M:K.P_LAT_M + 4]
-    k_n, k_m = p[K.P_K_N], p[K.P_K_M]
-    drag_k, rud_k, rud_arm = p[K.P_DRAG], p[K.P_RUD], p[K.P_RUD_ARM]
-    fin_y, fin_n, wind = p[K.P_FIN_Y], p[K.P_FIN_N], p[K.P_WIND]
-    d_lim, t_max = p[K.P_D_LIM], p[K.P_T_MAX]
-    kp, ki, kd, t_lim = p[K.P_KP], p[K.P_KI], p[K.P_KD], p[K.P_T_LIM]
-    rate_lim, hinge, j_surf = p[K.P_RATE_LIM], p[K.P_HINGE], p[K.P_J_SURF]
-    b_gain, b_step, int_lim = dt / p[K.P_B_TAU], p[K.P_B_RATE] * dt, t_lim / ki
-    v_min = K.MIN_WHEEL_SPEED_MPS
-
-    d_cmd = ca.fmin(ca.fmax(u[0], -d_lim), d_lim)
-    tc_l = ca.fmin(ca.fmax(u[1], 0.0), t_max)
-    tc_r = ca.fmin(ca.fmax(u[2], 0.0), t_max)
+    d_lim = p[K.P_D_LIM]
     x, y, psi, vx, vy, r = s[K.S_X], s[K.S_Y], s[K.S_PSI], s[K.S_VX], s[K.S_VY], s[K.S_R]
-    w_n, w_l, w_r = s[K.S_WN], s[K.S_WL], s[K.S_WR]
-    dr, dr_rate, dr_int = s[K.S_DR], s[K.S_DR_RATE], s[K.S_DR_INT]
-    tb_l, tb_r, ax, ay, dist = s[K.S_TB_L], s[K.S_TB_R], s[K.S_AX], s[K.S_AY], s[K.S_DIST]
-
     cos_p, sin_p = ca.cos(psi), ca.sin(psi)
-    fz_n = ca.fmax((weight * b - m * ax * h) / wheelbase, 0.0)
-    fz_main = (weight * a + m * ax * h) / wheelbase
-    roll = m * ay * h / (2.0 * c)
-    fz_l = ca.fmax(0.5 * fz_main - roll, 0.0)
-    fz_r = ca.fmax(0.5 * fz_main + roll, 0.0)
-    y_l = y - b * sin_p + c * cos_p
-    y_r = y - b * sin_p - c * cos_p
-    xm = x - b * cos_p
-    mu_l = _mu_at(ca, p, patches, xm - c * sin_p, y_l)
-    mu_r = _mu_at(ca, p, patches, xm + c * sin_p, y_r)
-    mu_n = _mu_at(ca, p, patches, x + a * cos_p, y + a * sin_p)
-
-    vxn, vyn = vx, vy + a * r
-    vxl, vyl = vx - c * r, vy - b * r
-    vxr = vx + c * r
-    vxn_d, vxl_d, vxr_d = ca.fmax(vxn, v_min), ca.fmax(vxl, v_min), ca.fmax(vxr, v_min)
-    s_n = (vxn - r_n * w_n) / vxn_d
-    s_l = (vxl - r_m * w_l) / vxl_d
-    s_r = (vxr - r_m * w_r) / vxr_d
-    fbn, fsn = _combined(ca, lon_n, lat_n, s_n, ca.atan2(vyn, vxn_d), fz_n, mu_n)
-    fbl, fsl = _combined(ca, lon_m, lat_m, s_l, ca.atan2(vyl, vxl_d), fz_l, mu_l)
-    fbr, fsr = _combined(ca, lon_m, lat_m, s_r, ca.atan2(vyl, vxr_d), fz_r, mu_r)
-
-    ux, uy = vx - wind * sin_p, vy - wind * cos_p
-    q_x = ux * ux
-    drag = ca.if_else(ux > 0.0, drag_k * q_x, -drag_k * q_x)
-    f_rud = -rud_k * dr * q_x
-    fx = -(fbn + fbl + fbr) - drag
-    fy = -(fsn + fsl + fsr) + f_rud
-    mz = c * (fbl - fbr) - a * fsn + b * (fsl + fsr) - f_rud * rud_arm
-    if fin_y != 0.0:
-        beta_air = ca.atan2(uy, ux)
-        q = ux * ux + uy * uy
-        fy += fin_y * q * beta_air
-        mz += fin_n * q * beta_air
+    t = _tyres(ca, p, patches, s, cos_p, sin_p)
+    fx, fy, mz = _body_forces(ca, p, t, vx, vy, s[K.S_DR], sin_p, cos_p)
 
     ax, ay = fx / m, fy / m
     vx = vx + (ax + vy * r) * dt
@@ -133,23 +82,16 @@ def step_expression(p: np.ndarray, patches: np.ndarray, s, u):
     psi = psi + r * dt
     x = x + (vx * cos_p - vy * sin_p) * dt
     y = y + (vx * sin_p + vy * cos_p) * dt
-    dist = dist + ca.sqrt(vx * vx + vy * vy) * dt
+    dist = s[K.S_DIST] + ca.sqrt(vx * vx + vy * vy) * dt
 
-    w_n = ca.fmax(w_n + dt * (r_n * (fbn - f_n * fz_n)) / j_n / (1.0 + dt * k_n * fz_n / vxn_d), 0.0)
-    w_l = ca.fmax(w_l + dt * (r_m * (fbl - f_m * fz_l) - tb_l) / j_m / (1.0 + dt * k_m * fz_l / vxl_d), 0.0)
-    w_r = ca.fmax(w_r + dt * (r_m * (fbr - f_m * fz_r) - tb_r) / j_m / (1.0 + dt * k_m * fz_r / vxr_d), 0.0)
-
-    err = d_cmd - dr
-    dr_int = ca.fmin(ca.fmax(dr_int + err * dt, -int_lim), int_lim)
-    torque = ca.fmin(ca.fmax(kp * err + ki * dr_int - kd * dr_rate, -t_lim), t_lim)
-    dr_rate = ca.fmin(ca.fmax(dr_rate + (torque - hinge * dr_rate) / j_surf * dt, -rate_lim), rate_lim)
-    dr = dr + dr_rate * dt
-    beyond = ca.logic_or(dr > d_lim, dr < -d_lim)
-    dr_rate = ca.if_else(beyond, 0.0, dr_rate)
-    dr = ca.fmin(ca.fmax(dr, -d_lim), d_lim)
-
-    tb_l = tb_l + ca.fmin(ca.fmax((tc_l - tb_l) * b_gain, -b_step), b_step)
-    tb_r = tb_r + ca.fmin(ca.fmax((tc_r - tb_r) * b_gain, -b_step), b_step)
+    r_n, r_m, j_n, j_m, f_n, f_m, k_n, k_m = (p[K.P_RN], p[K.P_RM], p[K.P_JN], p[K.P_JM], p[K.P_FN], p[K.P_FM],
+                                              p[K.P_K_N], p[K.P_K_M])  # fmt: skip
+    tb_l, tb_r = s[K.S_TB_L], s[K.S_TB_R]
+    w_n = _wheel(ca, dt, s[K.S_WN], r_n, j_n, f_n, k_n, t["fb_n"], t["fz_n"], t["vd_n"], 0.0)
+    w_l = _wheel(ca, dt, s[K.S_WL], r_m, j_m, f_m, k_m, t["fb_l"], t["fz_l"], t["vd_l"], tb_l)
+    w_r = _wheel(ca, dt, s[K.S_WR], r_m, j_m, f_m, k_m, t["fb_r"], t["fz_r"], t["vd_r"], tb_r)
+    dr, dr_rate, dr_int = _rudder(ca, p, ca.fmin(ca.fmax(u[0], -d_lim), d_lim), s[K.S_DR], s[K.S_DR_RATE], s[K.S_DR_INT])
+    tb_l, tb_r = _brakes(ca, p, u, tb_l, tb_r)
 
     out = [None] * K.N_STATE
     out[K.S_X], out[K.S_Y], out[K.S_PSI], out[K.S_VX], out[K.S_VY], out[K.S_R] = x, y, psi, vx, vy, r
@@ -157,6 +99,90 @@ def step_expression(p: np.ndarray, patches: np.ndarray, s, u):
     out[K.S_DR], out[K.S_DR_RATE], out[K.S_DR_INT] = dr, dr_rate, dr_int
     out[K.S_TB_L], out[K.S_TB_R], out[K.S_AX], out[K.S_AY], out[K.S_DIST] = tb_l, tb_r, ax, ay, dist
     return ca.vertcat(*out)
+
+
+def _tyres(ca, p: list[float], patches: np.ndarray, s, cos_p, sin_p) -> dict:
+    """Each wheel's load (fz_*), its braking and side force (fb_*, fs_*) and its forward speed
+    floored (vd_*), for n(ose), l(eft) and r(ight), from the state's loads and slips."""
+    m, a, b, c, h = p[K.P_M], p[K.P_A], p[K.P_B], p[K.P_C], p[K.P_H]
+    wheelbase, weight = a + b, m * p[K.P_G]
+    lon_n, lat_n = p[K.P_LON_N:K.P_LON_N + 4], p[K.P_LAT_N:K.P_LAT_N + 4]
+    lon_m, lat_m = p[K.P_LON_M:K.P_LON_M + 4], p[K.P_LAT_M:K.P_LAT_M + 4]
+    x, y, vx, vy, r, ax, ay = s[K.S_X], s[K.S_Y], s[K.S_VX], s[K.S_VY], s[K.S_R], s[K.S_AX], s[K.S_AY]
+    fz_n = ca.fmax((weight * b - m * ax * h) / wheelbase, 0.0)
+    fz_main = (weight * a + m * ax * h) / wheelbase
+    roll = m * ay * h / (2.0 * c)
+    fz_l = ca.fmax(0.5 * fz_main - roll, 0.0)
+    fz_r = ca.fmax(0.5 * fz_main + roll, 0.0)
+    xm = x - b * cos_p
+    mu_l = _mu_at(ca, p, patches, xm - c * sin_p, y - b * sin_p + c * cos_p)
+    mu_r = _mu_at(ca, p, patches, xm + c * sin_p, y - b * sin_p - c * cos_p)
+    mu_n = _mu_at(ca, p, patches, x + a * cos_p, y + a * sin_p)
+    v_min = K.MIN_WHEEL_SPEED_MPS
+    vxn, vyn = vx, vy + a * r
+    vxl, vyl = vx - c * r, vy - b * r
+    vxr = vx + c * r
+    vd_n, vd_l, vd_r = ca.fmax(vxn, v_min), ca.fmax(vxl, v_min), ca.fmax(vxr, v_min)
+    s_n = (vxn - p[K.P_RN] * s[K.S_WN]) / vd_n
+    s_l = (vxl - p[K.P_RM] * s[K.S_WL]) / vd_l
+    s_r = (vxr - p[K.P_RM] * s[K.S_WR]) / vd_r
+    fb_n, fs_n = _combined(ca, lon_n, lat_n, s_n, ca.atan2(vyn, vd_n), fz_n, mu_n)
+    fb_l, fs_l = _combined(ca, lon_m, lat_m, s_l, ca.atan2(vyl, vd_l), fz_l, mu_l)
+    fb_r, fs_r = _combined(ca, lon_m, lat_m, s_r, ca.atan2(vyl, vd_r), fz_r, mu_r)
+    return {"fz_n": fz_n, "fz_l": fz_l, "fz_r": fz_r, "fb_n": fb_n, "fb_l": fb_l, "fb_r": fb_r,
+            "fs_n": fs_n, "fs_l": fs_l, "fs_r": fs_r, "vd_n": vd_n, "vd_l": vd_l, "vd_r": vd_r}  # fmt: skip
+
+
+def _body_forces(ca, p: list[float], t: dict, vx, vy, dr, sin_p, cos_p):
+    """The body's force along and across it and its yaw moment: tyres, drag, rudder, fin."""
+    a, b, c = p[K.P_A], p[K.P_B], p[K.P_C]
+    drag_k, rud_k, rud_arm = p[K.P_DRAG], p[K.P_RUD], p[K.P_RUD_ARM]
+    fin_y, fin_n, wind = p[K.P_FIN_Y], p[K.P_FIN_N], p[K.P_WIND]
+    ux, uy = vx - wind * sin_p, vy - wind * cos_p
+    q_x = ux * ux
+    drag = ca.if_else(ux > 0.0, drag_k * q_x, -drag_k * q_x)
+    f_rud = -rud_k * dr * q_x
+    fx = -(t["fb_n"] + t["fb_l"] + t["fb_r"]) - drag
+    fy = -(t["fs_n"] + t["fs_l"] + t["fs_r"]) + f_rud
+    mz = c * (t["fb_l"] - t["fb_r"]) - a * t["fs_n"] + b * (t["fs_l"] + t["fs_r"]) - f_rud * rud_arm
+    if fin_y != 0.0:
+        beta_air = ca.atan2(uy, ux)
+        q = ux * ux + uy * uy
+        fy += fin_y * q * beta_air
+        mz += fin_n * q * beta_air
+    return fx, fy, mz
+
+
+def _wheel(ca, dt: float, w, radius: float, inertia: float, rolling: float, damping: float, fb, fz, v_d, brake):
+    """A wheel's speed after the step (semi-implicit in its damping, never below 0)."""
+    return ca.fmax(w + dt * (radius * (fb - rolling * fz) - brake) / inertia / (1.0 + dt * damping * fz / v_d), 0.0)
+
+
+def _rudder(ca, p: list[float], d_cmd, dr, dr_rate, dr_int):
+    """The rudder's PID actuator against its hinge moment, rate- and travel-limited."""
+    dt, d_lim = p[K.P_DT], p[K.P_D_LIM]
+    kp, ki, kd, t_lim = p[K.P_KP], p[K.P_KI], p[K.P_KD], p[K.P_T_LIM]
+    rate_lim, hinge, j_surf = p[K.P_RATE_LIM], p[K.P_HINGE], p[K.P_J_SURF]
+    int_lim = t_lim / ki
+    err = d_cmd - dr
+    dr_int = ca.fmin(ca.fmax(dr_int + err * dt, -int_lim), int_lim)
+    torque = ca.fmin(ca.fmax(kp * err + ki * dr_int - kd * dr_rate, -t_lim), t_lim)
+    dr_rate = ca.fmin(ca.fmax(dr_rate + (torque - hinge * dr_rate) / j_surf * dt, -rate_lim), rate_lim)
+    dr = dr + dr_rate * dt
+    beyond = ca.logic_or(dr > d_lim, dr < -d_lim)
+    dr_rate = ca.if_else(beyond, 0.0, dr_rate)
+    return ca.fmin(ca.fmax(dr, -d_lim), d_lim), dr_rate, dr_int
+
+
+def _brakes(ca, p: list[float], u, tb_l, tb_r):
+    """Each main gear's brake torque after the step: first order to the command, rate-limited."""
+    dt, t_max = p[K.P_DT], p[K.P_T_MAX]
+    b_gain, b_step = dt / p[K.P_B_TAU], p[K.P_B_RATE] * dt
+    tc_l = ca.fmin(ca.fmax(u[1], 0.0), t_max)
+    tc_r = ca.fmin(ca.fmax(u[2], 0.0), t_max)
+    tb_l = tb_l + ca.fmin(ca.fmax((tc_l - tb_l) * b_gain, -b_step), b_step)
+    tb_r = tb_r + ca.fmin(ca.fmax((tc_r - tb_r) * b_gain, -b_step), b_step)
+    return tb_l, tb_r
 
 
 def step_function(p: np.ndarray, patches: np.ndarray):

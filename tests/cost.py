@@ -139,7 +139,8 @@ def phases_table(runs: list[Path]) -> str:
         timing = json.loads((run / "timing.json").read_text())
         metrics = json.loads((run / "metrics.json").read_text())
         bus = str(metrics.get("bus", "?")).split(":")[0]
-        label = f"{metrics.get('controller')} {metrics.get('mode')} on {bus}, brakes {metrics.get('brakes')}, {metrics.get('sim_time_s', 0):.1f} s simulated"
+        label = (f"{metrics.get('controller')} {metrics.get('mode')} on {bus}, brakes {metrics.get('brakes')}, "
+                 f"{metrics.get('sim_time_s', 0):.1f} s simulated")
         cols.append((label, timing.get("launcher_phases_s", {})))
     lines = ["| phase (s) | " + " | ".join(label for label, _ in cols) + " |", "|---|" + "---:|" * len(cols)]
     for key, text in PHASES:

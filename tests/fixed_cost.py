@@ -70,7 +70,7 @@ def main(argv: list[str]) -> int:
     print(f"  {args.rev}: median {med['other']:.2f} s (min {min(times['other']):.2f}, max {max(times['other']):.2f})")
     print(f"  this tree: median {med['this']:.2f} s (min {min(times['this']):.2f}, max {max(times['this']):.2f})")
     print(f"  ratio this / {args.rev}: {med['this'] / med['other']:.2f} (median of the pairs: "
-          f"{statistics.median(t / o for t, o in zip(times['this'], times['other'])):.2f})")  # fmt: skip
+          f"{statistics.median(t / o for t, o in zip(times['this'], times['other'], strict=True)):.2f})")  # fmt: skip
     keys = sorted({k for p in phases for k in p})
     print("  this tree's phases (medians, s): " + ", ".join(f"{k} {statistics.median(p.get(k, 0) for p in phases):.2f}" for k in keys))
     return 0

@@ -118,7 +118,7 @@ def _remember_the_test(request):
 def require_realtime_marker(argv) -> None:
     """Fail the running test if it starts the rig in real time without the ``realtime`` marker."""
     argv = [str(a) for a in argv]
-    realtime = any(a == "--mode" and b == "realtime" for a, b in zip(argv, argv[1:])) or "--mode=realtime" in argv
+    realtime = any(a == "--mode" and b == "realtime" for a, b in zip(argv, argv[1:], strict=False)) or "--mode=realtime" in argv
     item = _current[0]
     if realtime and item is not None and item.get_closest_marker("realtime") is None:
         pytest.fail(f"{item.nodeid} runs hil {argv[0]} --mode realtime but is not marked realtime "

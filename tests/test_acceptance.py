@@ -205,21 +205,25 @@ def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
     p = hil("test", "acceptance", "--out", str(out), "--dask", "local:1", timeout=900)
     assert p.returncode == 0, f"{p.stdout[-4000:]}\n{p.stderr[-2000:]}"
     doc = json.loads((out / "verdicts.json").read_text())
-    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 4} and doc["source"] == "builtin:acceptance", doc["counts"]
+    # skipped in SIL: ACC-7 to ACC-12, the bus's (ACC-7 to ACC-11 run in real time below, ACC-12's
+    # lockstep DTC check is test_the_same_checks_run_in_lockstep_and_skip_what_cannot's B-1)
+    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 6} and doc["source"] == "builtin:acceptance", doc["counts"]
 
 
 @pytest.mark.realtime
 @pytest.mark.bus
 @pytest.mark.slow
 def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bus(tmp_path):
-    """``hil test acceptance --mode realtime --only ...``: ACC-7 on the wall clock, and the fault
-    cases' safe states, each reaction timed from the frames of its run's bus.log."""
+    """``hil test acceptance --mode realtime --only ...``: ACC-7 on the wall clock, the fault
+    cases' safe states, each reaction timed from the frames of its run's bus.log, and ACC-11, the
+    brake ECU's commands-lost DTC read over UDS at the run's end. About 110 s: ACC-7 is mpc's
+    whole stop in real time (36 s), each fault case 12-14 s, ACC-11 5 s, each with its fixed cost."""
     out = tmp_path / "out"
-    p = hil("test", "acceptance", "--mode", "realtime", "--only", "ACC-7,ACC-8,ACC-9,ACC-10", "--out", str(out), timeout=900)
+    p = hil("test", "acceptance", "--mode", "realtime", "--only", "ACC-7,ACC-8,ACC-9,ACC-10,ACC-11", "--out", str(out), timeout=900)
     doc = json.loads((out / "verdicts.json").read_text())
     said = "\n".join(f"{v['requirement']} {v['verdict']}: {v['why']} {[(j['predicate'], j['measured']) for j in v['judged']]}"
                      for v in doc["verdicts"] if v["verdict"] != "skipped")  # fmt: skip
-    assert p.returncode == 0 and doc["counts"] == {"pass": 4, "fail": 0, "error": 0, "skipped": 0}, f"{said}\n{p.stderr[-2000:]}"
+    assert p.returncode == 0 and doc["counts"] == {"pass": 5, "fail": 0, "error": 0, "skipped": 0}, f"{said}\n{p.stderr[-2000:]}"
     by = {v["requirement"]: v for v in doc["verdicts"]}
     for rid, limit_ms in (("ACC-8", 80.0), ("ACC-9", 160.0), ("ACC-10", 160.0)):
         (timed,) = [j for j in by[rid]["judged"] if " within " in j["predicate"]]
@@ -230,6 +234,14 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
         from hil.artefacts.names import FAULT_ROW_KEYS
 
         assert not {k for r in rows for k in r} - set(FAULT_ROW_KEYS), (rid, sorted({k for r in rows for k in r}))
+    # ACC-11: C1012 confirmed its time-out (50 ms) and debounce (100 ms) after the last command, at most a
+    # period or two more (the ECU's tick, the recorder's stamp); no other DTC; none left after the clear
+    judged = {j["predicate"]: j for j in by["ACC-11"]["judged"]}
+    timed = judged["dtc C1012 confirmed within 300 ms of BRAKE_TORQUE_CMD stopping"]
+    assert timed["unit"] == "ms" and 140.0 <= timed["measured"] <= 300.0, timed
+    assert judged["no dtc confirmed but C1012"]["measured"] == 0 and judged["dtc cleared stays cleared"]["measured"] == 0, judged
+    read = json.loads((out / "checks" / "ACC-11-1" / "run" / "dtcs.json").read_text())
+    assert [d["code"] for d in read["dtcs"]] == ["C1012"] and read["dtcs"][0]["snapshot"]["t_s"] > 3.0, read
 
 
 @pytest.mark.bus
@@ -247,6 +259,7 @@ text = "within 1 m for the first 6 s"
   expect = ["max_abs_lateral_m <= 1.0", "left_runway == false"]
   over = ["abs(rudder_cmd_deg) <= 20.0 for t_s >= 1"]
   bus = ["all"]
+  dtc = ["no dtc confirmed"]
   brakes = "ecu"
 [[requirement]]
 id = "B-2"
@@ -265,6 +278,10 @@ text = "SIL only"
     assert run["mode"] == "lockstep" and run["status"] == "completed" and run["brakes"] == "ecu", run
     judged = {j["predicate"]: j for j in doc["verdicts"][0]["judged"]}
     assert judged["BRAKE_STATUS sound on the bus"]["passed"] and judged["WHEEL_SPEEDS sound on the bus"]["passed"], judged
+    # the emulated ECU's DTCs, read over UDS at the run's end (hil run --diag read): a clean lockstep run sets none
+    assert judged["no dtc confirmed"]["passed"] and judged["no dtc confirmed"]["measured"] == 0, judged["no dtc confirmed"]
+    read = json.loads((out / "checks" / "B-1-1" / "run" / "dtcs.json").read_text())
+    assert read["error"] is None and read["dtcs"] == [], read
 
 
 @pytest.mark.slow

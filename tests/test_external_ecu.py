@@ -96,7 +96,7 @@ def test_a_spec_runs_against_an_ecu_on_the_bus_as_against_the_emulated_one(tmp_p
     assert emulated.returncode == 0, emulated.stdout[-2000:]
     ext, emu = (json.loads((tmp_path / d / "verdicts.json").read_text()) for d in ("out/external", "emulated"))
     assert ext["counts"] == emu["counts"] == {"pass": 2, "fail": 0, "error": 0, "skipped": 0}, (ext["counts"], emu["counts"])
-    for a, b in zip(ext["verdicts"], emu["verdicts"]):
+    for a, b in zip(ext["verdicts"], emu["verdicts"], strict=True):
         assert (a["brakes"], b["brakes"]) == ("external", "ecu"), (a["brakes"], b["brakes"])
         ma, mb = (json.loads((Path(v["folder"]) / "metrics.json").read_text()) for v in (a, b))
         from tests.metrics_equal import metrics_differ  # run as a script, this file imports no test module at the top

@@ -79,7 +79,8 @@ def both_outside(out: str, scenario: str, bus: str = "udp_multicast", run_args: 
     procs = [ecu]
     try:
         run = subprocess.Popen([*HIL, "run", "--bus", bus, "--mode", "lockstep", "--controller", "external", "--brakes", "external",
-                                "--scenario", scenario, "--out", out, *run_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                                "--scenario", scenario, "--out", out, *run_args],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
         ctrl = subprocess.Popen([sys.executable, str(OUTSIDE_PD), "--dbc", str(DBC), "--interface", interface,
                                  *(["--channel", channel] if channel else [])],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip

@@ -182,7 +182,8 @@ def test_a_plugin_that_raises_in_a_lockstep_run_ends_it_controller_error(bad, tm
 def test_the_templates_own_tests_pass(tmp_path):
     env_path = f"{REPO}{':' + str(TEMPLATE / 'src')}"
     p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(TEMPLATE / "tests")],
-                       capture_output=True, text=True, timeout=600, cwd=tmp_path, env={**__import__("os").environ, "PYTHONPATH": env_path})  # fmt: skip
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                       env={**__import__("os").environ, "PYTHONPATH": env_path})  # fmt: skip
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
 
 

@@ -96,13 +96,14 @@ def run_spec(spec: Spec, out: Path, mode: str, *, bus: str = "udp_multicast", da
     return verdicts
 
 
-def run_on_bus(scenario_file: Path, controller: str, out: Path, *, mode: str, bus: str, brakes: str):
-    """One ``hil run`` of ``scenario_file`` into ``out``: (metrics or None, series, the process)."""
+def run_on_bus(scenario_file: Path, controller: str, out: Path, *, mode: str, bus: str, brakes: str, diag: str = ""):
+    """One ``hil run`` of ``scenario_file`` into ``out``: (metrics or None, series, the process).
+    ``diag``: read (read-clear) the brake ECU's DTCs at the run's end (``hil run --diag``)."""
     from hil.artefacts.folder import read_timeseries
 
     p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--bus", bus, "--mode", mode, "--scenario", str(scenario_file),
-                        "--controller", str(controller), "--brakes", brakes, "--out", str(out), "--force"],
-                       capture_output=True, text=True)  # fmt: skip
+                        "--controller", str(controller), "--brakes", brakes, "--out", str(out), "--force",
+                        *(["--diag", diag] if diag else [])], capture_output=True, text=True)  # fmt: skip
     if not (out / "metrics.json").exists():
         return None, {}, p
     series = read_timeseries(out / "timeseries.csv") if (out / "timeseries.csv").exists() else {}
@@ -142,7 +143,8 @@ def _run_sil(jobs, dask: str | None, progress) -> None:
 def _run_bus(v: Verdict, check: Check, scenario_file: Path, mode: str, bus: str, brakes: str) -> None:
     folder = scenario_file.parent / "run"
     t0 = time.monotonic()
-    metrics, series, p = run_on_bus(scenario_file, check.controller, folder, mode=mode, bus=bus, brakes=brakes)
+    diag = ("read-clear" if any(d.kind == "cleared" for d in check.dtc) else "read") if check.dtc else ""
+    metrics, series, p = run_on_bus(scenario_file, check.controller, folder, mode=mode, bus=bus, brakes=brakes, diag=diag)
     v.seconds = round(time.monotonic() - t0, 3)
     v.folder = str(folder)
     if metrics is None:
@@ -159,7 +161,7 @@ def _judge_bus_log(v: Verdict, check: Check, log, mode: str) -> None:
     from hil.bus.codec import load_codec
     from hil.bus.dbc import DEFAULT_DBC
 
-    if not check.bus and not check.react:
+    if not check.bus and not check.react and not check.dtc:
         return
     if not Path(log).exists():
         v.verdict, v.why = "error", f"no bus.log in {Path(log).parent}: its bus predicates cannot be judged"
@@ -170,6 +172,10 @@ def _judge_bus_log(v: Verdict, check: Check, log, mode: str) -> None:
         v.judged += judge_bus(check.bus, frames, codec, mode, log)
     if check.react:
         v.judged += judge_reactions(check.react, frames, codec)
+    if check.dtc:
+        from hil.acceptance.dtc_judge import judge_dtcs
+
+        v.judged += judge_dtcs(check.dtc, Path(log).parent / "dtcs.json", frames, codec)
     v.verdict = "pass" if v.verdict == "pass" and all(j.passed for j in v.judged) else "fail"
 
 

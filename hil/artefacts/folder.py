@@ -247,7 +247,7 @@ def write_timeseries(series: dict[str, np.ndarray], path: Path) -> Path:
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(names)
-            w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names)))
+            w.writerows(zip(*(np.round(series[n], 9).tolist() for n in names), strict=True))
 
     replace_with(path, write)
     table = pa.table({n: np.asarray(series[n], dtype=float) for n in series})

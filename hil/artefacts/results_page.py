@@ -322,7 +322,7 @@ def results_page(compare=(), envelope=None, bench=None, *, out=None, commit: str
         parts += [_wrap(f"Read as it stands, not remade (no command is recorded with it): "
                         f"{_listed([f'`{u}`' for u in unmade])}."), ""]  # fmt: skip
     parts += [_wrap(stamp), ""]
-    for folder, text in zip(compares, texts):
+    for folder, text in zip(compares, texts, strict=True):
         parts += _compare_section(folder, text)
     if summary is not None:
         parts += ["## The envelope", "", _wrap(f"From `{envelope / SUMMARY_FILE}`:"), "", demote(summary, 2), ""]

@@ -136,5 +136,6 @@ def run_timing(out_dir: Path, codec: RigCodec, mode: str, bus: str, run_id: str 
     ctrl = stats.get("ctrl", {})
     timing["controller"] = {k: ctrl.get(k) for k in ("controller", "periods", "safe_periods", "solver_fallbacks",
                                                      "solve_time_p50_us", "solve_time_p99_us", "solve_time_max_us",
-                                                     "steps_over_period", "controller_error", "controller_failed_at_s", "commands_limited")}  # fmt: skip
+                                                     "steps_over_period", "controller_error", "controller_failed_at_s",
+                                                     "commands_limited")}  # fmt: skip
     return timing

@@ -19,7 +19,7 @@ from distributed.diagnostics.plugin import SchedulerPlugin
 from hil.config.scenario import Scenario
 from hil.errors import HilError
 from plant.aircraft import AircraftPlant
-from plant.records import PlantInputs, Sensors
+from plant.records import PlantInputs
 
 DEG = 0.017453292519943295
 CODEC_FRAMES = 500  # per message and operation: about 10 ms of encoding each
@@ -71,7 +71,7 @@ def plant_step_cost_us(scenario: Scenario, series) -> float:
     cfg = scenario.plant
     steps = round(scenario.control_period_s / cfg.physics_dt_s)
     plant = AircraftPlant(cfg, steps_per_call=steps)
-    cmds = list(zip(series["rudder_cmd_deg"], series["brake_cmd_left_Nm"], series["brake_cmd_right_Nm"]))[:-1]
+    cmds = list(zip(series["rudder_cmd_deg"], series["brake_cmd_left_Nm"], series["brake_cmd_right_Nm"], strict=True))[:-1]
     inputs = [PlantInputs(rudder_cmd_rad=r * DEG, brake_cmd_left_Nm=bl, brake_cmd_right_Nm=brr) for r, bl, brr in cmds]
     t0 = time.perf_counter()
     t = 0.0
@@ -118,9 +118,8 @@ def floor_once(scenario: Scenario, name: str) -> dict:
     Timed.__name__ = Timed.__qualname__ = cls.__name__
     res = run_sil(scenario, Timed)
     quantiser = WireQuantiser(RigCodec())
-    sensors = [Sensors(**{f.name: getattr(m, f.name) for f in dataclasses.fields(Sensors)}) for m, _ in exchanged]
     t0 = clock()
-    for sen, (_, cmd) in zip(sensors, exchanged, strict=True):
+    for sen, cmd in exchanged:  # the measurements are sensor records (plant.records.Sensors): the wire's input as they are
         quantiser.measure(sen)
         quantiser.actuate(cmd)
     wire_us = (clock() - t0) / max(len(exchanged), 1) * 1e6

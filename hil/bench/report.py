@@ -125,7 +125,7 @@ def _controller_figures(runs: list[dict], floors: list[dict], jrtf: list[float],
         "realtime_factor_min": min(rtf),
         "realtime_factor_max": max(rtf),
         # paired: each repeat's SIL loop over the JSBSim rollout of the same repeat
-        "vs_jsbsim": med([r / j for r, j in zip(rtf, jrtf)]) if jrtf else None,
+        "vs_jsbsim": med([r / j for r, j in zip(rtf, jrtf, strict=True)]) if jrtf else None,
         "realtime_factor_recorded_median": med(r["rtf_recorded"] for r in runs),
         # what recording adds inside the loop (the controller's diagnostics each step), and in
         # all (that, and writing the file at the end: a fixed cost of tens of ms a file)
@@ -210,7 +210,7 @@ def sweep(args, scenario, repeat: int) -> dict:
         "cases_per_min_median": {str(n): med(v) for n, v in cpm.items()},
         "cases_per_min_range": {str(n): spread(v) for n, v in cpm.items()},
         "execution_s_median": {str(n): med(r["execution_s"] for r in v) for n, v in runs.items()},
-        "speedup_2_vs_1": med([b / a for a, b in zip(cpm[1], cpm[2])]),
+        "speedup_2_vs_1": med([b / a for a, b in zip(cpm[1], cpm[2], strict=True)]),
         # the whole run_campaign call: a client connecting, each case's file, closing
         "end_to_end_cases_per_min_median": {str(n): med(r["end_to_end_cases_per_min"] for r in v) for n, v in runs.items()},
         "end_to_end_wall_s_median": {str(n): med(r["wall_s"] for r in v) for n, v in runs.items()},

@@ -163,7 +163,7 @@ class WireQuantiser:
 
     def _rows(self, signals, attrs):
         rows = []
-        for (msg, sig), attr in zip(signals, attrs):
+        for (msg, sig), attr in zip(signals, attrs, strict=True):
             lo, hi = self.ranges._ranges[(msg, sig)]
             row = next((r for r in self.codec._spec(msg).table if r[0] == sig), None)
             if row is None or row[8] is not None or not (row[3] <= lo and hi <= row[4]):

@@ -227,7 +227,7 @@ def kernel_filters(bus: can.BusABC) -> list[tuple[int, int]] | None:
         return None
     raw = sock.getsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, 8 * CAN_RAW_FILTER_MAX)
     words = struct.unpack(f"={len(raw) // 4}I", raw)
-    return list(zip(words[0::2], words[1::2]))
+    return list(zip(words[0::2], words[1::2], strict=False))
 
 
 def _check_kernel_filters(bus: can.BusABC, spec: BusSpec, filters: list[dict]) -> None:

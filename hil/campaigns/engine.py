@@ -154,4 +154,4 @@ def run_sil_cases(cases: Sequence[SilCase], *, dask: str | None = None, quiet: b
         return f"{case.label}: {result.end_reason}, max |y| {result.metrics['max_abs_lateral_m']:.2f} m", False
 
     results = run_on_dask(run_sil_case, cases, dask=dask, describe=describe, quiet=quiet)
-    return {c.label: r for c, r in zip(cases, results)}
+    return {c.label: r for c, r in zip(cases, results, strict=True)}

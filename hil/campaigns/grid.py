@@ -207,7 +207,7 @@ def write_plots(campaign: Campaign, rows, out: Path) -> list[Path]:
                                      constrained_layout=True)  # fmt: skip
             vmax = 1.0 if metric == "left_runway" else max(
                 [r[metric] for r in rows if r.get(metric) is not None] or [1.0])
-            for ax, ctrl in zip(axes[0], ctrls):
+            for ax, ctrl in zip(axes[0], ctrls, strict=False):
                 grid = [[_cell(rows, ctrl, gx[0], xv, gy[0], yv, metric) for xv in gx[1]] for yv in gy[1]]
                 shown = [[math.nan if v is None else v for v in line] for line in grid]  # no case: blank
                 im = ax.imshow(shown, origin="lower", aspect="auto", vmin=0.0, vmax=vmax,
@@ -232,7 +232,7 @@ def write_plots(campaign: Campaign, rows, out: Path) -> list[Path]:
     if others:
         fig, axes = plt.subplots(1, len(others), figsize=(4.5 * len(others), 3.5), squeeze=False,
                                  constrained_layout=True)  # fmt: skip
-        for ax, key in zip(axes[0], others):
+        for ax, key in zip(axes[0], others, strict=False):
             for ctrl in ctrls:
                 xs, ys = _share_by(rows, ctrl, key, binned=key in campaign.mc_keys)
                 ax.plot(xs, ys, marker="o", label=ctrl)

@@ -35,7 +35,8 @@ def add_subparser(sub, common) -> None:
         "latency); campaign throughput on 1 and 2 local dask workers and the ratio. Progress on stderr.",
     )
     p.add_argument("--scenario", default="paper-0.9-0.3", help="scenario name or file (default: paper-0.9-0.3)")
-    p.add_argument("--controllers", default="all", help="comma-separated controllers (names, module:Class or file.py:Class), or all (default: all: the built-ins)")
+    p.add_argument("--controllers", default="all",
+                   help="comma-separated controllers (names, module:Class or file.py:Class), or all (default: all: the built-ins)")
     p.add_argument("--repeat", type=int, default=None, help="runs per figure (default: 5), or rig runs with --rig (default: 3)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write every figure as JSON to FILE ('-': to stdout, instead of the table)")
     p.add_argument("--rig-duration", type=float, default=RIG_DURATION_S, metavar="S",

@@ -20,6 +20,9 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--serve", action="store_true",
                    help="stay on after a run and serve the next, until SIGTERM or Ctrl-C: the stand-in for a bench ECU "
                         "that hil run --brakes external (and hil test --ecu external) meets on the bus")  # fmt: skip
+    p.add_argument("--linger", type=float, default=0.0, metavar="S",
+                   help="after the run's end, go on answering a diagnostic tester for up to S seconds, or until SIGTERM "
+                        "(hil run --diag passes it, to read the DTCs before it stops the ECU)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -28,10 +31,12 @@ def run(args) -> int:
         if args.serve and value is not None:  # one recording id cannot hold many runs' times
             raise ConfigError(option, option.lstrip("-"), f"no {option} with --serve (one recording cannot hold many runs' times)",
                               str(value))  # fmt: skip
+    if not 0.0 <= args.linger <= 600.0:
+        raise ConfigError("--linger", "linger", "seconds in [0, 600]", args.linger)
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = BrakeEcuNode(scenario, bus, codec, realtime=args.mode == "realtime", out_dir=args.out,
-                            startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
+                            startup_timeout_s=args.startup_timeout, recording=recording_arg(args), linger_s=args.linger)  # fmt: skip
         node.node.run_id = args.run_id
         node.node.install_signal_handlers()
         node.node.announce_ready()

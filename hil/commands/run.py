@@ -59,6 +59,9 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--verbose", action="store_true",
                    help="also show what each node writes to its log (a plugin's print too) as it comes, behind the "
                         "node's name; the logs in --out/logs/ keep it either way")  # fmt: skip
+    p.add_argument("--diag", choices=("read", "read-clear"), default=None,
+                   help="at the run's end, read the brake ECU's DTCs over UDS (the rig's own ECU, or an external one) "
+                        "into dtcs.json; read-clear then clears them and reads again (docs/ecu.md#diagnostics-dtcs-over-uds)")  # fmt: skip
     p.add_argument("--no-plot", action="store_true",
                    help="skip plot.png (faster: on a slow PC the plot is the longest of the files written at the end)")  # fmt: skip
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
@@ -84,6 +87,8 @@ def run(args) -> int:
     check_startup_timeout(args.silent_after, "--silent-after")
     check_duration(args.duration)
     check_writable(args.out)
+    if args.diag and args.brakes == "internal":
+        raise ConfigError("--diag", "diag", "--brakes ecu or external: the DTCs are the brake ECU's", f"--brakes {args.brakes}")
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
     check_bus_scenario(scenario, codec)
@@ -105,14 +110,15 @@ def run(args) -> int:
               f"barrier for yours on {bus} (docs/controllers.md#an-outside-controller)", file=sys.stderr, flush=True)  # fmt: skip
     if args.brakes == EXTERNAL:
         print(f"hil run: --brakes external: no brake ECU node; the plant waits {args.startup_timeout:g} s at the start "
-              f"barrier for the ECU's BRAKE_STATUS on {bus} (docs/acceptance.md#against-a-brake-ecu-on-the-bus)", file=sys.stderr, flush=True)  # fmt: skip
+              f"barrier for the ECU's BRAKE_STATUS on {bus} (docs/acceptance.md#against-a-brake-ecu-on-the-bus)",
+              file=sys.stderr, flush=True)  # fmt: skip
     ensure_warm()  # a first run on these sources compiles before its nodes start, and says so
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
                    run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after,
-                   controller_name=name, verbose=args.verbose)  # fmt: skip
+                   controller_name=name, verbose=args.verbose, diag=args.diag or "")  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:

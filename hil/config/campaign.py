@@ -273,9 +273,9 @@ class _CampaignReader:
 
 def _axis_params(grid, point):
     """(key, value) of every scenario key at one grid point, zipped axes unpacked."""
-    for (axis, _), value in zip(grid, point):
+    for (axis, _), value in zip(grid, point, strict=True):
         keys = axis.split(",")
-        yield from zip(keys, value) if len(keys) > 1 else [(axis, value)]
+        yield from zip(keys, value, strict=True) if len(keys) > 1 else [(axis, value)]
 
 
 def _distribution(spec: Any, key: str, fail) -> Distribution:

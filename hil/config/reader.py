@@ -165,14 +165,19 @@ def dump_toml(data: dict, prefix: str = "") -> str:
     """A TOML document of plain tables, strings, numbers, booleans and arrays (what the rig's
     own files hold), so a scenario varied in code is a file every process reads the same."""
 
+    def key(k: str) -> str:
+        return k if k and all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
+
     def value(v) -> str:
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):  # a table inside an array ([[faults.message]]): inline
+            return "{ " + ", ".join(f"{key(k)} = {value(x)}" for k, x in v.items()) + " }"
         return json.dumps(v) if isinstance(v, str) else repr(v)
 
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    lines = [f"{key(k)} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for k, v in data.items():
         if isinstance(v, dict):
             lines.append(f"\n[{prefix}{k}]\n{dump_toml(v, f'{prefix}{k}.')}".rstrip("\n"))

@@ -76,7 +76,8 @@ BOUNDS: dict[str, str] = {
     "braking.target_decel_mps2": "(0, 6]",  # autobrake MAX asks about 3 m/s^2; mu 0.9 on the main gears allows about 8
     "braking.min_decel_mps2": "[0, braking.target_decel_mps2]",  # a floor on the deceleration given up for direction
     "wind.crosswind_mps": "[-30, 30]",  # 30 m/s (58 kt) is half again the strongest demonstrated crosswind (about 38 kt)
-    "sim.physics_dt_s": "[0.0001, 0.002]",  # below 0.1 ms a run costs 10,000+ steps a simulated second; 2 ms already moves max |y| by 0.6 % against 1 ms (lqr, 0.9/0.3)
+    # below 0.1 ms a run costs 10,000+ steps a simulated second; 2 ms already moves max |y| by 0.6 % against 1 ms (lqr, 0.9/0.3)
+    "sim.physics_dt_s": "[0.0001, 0.002]",
     "sim.control_period_s": "[sim.physics_dt_s, 0.1]",  # a whole number of physics steps; 10 Hz is the slowest the controllers were designed for
     "sim.max_time_s": "[sim.control_period_s, 600]",  # at least one control period; 600 s stops from 120 m/s at 0.2 m/s^2
 }
@@ -127,49 +128,20 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     name = top.get("name", _default_name(source))
     if not isinstance(name, str) or not name.strip():
         r.fail("name", "a non-empty string", name)
-
-    rw, surf, init, sim = tables["runway"], tables["surface"], tables["initial"], tables["sim"]
-    width = r.number(rw, "runway.width_m", BOUNDS["runway.width_m"], 24.0)
-    length = r.number(rw, "runway.length_m", BOUNDS["runway.length_m"], 3000.0)
-    runway = Runway(
-        width_m=width,
-        length_m=length,
-        mu_left=r.number(surf, "surface.mu_left", _MU_RANGE),
-        mu_right=r.number(surf, "surface.mu_right", _MU_RANGE),
-        patches=_patches(r, surf.get("patch", []), length),
-    )
+    runway = _runway(r, tables["runway"], tables["surface"])
     aircraft = _aircraft(r, top.get("aircraft", {}))
-
+    init = tables["initial"]
     speed = r.number(init, "initial.speed_mps", BOUNDS["initial.speed_mps"], 72.0)
     lateral = r.number(init, "initial.lateral_offset_m", None, 0.0)
-    room = width / 2 - aircraft.half_track_m  # the CG offset that puts a main gear on the edge
+    room = runway.width_m / 2 - aircraft.half_track_m  # the CG offset that puts a main gear on the edge
     if not abs(lateral) < room:
         r.fail("initial.lateral_offset_m", f"a number with |value| < {room:g} (runway.width_m / 2 less the aircraft's "
                f"half_track_m {aircraft.half_track_m:g}: both main gears on the runway)", lateral)  # fmt: skip
     heading_deg = r.number(init, "initial.heading_deg", BOUNDS["initial.heading_deg"], 0.0)
-
     decel = r.number(tables["braking"], "braking.target_decel_mps2", BOUNDS["braking.target_decel_mps2"], 2.0)
     min_decel = r.number(tables["braking"], "braking.min_decel_mps2", f"[0, {decel!r}]", 0.0)
-
-    crosswind = r.number(tables["wind"], "wind.crosswind_mps", BOUNDS["wind.crosswind_mps"], 0.0)
-    weathercock = tables["model"].get("weathercock", False)
-    if not isinstance(weathercock, bool):
-        r.fail("model.weathercock", "true or false", weathercock)
-    if crosswind != 0.0 and not weathercock:
-        # Eq. (14) has no sideslip term, so without the fin model a crosswind would silently do nothing.
-        r.fail(
-            "wind.crosswind_mps",
-            "0 (eq. (14) has no sideslip force, so crosswind needs model.weathercock = true)",
-            crosswind,
-        )
-
-    dt = r.number(sim, "sim.physics_dt_s", BOUNDS["sim.physics_dt_s"], 0.001)
-    period = r.number(sim, "sim.control_period_s", "(0, 0.1]", 0.01)
-    steps = round(period / dt)
-    if steps < 1 or abs(period - steps * dt) > 1e-9 * period:
-        r.fail("sim.control_period_s", f"a whole multiple of sim.physics_dt_s = {dt:g}, at most 0.1", period)
-    max_time = r.number(sim, "sim.max_time_s", f"[{period!r}, 600]", 80.0)
-
+    crosswind, weathercock = _wind(r, tables["wind"], tables["model"])
+    dt, period, max_time = _sim(r, tables["sim"])
     plant = PlantConfig(
         aircraft=aircraft,
         runway=runway,
@@ -190,6 +162,40 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         min_decel_mps2=min_decel,
         faults=parse_faults(top["faults"], source) if "faults" in top else NO_FAULTS,
     )
+
+
+def _runway(r: Reader, rw: dict, surf: dict) -> Runway:
+    width = r.number(rw, "runway.width_m", BOUNDS["runway.width_m"], 24.0)
+    length = r.number(rw, "runway.length_m", BOUNDS["runway.length_m"], 3000.0)
+    return Runway(
+        width_m=width,
+        length_m=length,
+        mu_left=r.number(surf, "surface.mu_left", _MU_RANGE),
+        mu_right=r.number(surf, "surface.mu_right", _MU_RANGE),
+        patches=_patches(r, surf.get("patch", []), length),
+    )
+
+
+def _wind(r: Reader, wind: dict, model: dict) -> tuple[float, bool]:
+    """[wind] and [model]: the crosswind, and whether the fin's weathercock model is on."""
+    crosswind = r.number(wind, "wind.crosswind_mps", BOUNDS["wind.crosswind_mps"], 0.0)
+    weathercock = model.get("weathercock", False)
+    if not isinstance(weathercock, bool):
+        r.fail("model.weathercock", "true or false", weathercock)
+    if crosswind != 0.0 and not weathercock:
+        # Eq. (14) has no sideslip term, so without the fin model a crosswind would silently do nothing.
+        r.fail("wind.crosswind_mps", "0 (eq. (14) has no sideslip force, so crosswind needs model.weathercock = true)", crosswind)
+    return crosswind, weathercock
+
+
+def _sim(r: Reader, sim: dict) -> tuple[float, float, float]:
+    """[sim]: the physics step, the control period (a whole number of steps) and the longest run, s."""
+    dt = r.number(sim, "sim.physics_dt_s", BOUNDS["sim.physics_dt_s"], 0.001)
+    period = r.number(sim, "sim.control_period_s", "(0, 0.1]", 0.01)
+    steps = round(period / dt)
+    if steps < 1 or abs(period - steps * dt) > 1e-9 * period:
+        r.fail("sim.control_period_s", f"a whole multiple of sim.physics_dt_s = {dt:g}, at most 0.1", period)
+    return dt, period, r.number(sim, "sim.max_time_s", f"[{period!r}, 600]", 80.0)
 
 
 def _default_name(source: str) -> str:
@@ -216,7 +222,7 @@ def _patches(r: Reader, raw: Any, runway_length_m: float) -> tuple[SurfacePatch,
     # Runway.mu_at takes the first patch that contains x; with overlaps the file order would
     # silently decide which adhesion wins. Touching ends are fine: the stretches are half-open.
     by_start = sorted(range(len(patches)), key=lambda i: patches[i].x_start_m)
-    for a, b in zip(by_start, by_start[1:]):
+    for a, b in zip(by_start, by_start[1:], strict=False):
         pa, pb = patches[a], patches[b]
         if pb.x_start_m < pa.x_end_m:
             later, earlier = max(a, b), min(a, b)
@@ -237,7 +243,7 @@ def _aircraft(r: Reader, raw: Any) -> AircraftParams:
         r.fail("aircraft.preset", "one of " + ", ".join(repr(p) for p in PRESETS), preset)
     allowed = list(overridable_fields())
     overrides = {}
-    for key, value in raw.items():
+    for key in raw:
         if key == "preset":
             continue
         if key not in allowed:

@@ -41,7 +41,7 @@ from hil.config.reader import BUILTIN_PREFIX, Reader, parse_toml, read_source, w
 from hil.errors import ConfigError, Said
 
 MODES = ("sil", "lockstep", "realtime")
-CHECK_KEYS = ("scenario", "fault", "campaign", "controller", "set", "expect", "over", "bus", "react", "brakes", "modes",
+CHECK_KEYS = ("scenario", "fault", "campaign", "controller", "set", "expect", "over", "bus", "react", "dtc", "brakes", "modes",
               "study_brakes")  # fmt: skip
 KINDS = ("scenario", "fault", "campaign")  # what a check runs: one of them
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
@@ -79,6 +79,7 @@ class Check:
     fault: str = ""  # a case of hil faults, run instead of the scenario
     campaign: str = ""  # a campaign (file or built-in), run instead of the scenario
     controller_name: str = ""  # what reports call the controller: a plugin's name, not its file
+    dtc: tuple = ()  # DTC predicates (hil.config.dtc_rule), read from the brake ECU over UDS at the run's end
 
     @property
     def kind(self) -> str:
@@ -136,7 +137,8 @@ def parse_predicate(text, where: str, key: str, series: bool) -> Predicate:
 def load_spec(name_or_path) -> Spec:
     """A built-in spec by name (``acceptance``: the rig's own claims) or a TOML file by path."""
     source, text = read_source(str(name_or_path), "specs", "test spec")
-    base = None if source.startswith(BUILTIN_PREFIX) else Path(name_or_path).parent
+    # a built-in spec's files sit beside it, in the package (hil/config/specs/scenarios/)
+    base = Path(__file__).parent / "specs" if source.startswith(BUILTIN_PREFIX) else Path(name_or_path).parent
     return parse_spec(parse_toml(source, text), source, base=base)
 
 
@@ -173,10 +175,6 @@ def parse_spec(data: dict, source: str, base: Path | None = None) -> Spec:
 
 
 def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: Path | None) -> Check:
-    from hil.bus.codec import load_codec
-    from hil.bus.dbc import DEFAULT_DBC
-    from hil.plugins import resolve
-
     if not isinstance(c, dict):
         r.fail(cw, "a table", c)
     for k in c:
@@ -186,33 +184,25 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     if len(kinds) != 1:
         r.fail(cw, "one of scenario, fault or campaign: what the check runs", Said(" and ".join(kinds) or "none"))
     sc, fault, campaign = _what(r, c, cw, base)
-    ctrl = c.get("controller", default_ctrl)
-    try:
-        found = resolve(_from_spec_folder(ctrl, base), f"{source}: {cw}.controller")
-    except ConfigError as exc:
-        raise ConfigError(source, f"{cw}.controller", exc.expected, exc.got) from None
+    found = _controller(c.get("controller", default_ctrl), source, cw, base)
     ctrl = found.spec
     overrides = c.get("set", {})
     if not isinstance(overrides, dict) or (overrides and not sc):
         r.fail(f"{cw}.set", "a table of dotted scenario keys (a scenario check's)", overrides)
     if sc:
         _check_scenario(r, sc, overrides, cw, c["scenario"])
-    expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
-    over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
-    bus = tuple(_strings(r, c, "bus", cw))
-    reacts = _strings(r, c, "react", cw)
-    codec = load_codec(DEFAULT_DBC) if reacts or bus else None  # the names a reaction or a bus check uses are the DBC's
-    for m in bus:
-        _known(r, f"{cw}.bus", m, ("all", *codec.message_names()), "all, or a message of the DBC")
-    react = tuple(parse_reaction(p, source, f"{cw}.react", codec) for p in reacts)
-    if not expect and not over and not bus and not react:
-        r.fail(cw, "at least one predicate in expect, over, bus or react", Said("none"))
-    for key, present in (("over", over), ("bus", bus), ("react", react)):
+    expect, over, bus, react = _predicates(r, c, cw, source)
+    dtc = _dtc_rules(r, c, cw, source)
+    if not expect and not over and not bus and not react and not dtc:
+        r.fail(cw, "at least one predicate in expect, over, bus, react or dtc", Said("none"))
+    for key, present in (("over", over), ("bus", bus), ("react", react), ("dtc", dtc)):
         if campaign and present:
             r.fail(f"{cw}.{key}", "only expect in a campaign check (judged on each of its cases)", Said("a predicate"))
     brakes = c.get("brakes", "internal")
     if brakes not in ("internal", "ecu") or (brakes != "internal" and not sc):
         r.fail(f"{cw}.brakes", "internal or ecu (a scenario check's)", brakes)
+    if dtc and (brakes != "ecu" or not sc):
+        r.fail(f"{cw}.dtc", 'DTC predicates in a scenario check with brakes = "ecu" (the ECU they are read from)', Said("a predicate"))
     study = c.get("study_brakes", False)
     if not isinstance(study, bool) or study and (ctrl not in ("lqr", "mpc-paper", "mpc") or not sc):
         r.fail(f"{cw}.study_brakes", "true or false (true for lqr, mpc-paper or mpc only, in a scenario check)", study)
@@ -221,7 +211,8 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
         runs = loaded.controllers
         if ctrl not in runs:
             r.fail(f"{cw}.controller", f"a controller the campaign runs ({', '.join(runs)})", ctrl)
-    allowed, why = _allowed(study, bus, react, fault, campaign)
+    allowed, why = _allowed(study, bus + tuple(d.text for d in dtc if d.kind != "confirmed" or not d.trigger),
+                            react + tuple(d for d in dtc if d.trigger), fault, campaign)
     if not allowed:
         r.fail(f"{cw}.react", "reactions in a check that runs in real time", Said(why.strip(" ()")))
     modes = tuple(_strings(r, c, "modes", cw)) or allowed
@@ -235,7 +226,48 @@ def _check(r: Reader, c, cw: str, j: int, default_ctrl: str, source: str, base: 
     for p in over:
         _known(r, f"{cw}.over", p.quantity, SERIES_COLUMNS + BUS_SERIES_COLUMNS, "a column of the run's time series")
     return Check(j, sc, ctrl, dict(overrides), tuple(expect), tuple(over), modes, study, bus, brakes, react, fault, campaign,
-                 found.name)  # fmt: skip
+                 found.name, dtc)  # fmt: skip
+
+
+def _controller(name: str, source: str, cw: str, base: Path | None):
+    """The check's controller, resolved (a plugin's file from the spec's folder)."""
+    from hil.plugins import resolve
+
+    try:
+        return resolve(_from_spec_folder(name, base), f"{source}: {cw}.controller")
+    except ConfigError as exc:
+        raise ConfigError(source, f"{cw}.controller", exc.expected, exc.got) from None
+
+
+def _predicates(r: Reader, c: dict, cw: str, source: str) -> tuple[list, list, tuple[str, ...], tuple]:
+    """(expect, over, bus, react) of a check, each parsed; the messages a bus or reaction check
+    names must be the DBC's."""
+    from hil.bus.codec import load_codec
+    from hil.bus.dbc import DEFAULT_DBC
+
+    expect = [parse_predicate(p, source, f"{cw}.expect", series=False) for p in _strings(r, c, "expect", cw)]
+    over = [parse_predicate(p, source, f"{cw}.over", series=True) for p in _strings(r, c, "over", cw)]
+    bus = tuple(_strings(r, c, "bus", cw))
+    reacts = _strings(r, c, "react", cw)
+    codec = load_codec(DEFAULT_DBC) if reacts or bus else None
+    for m in bus:
+        _known(r, f"{cw}.bus", m, ("all", *codec.message_names()), "all, or a message of the DBC")
+    return expect, over, bus, tuple(parse_reaction(p, source, f"{cw}.react", codec) for p in reacts)
+
+
+def _dtc_rules(r: Reader, c: dict, cw: str, source: str) -> tuple:
+    """A check's DTC predicates, their codes the diagnostic description's, their triggers' names the DBC's."""
+    texts = _strings(r, c, "dtc", cw)
+    if not texts:
+        return ()
+    from hil.bus.codec import load_codec
+    from hil.bus.dbc import DEFAULT_DBC
+    from hil.config.dtc_rule import parse_dtc_rule
+    from hil.diag.description import load_description
+
+    known = tuple(d.code for d in load_description().dtcs)
+    codec = load_codec(DEFAULT_DBC)
+    return tuple(parse_dtc_rule(t, source, f"{cw}.dtc", codec, known) for t in texts)
 
 
 def _what(r: Reader, c: dict, cw: str, base: Path | None) -> tuple[str, str, str]:

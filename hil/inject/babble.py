@@ -48,7 +48,8 @@ def _main(argv: list[str]) -> int:
         if not 0 <= frame_id <= 0x7FF or len(data) > 8 or not args.duration > 0:
             raise ValueError
     except ValueError:
-        print(f"babble: error: --id an 11-bit id, --data up to 8 bytes hex, --duration > 0; got {args.id} {args.data} {args.duration}", file=sys.stderr)
+        print(f"babble: error: --id an 11-bit id, --data up to 8 bytes hex, --duration > 0; got {args.id} {args.data} {args.duration}",
+              file=sys.stderr)
         return 2
     try:
         with open_bus(parse_bus_spec(args.bus)) as bus:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.types import Command, Fault, Mode
+from controllers.types import Command, Fault, Measurement, Mode
 from hil.artefacts.metrics import percentile
 from hil.bus.codec import RigCodec
 from hil.bus.signals import SENSOR_MESSAGES, Phase, command_frames, ctrl_status, measurement_from
@@ -39,6 +39,20 @@ from hil.plugins import build_controller
 from hil.sil.loop import controller_context
 
 PLANT_SILENT_S = 10 * ANNOUNCE_PERIOD_S  # ten of the plant's start-barrier announcements missed: it is not there
+
+
+@dataclasses.dataclass
+class _LoopState:
+    """The controller node's loop between frames (wall times from time.monotonic)."""
+
+    started_wall: float
+    last_set_wall: float = 0.0  # the last whole sensor set (or the start)
+    last_safe_wall: float = 0.0  # the last safe command sent for stale sensors
+    next_announce: float = 0.0
+    last_meas: Measurement | None = None
+    going: bool = False  # the run has started: the plant said go, or its sensor frames came
+    plant_heard_wall: float = float("-inf")  # the plant's last start-barrier announcement
+    sets: dict[int, dict[str, dict]] = dataclasses.field(default_factory=dict)  # sensor frames by counter, until whole
 
 
 class ControllerNode:
@@ -88,63 +102,70 @@ class ControllerNode:
             gc.collect()
             gc.freeze()
         node = self.node
-        sets: dict[int, dict[str, dict]] = {}
-        started_wall = time.monotonic()
-        last_set_wall = started_wall
-        last_safe_wall = 0.0
-        next_announce = started_wall
-        last_meas = None
+        st = _LoopState(started_wall=time.monotonic())
+        st.last_set_wall = st.next_announce = st.started_wall
         ended = False
-        going = False  # the run has started: the plant said go, or its sensor frames came
-        plant_heard_wall = float("-inf")  # the plant's last start-barrier announcement
-        while not node.stopping and not ended:
+        while not node.stopping:
             dec = node.poll(0.005, None if self.realtime else self._t())
             now = time.monotonic()
             if dec is not None and dec.name == "PLANT_STATUS":
-                plant_heard_wall = now
-            if not going:
-                # a plant still announcing decides the start (it waits for every peer on a start-up
-                # limit of its own, and says why the run does not start); the controller's limit
-                # is for a plant it does not hear
-                if now - started_wall > self.startup_timeout_s and now - plant_heard_wall > PLANT_SILENT_S:
-                    self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
-                    log("controller", self.abort_cause)
-                    break
-                if now >= next_announce:
-                    node.send("CTRL_STATUS", ctrl_status(Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0), announce=True)
-                    next_announce = now + ANNOUNCE_PERIOD_S
-            elif not self.realtime and dec is None and now - last_set_wall > self.lockstep_timeout_s:
+                st.plant_heard_wall = now
+            if not st.going and not self._before_start(st, now):
+                break
+            if st.going and not self.realtime and dec is None and now - st.last_set_wall > self.lockstep_timeout_s:
                 self.abort_cause = f"lockstep: no sensor frames for {self.lockstep_timeout_s:g} s; the plant is gone"
                 log("controller", self.abort_cause)
                 break
-            if dec is not None:
-                if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
-                    ended = True
-                    continue
-                if not going and (dec.name in SENSOR_MESSAGES or dec.name == "PLANT_STATUS" and dec.values["Phase"] == Phase.ROLLING):
-                    going, last_set_wall = True, now
-                if dec.name in SENSOR_MESSAGES and self._k is None and not self.realtime:
-                    # period 0: the plant has waited out every announcement, so from here the
-                    # brake ECU's counters are the run's (lockstep restarts them at period 0)
-                    node.reset_supervision(tuple(m for m in node.supervisors if m not in SENSOR_MESSAGES))
-                if dec.name in SENSOR_MESSAGES:
-                    got = sets.setdefault(dec.counter, {})
-                    got[dec.name] = dec.values
-                    if len(got) == len(SENSOR_MESSAGES):
-                        del sets[dec.counter]
-                        sets = {c: v for c, v in sets.items() if (dec.counter - c) % 16 < 8}  # drop stale partial sets
-                        valid = all(node.supervisors[m].valid for m in SENSOR_MESSAGES)
-                        last_meas = measurement_from(got, valid=valid)
-                        self._advance(dec.counter)
-                        self._answer(last_meas, dec.counter)
-                        last_set_wall = now
-            if self.realtime and last_meas is not None and now - last_set_wall > self.stale_after_s and now - last_safe_wall >= self.period:
+            if dec is not None and self._on_frame(st, dec, now):
+                ended = True
+                break
+            if (self.realtime and st.last_meas is not None and now - st.last_set_wall > self.stale_after_s
+                    and now - st.last_safe_wall >= self.period):  # fmt: skip
                 # sensors gone stale: keep the actuators in the safe state at the DBC rate
-                last_safe_wall = now
+                st.last_safe_wall = now
                 self._advance((self._last_counter + 1) & 0xF)
-                self._answer(dataclasses.replace(last_meas, valid=False), self._last_counter, stale=True)
+                self._answer(dataclasses.replace(st.last_meas, valid=False), self._last_counter, stale=True)
         self._finish(ended)
         return PEER_LOST_EXIT if self.abort_cause else 0
+
+    def _before_start(self, st: _LoopState, now: float) -> bool:
+        """Before the run starts: announce at the start barrier's rate; False once the start-up
+        limit has passed without a plant. A plant still announcing decides the start (it waits
+        for every peer on a start-up limit of its own, and says why the run does not start);
+        the controller's limit is for a plant it does not hear."""
+        if now - st.started_wall > self.startup_timeout_s and now - st.plant_heard_wall > PLANT_SILENT_S:
+            self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
+            log("controller", self.abort_cause)
+            return False
+        if now >= st.next_announce:
+            self.node.send("CTRL_STATUS", ctrl_status(Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), 0.0), announce=True)
+            st.next_announce = now + ANNOUNCE_PERIOD_S
+        return True
+
+    def _on_frame(self, st: _LoopState, dec, now: float) -> bool:
+        """One frame taken: a whole sensor set is answered; True once the plant says the run ended."""
+        node = self.node
+        if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED:
+            return True
+        if not st.going and (dec.name in SENSOR_MESSAGES or dec.name == "PLANT_STATUS" and dec.values["Phase"] == Phase.ROLLING):
+            st.going, st.last_set_wall = True, now
+        if dec.name not in SENSOR_MESSAGES:
+            return False
+        if self._k is None and not self.realtime:
+            # period 0: the plant has waited out every announcement, so from here the
+            # brake ECU's counters are the run's (lockstep restarts them at period 0)
+            node.reset_supervision(tuple(m for m in node.supervisors if m not in SENSOR_MESSAGES))
+        got = st.sets.setdefault(dec.counter, {})
+        got[dec.name] = dec.values
+        if len(got) == len(SENSOR_MESSAGES):
+            del st.sets[dec.counter]
+            st.sets = {c: v for c, v in st.sets.items() if (dec.counter - c) % 16 < 8}  # drop stale partial sets
+            valid = all(node.supervisors[m].valid for m in SENSOR_MESSAGES)
+            st.last_meas = measurement_from(got, valid=valid)
+            self._advance(dec.counter)
+            self._answer(st.last_meas, dec.counter)
+            st.last_set_wall = now
+        return False
 
     def _t(self) -> float:
         return 0.0 if self._k is None else self._k * self.period

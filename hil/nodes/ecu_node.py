@@ -22,6 +22,7 @@ from pathlib import Path
 from hil.bus.codec import RigCodec
 from hil.bus.signals import Phase, brake_status_frame
 from hil.config.scenario import Scenario
+from hil.diag.ecu import EcuDiagnostics
 from hil.inject.injector import injector_for
 from hil.nodes.node import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
 from hil.nodes.warmup import ecu_first_step
@@ -32,7 +33,8 @@ _IDLE = BrakeStatus(0.0, 0.0, False, False, EcuFault.NONE)  # before the first c
 
 class BrakeEcuNode:
     def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
-                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path | None, str, str | None] | None = None):  # fmt: skip
+                 startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path | None, str, str | None] | None = None,
+                 linger_s: float = 0.0):  # fmt: skip
         self.aircraft = scenario.plant.aircraft
         self.ecu = BrakeEcu(self.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
@@ -47,6 +49,8 @@ class BrakeEcuNode:
         self.antiskid_periods = 0
         self.timeouts = 0
         self.startup_timeout_s = startup_timeout_s
+        self.linger_s = linger_s  # after the run's end: answer the diagnostic tester this long (or until SIGTERM)
+        self._commanded = False  # a command came since the last run's end (serve)
         self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
         self.abort_cause = ""
         self._log = None
@@ -57,6 +61,8 @@ class BrakeEcuNode:
             from hil.recording.stream import Recording
 
             self._log = RowLog(Recording(*recording), entities.ecu_batches(realtime))
+        # its DTCs, its UDS server and the ISO-TP link on this bus (docs/ecu.md, "Diagnostics")
+        self.diag = EcuDiagnostics(self.node, self.aircraft.nose_gear.rolling_radius_m)
         ecu_first_step(scenario)  # before it says it is there
 
     def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
@@ -66,10 +72,12 @@ class BrakeEcuNode:
         return v["NoseWheelSpeed"], v["LeftMainWheelSpeed"], v["RightMainWheelSpeed"]
 
     def _step(self, t_s: float, cmd, counter: int | None) -> None:
-        self.node.sim_time_s = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)  # for the faults' schedule
-        st = self.ecu.step(t_s, self.period, cmd, self._wheels(t_s))
+        sim_t = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)
+        self.node.sim_time_s = sim_t  # for the faults' schedule
+        wheels = self._wheels(t_s)
+        self._commanded = self._commanded or cmd is not None
+        st = self.ecu.step(t_s, self.period, cmd, wheels)
         if self._log is not None:
-            sim_t = t_s if not self.realtime else (t_s - self._t0 if self._t0 is not None else 0.0)
             left, right = cmd if cmd is not None else (math.nan, math.nan)
             self._log.add((sim_t, left, right, st.left_applied_Nm, st.right_applied_Nm, float(st.antiskid_left),
                            float(st.antiskid_right), float(st.fault)), time.time())  # fmt: skip
@@ -77,6 +85,9 @@ class BrakeEcuNode:
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
         self.timeouts += int(st.fault != 0)
         self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
+        self.diag.counters.update(periods=self.steps, antiskid_periods=self.antiskid_periods, timeout_periods=self.timeouts,
+                                  runs_served=self.runs_served)  # fmt: skip
+        self.diag.monitor(sim_t, st, cmd, wheels)  # after the frame: diagnostics never delay BRAKE_STATUS
 
     def _fresh(self) -> None:
         """The state of a new run (``serve``): a fresh ECU and fresh supervision, as at power-on."""
@@ -84,6 +95,52 @@ class BrakeEcuNode:
         self.steps = 0
         self._t0 = None
         self.node.reset_supervision()
+
+    def _command(self, dec, now: float, next_tick: float) -> float:
+        """Step the ECU on this period's command: in lockstep on each BRAKE_TORQUE_CMD frame, in
+        real time on its own period's tick (the latest command, if still valid); the next tick."""
+        node = self.node
+        if not self.realtime:
+            if dec is not None and dec.name == "BRAKE_TORQUE_CMD":
+                t = self.steps * self.period
+                v = dec.values
+                cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]) if node.valid("BRAKE_TORQUE_CMD", t) else None
+                self._step(t, cmd, dec.counter)
+            return next_tick
+        if now < next_tick:
+            return next_tick
+        cmd = None
+        if "BRAKE_TORQUE_CMD" in node.latest and node.valid("BRAKE_TORQUE_CMD", now):
+            v = node.latest["BRAKE_TORQUE_CMD"].values
+            cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
+        self._step(now, cmd, None)
+        return next_tick + self.period
+
+    def _next_run(self, ended: bool) -> None:
+        """Serving: this run is over (ended, or gone quiet); a fresh state for the next."""
+        if self._commanded:  # the plant repeats its end, and a real-time ECU steps between: a run is served once
+            self._commanded = False
+            self.diag.new_cycle()  # the DTC memory outlives the run, as a real ECU's
+            self.runs_served += 1
+            log("brake-ecu", f"run {self.runs_served} {'ended' if ended else 'gone quiet'} after {self.steps} periods; "
+                             "waiting for the next")  # fmt: skip
+        self._fresh()
+
+    def _linger(self) -> None:
+        """The run is over: no more BRAKE_STATUS, but the tester is still answered (hil run --diag)."""
+        deadline = time.monotonic() + self.linger_s
+        while not self.node.stopping and time.monotonic() < deadline:
+            self.node.poll(0.002)
+            self.diag.service(time.monotonic())
+
+    def _finish(self, ended: bool) -> None:
+        if self._log is not None:
+            self._log.close()
+        self.node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods,
+                                             "command_timeout_periods": self.timeouts, "ended_by_plant": ended,
+                                             "abort_cause": self.abort_cause, "runs_served": self.runs_served,
+                                             **self.diag.report()})  # fmt: skip
+        log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
 
     def run(self, serve: bool = False) -> int:
         """One run; with ``serve``, one run after another until SIGTERM or Ctrl-C, as a bench
@@ -97,7 +154,8 @@ class BrakeEcuNode:
         plant_seen = False  # run-time time-outs start with the plant's first frame
         going = self.realtime  # lockstep: announce until the plant says go
         while not node.stopping and not ended:
-            dec = node.poll(0.002 if self.realtime else 0.05, None if self.realtime else self.steps * self.period)
+            quick = self.realtime or self.diag.link.busy  # a diagnostic transfer under way: come back soon
+            dec = node.poll(0.002 if quick else 0.05, None if self.realtime else self.steps * self.period)
             now = time.monotonic()
             if dec is not None:
                 last_frame = now
@@ -115,11 +173,7 @@ class BrakeEcuNode:
             gone = plant_seen and dec is None and not self.realtime and now - last_frame > self.lockstep_timeout_s
             end = dec is not None and dec.name == "PLANT_STATUS" and dec.values["Phase"] >= Phase.STOPPED
             if serve and (gone or end):
-                if self.steps:  # the plant repeats its end: a run is served once
-                    self.runs_served += 1
-                    log("brake-ecu", f"run {self.runs_served} {'ended' if end else 'gone quiet'} after {self.steps} periods; "
-                                     "waiting for the next")  # fmt: skip
-                self._fresh()
+                self._next_run(end)
                 plant_seen, going = False, self.realtime
                 continue
             if gone:
@@ -128,22 +182,10 @@ class BrakeEcuNode:
                 break
             if end:
                 ended = True
-            elif not self.realtime and dec is not None and dec.name == "BRAKE_TORQUE_CMD":
-                t = self.steps * self.period
-                v = dec.values
-                cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"]) if node.valid("BRAKE_TORQUE_CMD", t) else None
-                self._step(t, cmd, dec.counter)
-            elif self.realtime and now >= next_tick:
-                next_tick += self.period
-                cmd = None
-                if "BRAKE_TORQUE_CMD" in node.latest and node.valid("BRAKE_TORQUE_CMD", now):
-                    v = node.latest["BRAKE_TORQUE_CMD"].values
-                    cmd = (v["LeftBrakeTorqueCmd"], v["RightBrakeTorqueCmd"])
-                self._step(now, cmd, None)
-        if self._log is not None:
-            self._log.close()
-        node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods,
-                                        "command_timeout_periods": self.timeouts, "ended_by_plant": ended,
-                                        "abort_cause": self.abort_cause, "runs_served": self.runs_served})  # fmt: skip
-        log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
+            else:
+                next_tick = self._command(dec, now, next_tick)
+                self.diag.service(now)  # after this period's BRAKE_STATUS, if one was due: diagnostics never delay it
+        if ended and self.linger_s > 0:
+            self._linger()
+        self._finish(ended)
         return PEER_LOST_EXIT if self.abort_cause else 0

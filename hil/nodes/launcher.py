@@ -37,6 +37,7 @@ from hil.progress import Progress
 from hil.recording.live import Endpoint
 
 NODES = ("brake-ecu", "controller", "plant")  # the names --start-delay takes
+DIAG_LINGER_S = 30.0  # the longest an ECU answers the end-of-run tester after the run (the read takes well under a second)
 EXTERNAL = "external"  # --controller/--brakes external: no such node; one the user starts speaks only the DBC
 END_GRACE_S = 10.0  # after the plant has ended the run, the others have this long to follow
 SILENT_S = 3.0  # a started node with no heartbeat for this long is silent. Each node's loop
@@ -77,6 +78,7 @@ class RunPlan:
     silent_s: float = SILENT_S  # a node's loop still this long is silent (--silent-after)
     controller_name: str = ""  # what outputs call the controller (a plugin's name, not its file); default: ``controller``
     verbose: bool = False  # each node's log lines on stderr as they come (--verbose)
+    diag: str = ""  # "read" ("read-clear"): the brake ECU's DTCs read (and cleared, and read again) over UDS at the end
 
     @property
     def label(self) -> str:
@@ -90,6 +92,8 @@ def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, 
     argvs = {}
     if plan.brakes == "ecu":
         argvs["brake-ecu"] = ["brake-ecu", *common, "--out", str(out / "nodes")]
+        if plan.diag:  # it answers the tester after the run's end, until the launcher has read it
+            argvs["brake-ecu"] += ["--linger", str(DIAG_LINGER_S)]
     if plan.controller != EXTERNAL:  # external: one started apart answers at the start barrier
         argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
     # the plant takes BRAKE_STATUS from whichever ECU is on the bus: the rig's node or one apart
@@ -170,6 +174,23 @@ def _before_fork(plan: RunPlan) -> None:
                 brakes="internal" if plan.brakes == "internal" else "ecu", recording=True)  # fmt: skip
 
 
+def _read_dtcs(plan: RunPlan, out: Path, nodes: list[NodeProcess]) -> None:
+    """The brake ECU's DTCs over UDS, through hil diag's tester, into dtcs.json (an ECU that does
+    not answer: the error, one line); then the rig's own ECU is told to stop lingering."""
+    from hil.diag.client import read_for_run
+
+    doc = read_for_run(plan.bus, clear=plan.diag == "read-clear")
+    try:
+        folder.write_json(doc, out / "dtcs.json", plan.run_id)
+    except OSError as exc:
+        print(f"hil run: dtcs.json: {exc}", file=sys.stderr, flush=True)
+    if doc.get("error"):
+        print(f"hil run: the brake ECU's DTCs: {doc['error']}", file=sys.stderr, flush=True)
+    for n in nodes:
+        if n.name == "brake-ecu":
+            n.terminate()
+
+
 def _run_nodes(plan: RunPlan, nodes: list[NodeProcess], losses: Losses, stop: StopRequest) -> tuple[RunStatus, str, NodeProcess | None]:
     """The recorder, then the nodes under supervision, until the run is over and every node is
     reaped, whatever happened; the run's status and reason as far as the nodes go, and the plant."""
@@ -196,6 +217,8 @@ def _run_nodes(plan: RunPlan, nodes: list[NodeProcess], losses: Losses, stop: St
             for n in nodes:  # a silent node will not follow the end: no grace to wait out
                 if n.name in losses.silent:
                     n.close()
+            if plan.diag and plan.brakes != "internal":
+                _read_dtcs(plan, out, nodes)
             stop_in_order(nodes, wait_first_s=END_GRACE_S)  # they follow the plant's end
             if plant.proc.returncode not in (0, IO_ERROR_EXIT) and not losses.lost:
                 status, reason = RunStatus.ABORTED, f"the plant ended with {plant.exit_text()}: {plant.tail()}"

@@ -24,6 +24,7 @@ import signal
 import sys
 import time
 from collections import defaultdict, deque
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -82,7 +83,8 @@ class Node:
         for role, needed, have in (("senders", sends, self.tx), ("receivers", receives, self.rx)):
             for m in needed:
                 if m not in have:
-                    raise ConfigError("DBC", f"{m} {role}", f"{name} among them", ", ".join(sorted(getattr(codec, role)(m))) if m in codec.message_names() else "no such message")
+                    got = ", ".join(sorted(getattr(codec, role)(m))) if m in codec.message_names() else "no such message"
+                    raise ConfigError("DBC", f"{m} {role}", f"{name} among them", got)
         self._tx_ids = {codec.frame_id(m) for m in self.tx}
         self._rx_ids = {codec.frame_id(m) for m in self.rx}
         self._known_ids = {codec.frame_id(m) for m in codec.message_names()}
@@ -114,6 +116,9 @@ class Node:
         self.frames_sent = 0  # the run's frames and the announcements, for the heartbeat
         self.last_sent_sim_s = 0.0
         self._heartbeat = Heartbeat()
+        # frames on these ids go as they are to their handler (id -> handler(msg, now)), ahead of
+        # the DBC's: the brake ECU's diagnostic link (hil.diag.link) on the run's own bus
+        self.raw: dict[int, Callable[[can.Message, float], None]] = {}
 
     def beat(self) -> None:
         """Called from the node's loop: hil run's sign that the loop still turns."""
@@ -236,6 +241,9 @@ class Node:
             self.error_frames += 1  # the controller's report of a bus error, not data
             return None
         fid = frame_key(msg)  # 29-bit ids marked: a 29-bit 0x110 is not the 11-bit 0x110
+        if fid in self.raw:
+            self.raw[fid](msg, now_s)
+            return None
         if fid in self._tx_ids:
             self._own_id(fid, bytes(msg.data))
             return None

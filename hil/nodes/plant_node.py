@@ -352,30 +352,15 @@ class PlantNode:
         work_us: list[float] = []
         i = 0
         reason = ""
-        new_inputs = False
         try:
             while not self.node.stopping:
                 now = clock()
                 wake_us.append((now - start - i * dt) * 1e6)
-                fresh_r = fresh_b = False
-                for dec in self.node.poll_all(now):
-                    fresh_r = fresh_r or dec.name == "RUDDER_CMD"
-                    fresh_b = fresh_b or dec.name in self._brake_msgs
-                if fresh_r or fresh_b:
-                    ok_r, ok_b = self._take(now)
-                    last_r = now if fresh_r and ok_r else last_r
-                    last_b = now if fresh_b and ok_b else last_b
-                    new_inputs = True
-                timeouts = (now - last_r > self.command_timeout_s, now - last_b > self.command_timeout_s)
-                if timeouts != self.timed_out:
-                    self._set_timeouts(*timeouts)
-                    new_inputs = True
-                if new_inputs:
+                last_r, last_b, changed = self._poll_commands(now, last_r, last_b)
+                if changed:
                     cmd, inputs, solve_s = self._inputs(*self.timed_out)
-                    new_inputs = False
                 if i % self.steps == 0:
-                    k = i // self.steps
-                    self._publish(out, k)
+                    self._publish(out, i // self.steps)
                     self._row(row(out, cmd, inputs, solve_s) + (float(self.timeout_flags),), time.time())
                     reason = self._reason(out)
                     if reason:
@@ -385,12 +370,7 @@ class PlantNode:
                 deadline = start + i * dt
                 done = clock()
                 work_us.append((done - now) * 1e6)
-                late = done - deadline
-                if late > 0.0:
-                    self.overruns += 1
-                    if len(self.misses) < 200:
-                        self.misses.append((i, round(late * 1e6)))
-                else:
+                if not self._missed(i, done - deadline):
                     _sleep_until(deadline)
         finally:
             gc.enable()
@@ -399,6 +379,33 @@ class PlantNode:
         self.step_timing = {"wake_late_us": _percentiles(wake_us), "work_us": _percentiles(work_us)}
         self._finish(reason, out, clock() - start)
         return reason
+
+    def _poll_commands(self, now: float, last_r: float, last_b: float) -> tuple[float, float, bool]:
+        """This step's frames: when the rudder and the brake path last got a good command, and
+        whether the plant's inputs are to be made again (a new command, a path timed out or back)."""
+        fresh_r = fresh_b = changed = False
+        for dec in self.node.poll_all(now):
+            fresh_r = fresh_r or dec.name == "RUDDER_CMD"
+            fresh_b = fresh_b or dec.name in self._brake_msgs
+        if fresh_r or fresh_b:
+            ok_r, ok_b = self._take(now)
+            last_r = now if fresh_r and ok_r else last_r
+            last_b = now if fresh_b and ok_b else last_b
+            changed = True
+        timeouts = (now - last_r > self.command_timeout_s, now - last_b > self.command_timeout_s)
+        if timeouts != self.timed_out:
+            self._set_timeouts(*timeouts)
+            changed = True
+        return last_r, last_b, changed
+
+    def _missed(self, step: int, late_s: float) -> bool:
+        """A step whose work ended past its deadline: counted, the first 200 kept (step, us late)."""
+        if late_s <= 0.0:
+            return False
+        self.overruns += 1
+        if len(self.misses) < 200:
+            self.misses.append((step, round(late_s * 1e6)))
+        return True
 
     # ------------------------------------------------------------------ end of run
     def _reason(self, out: PlantOutputs) -> str | None:

@@ -78,6 +78,6 @@ def log_bus(rec: Recording, log_path: Path, codec: RigCodec, *, period_s: float)
             rec.scalars(f"bus/timing/period_ms/{name}", t_sim[idx[1:]], np.diff(wall[idx]) * 1e3, wall_s=wall[idx[1:]])
     lat = latency_samples(frames, codec)
     if lat:
-        i, ms = zip(*((i, s * 1e3) for i, s in lat))
+        i, ms = zip(*((i, s * 1e3) for i, s in lat), strict=True)
         rec.scalars("bus/timing/latency_ms/sensor_to_command", t_sim[list(i)], ms, wall_s=wall[list(i)])
     return len(frames)

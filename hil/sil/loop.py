@@ -9,7 +9,7 @@ from __future__ import annotations
 import gc
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -32,8 +32,8 @@ COLUMNS = SERIES_COLUMNS  # hil.artefacts.names: one list, which hil test's spec
 
 
 def ideal_measurement(sensors: Sensors) -> Measurement:
-    """Sensor readings as floats, no wire (the two dataclasses share their field names)."""
-    return Measurement(**{f.name: getattr(sensors, f.name) for f in fields(Sensors)})
+    """Sensor readings as floats, no wire: the plant's record is the controller's (a new one each step)."""
+    return sensors
 
 
 def _float_inputs(cmd: Command) -> PlantInputs:
@@ -120,39 +120,22 @@ def _ecu_loop(quantiser: WireQuantiser, ecu: BrakeEcu, period_s: float):
     return measure, actuate
 
 
-def run_sil(
-    scenario: Scenario,
-    controller: str,
-    *,
-    wire: bool = True,
-    progress: Callable[[float], None] | None = None,
-    controller_options: dict | None = None,
-    codec: RigCodec | None = None,
-    brakes: str = "internal",
-    diagnostics: bool = False,
-) -> RunResult:
-    """Run one closed loop to its end. With ``wire`` (the default) every value the plant and
-    the controller exchange is saturated and quantised as the DBC's frames carry it (``codec``:
-    the rig's DBC, or a mapped one from ``load_codec``), so a SIL run and a lockstep bus run of
-    the same scenario give the same trajectory; without it they pass as floats
-    (``ideal_measurement``). ``brakes="ecu"``: the emulated brake ECU between command and plant,
-    stepped as the lockstep brake-ecu node steps it (the period's command and wheel speeds in,
-    its BRAKE_STATUS through the wire to the plant), so it equals ``hil run --brakes ecu``."""
-    if brakes not in ("internal", "ecu"):
-        raise ValueError(f"brakes: expected internal or ecu, got {brakes!r}")
-    if brakes == "ecu" and not wire:
-        raise ValueError("brakes='ecu' needs the wire: the ECU is stepped on the frames' values")
-    cfg = scenario.plant
-    steps = round(scenario.control_period_s / cfg.physics_dt_s)
-    plant = AircraftPlant(cfg, steps_per_call=steps)
-    ctrl = build_controller(controller, controller_context(scenario), **(controller_options or {}))
-    if wire:
-        quantiser = WireQuantiser(codec or RigCodec())
-        measure, actuate = quantiser.measure, quantiser.actuate
-        if brakes == "ecu":
-            measure, actuate = _ecu_loop(quantiser, BrakeEcu(cfg.aircraft), scenario.control_period_s)
-    else:
-        measure, actuate = ideal_measurement, _float_inputs
+def _exchange(scenario: Scenario, wire: bool, brakes: str, codec: RigCodec | None):
+    """(measure, actuate): the plant's sensors to the controller's measurement, its command to
+    the plant's inputs; through the DBC's frames with ``wire``, through the brake ECU too with
+    ``brakes="ecu"``, as floats otherwise."""
+    if not wire:
+        return ideal_measurement, _float_inputs
+    quantiser = WireQuantiser(codec or RigCodec())
+    if brakes == "ecu":
+        return _ecu_loop(quantiser, BrakeEcu(scenario.plant.aircraft), scenario.control_period_s)
+    return quantiser.measure, quantiser.actuate
+
+
+def _loop(scenario: Scenario, plant: AircraftPlant, ctrl, exchange, progress, diagnostics: bool):
+    """The closed loop to its end: (rows, the controller's diagnostics or None, the end reason,
+    the loop's wall time in s)."""
+    measure, actuate = exchange
     clock = time.perf_counter
     rows: list[tuple] = []
     # for the recording (a few us a step); a controller without an estimator has nothing to say
@@ -193,7 +176,36 @@ def run_sil(
     finally:
         if collecting:
             gc.enable()
-    wall = clock() - wall0
+    return rows, diags, reason, clock() - wall0
+
+
+def run_sil(
+    scenario: Scenario,
+    controller: str,
+    *,
+    wire: bool = True,
+    progress: Callable[[float], None] | None = None,
+    controller_options: dict | None = None,
+    codec: RigCodec | None = None,
+    brakes: str = "internal",
+    diagnostics: bool = False,
+) -> RunResult:
+    """Run one closed loop to its end. With ``wire`` (the default) every value the plant and
+    the controller exchange is saturated and quantised as the DBC's frames carry it (``codec``:
+    the rig's DBC, or a mapped one from ``load_codec``), so a SIL run and a lockstep bus run of
+    the same scenario give the same trajectory; without it they pass as floats
+    (``ideal_measurement``). ``brakes="ecu"``: the emulated brake ECU between command and plant,
+    stepped as the lockstep brake-ecu node steps it (the period's command and wheel speeds in,
+    its BRAKE_STATUS through the wire to the plant), so it equals ``hil run --brakes ecu``."""
+    if brakes not in ("internal", "ecu"):
+        raise ValueError(f"brakes: expected internal or ecu, got {brakes!r}")
+    if brakes == "ecu" and not wire:
+        raise ValueError("brakes='ecu' needs the wire: the ECU is stepped on the frames' values")
+    cfg = scenario.plant
+    plant = AircraftPlant(cfg, steps_per_call=round(scenario.control_period_s / cfg.physics_dt_s))
+    ctrl = build_controller(controller, controller_context(scenario), **(controller_options or {}))
+    exchange = _exchange(scenario, wire, brakes, codec)
+    rows, diags, reason, wall = _loop(scenario, plant, ctrl, exchange, progress, diagnostics)
     table = np.array(rows, dtype=float)
     series = {name: table[:, i] for i, name in enumerate(COLUMNS)}
     metrics = compute_metrics(
@@ -202,7 +214,8 @@ def run_sil(
     metrics.update(trade_metrics(metrics, series, target_decel_mps2=scenario.target_decel_mps2, mass_kg=cfg.aircraft.mass_kg))
     metrics["end_reason"] = reason
     failed = ctrl.report()
-    metrics.update(status=RunStatus.CONTROLLER_ERROR if failed["controller_error"] else RunStatus.COMPLETED, status_reason=failed["controller_error"],
-                   controller_failed_at_s=failed["controller_failed_at_s"], commands_limited=failed["commands_limited"])  # fmt: skip
+    metrics.update(status=RunStatus.CONTROLLER_ERROR if failed["controller_error"] else RunStatus.COMPLETED,
+                   status_reason=failed["controller_error"], controller_failed_at_s=failed["controller_failed_at_s"],
+                   commands_limited=failed["commands_limited"])  # fmt: skip
     return RunResult(scenario=scenario, controller=ctrl.name, series=series, metrics=metrics, end_reason=reason,
                      diagnostics=diags, brakes=brakes)  # fmt: skip

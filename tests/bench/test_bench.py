@@ -30,8 +30,8 @@ def bench(tmp_path_factory):
 
 def test_the_table_prints_every_section(bench):
     p, _ = bench
-    for row in ("SIL none", "JSBSim 1.3", "ground roll", "with 100 Hz Python I/O", "loop against its floor", "codec per frame", "rig in real time", "period jitter",
-                "sensor-to-command latency", "campaign throughput", "cluster start-up"):  # fmt: skip
+    for row in ("SIL none", "JSBSim 1.3", "ground roll", "with 100 Hz Python I/O", "loop against its floor", "codec per frame",
+                "rig in real time", "period jitter", "sensor-to-command latency", "campaign throughput", "cluster start-up"):  # fmt: skip
         assert row in p.stdout, f"no {row!r} in the table:\n{p.stdout}"
     assert "FAILED" not in p.stdout and "not installed" not in p.stdout, p.stdout
     assert "bench: [1/1]" in p.stderr and "bench: campaign" in p.stderr, "progress goes to stderr"

@@ -146,7 +146,7 @@ def test_virtual_round_trip_and_receive_own_messages():
         assert b.recv(0.05) is None
         b.send(frames[0])
         assert b.recv(0.05) is None, "receive_own_messages=False must not echo"
-    for sent, recv, echo in zip(frames, got, echoed):
+    for sent, recv, echo in zip(frames, got, echoed, strict=True):
         assert recv is not None and echo is not None
         assert (recv.arbitration_id, recv.data) == (sent.arbitration_id, sent.data) == (echo.arbitration_id, echo.data)
 

@@ -176,7 +176,8 @@ def _judge_healthy(report: dict, res: dict) -> None:
         assert abs(m["frames"] - m["expected_frames"]) <= allowed, \
             f"{name}: {m['frames']} frames in the window, {m['expected_frames']:.0f} +- {allowed:.0f} expected; {_window_text(res)}"  # fmt: skip
         assert m["jitter_p99_ms"] < JITTER_P99_CYCLES * m["cycle_ms"], \
-            f"{name}: period jitter p99 {m['jitter_p99_ms']:.2f} ms, at or past {JITTER_P99_CYCLES} cycles ({JITTER_P99_CYCLES * m['cycle_ms']:g} ms)"  # fmt: skip
+            f"{name}: period jitter p99 {m['jitter_p99_ms']:.2f} ms, at or past {JITTER_P99_CYCLES} cycles " \
+            f"({JITTER_P99_CYCLES * m['cycle_ms']:g} ms)"  # fmt: skip
 
 
 @pytest.mark.realtime

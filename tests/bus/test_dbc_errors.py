@@ -97,7 +97,7 @@ def hil_both(*variants: list[str]) -> list[subprocess.CompletedProcess]:
     """Each command line as ``hil ...``, the processes side by side (2 cores)."""
     procs = [hil_start(*argv) for argv in variants]
     out = []
-    for argv, p in zip(variants, procs):
+    for argv, p in zip(variants, procs, strict=True):
         stdout, stderr = p.communicate(timeout=120)
         out.append(subprocess.CompletedProcess(argv, p.returncode, stdout, stderr))
     return out

@@ -538,7 +538,7 @@ def test_sil_cases_on_dask_come_back_whole_as_run_sil_gives_them():
             assert res.diagnostics is None, case.label
         else:
             assert len(res.diagnostics) == len(want.diagnostics) > 0, case.label
-            for r, w in zip(res.diagnostics, want.diagnostics):
+            for r, w in zip(res.diagnostics, want.diagnostics, strict=False):
                 bad = [f.name for f in dataclasses.fields(w) if not same(getattr(r, f.name), getattr(w, f.name))]
                 assert not bad, (case.label, bad)
 

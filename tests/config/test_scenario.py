@@ -503,7 +503,7 @@ def documents(draw):
     weathercock = draw(st.booleans())
     starts = sorted(draw(st.lists(st.floats(0, 99), max_size=4, unique=True)))  # within any runway (> 100 m)
     ends = starts[1:] + [draw(st.floats(starts[-1] + 1, 10000))] if starts else []
-    patches = [{"x_start_m": a, "x_end_m": b, "mu_left": draw(mu), "mu_right": draw(mu)} for a, b in zip(starts, ends)]
+    patches = [{"x_start_m": a, "x_end_m": b, "mu_left": draw(mu), "mu_right": draw(mu)} for a, b in zip(starts, ends, strict=True)]
     draw(st.randoms()).shuffle(patches)
     full = {
         "runway": {"width_m": width, "length_m": draw(in_range(100, 10000, lo_open=True))},

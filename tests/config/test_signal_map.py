@@ -80,7 +80,8 @@ BAD_MAPS = {  # case: (map edits, DBC edits, key named, value named)
     "signal not in the DBC": ([('"WhlSpd_Nose"', '"WhlSpd_Nos"')], [], "messages.WHEEL_SPEEDS.signals.NoseWheelSpeed", "'WhlSpd_Nos'"),
     "rig signal unmapped": ([('RightMainWheelSpeed = "WhlSpd_RM"\n', "")], [], "messages.WHEEL_SPEEDS.signals", "RightMainWheelSpeed"),
     "message not in the DBC": ([('message = "IRS_DATA"', 'message = "IRS"')], [], "messages.INERTIAL.message", "'IRS'"),
-    "scale too fine for the range": ([], [("IRS_YawRate : 0|16@1- (0.0002,0) [-6.5536|6.5534]", "IRS_YawRate : 0|16@1- (0.00005,0) [-1.6384|1.63835]")],
+    "scale too fine for the range": ([], [("IRS_YawRate : 0|16@1- (0.0002,0) [-6.5536|6.5534]",
+                                           "IRS_YawRate : 0|16@1- (0.00005,0) [-1.6384|1.63835]")],
                                      "messages.INERTIAL.signals.YawRate", "[-1.6384, 1.63835]"),
     "unit": ([], [('[-6.5536|6.5534] "rad/s" FCC', '[-6.5536|6.5534] "deg/s" FCC')], "messages.INERTIAL.signals.YawRate", "deg/s"),
     "enum scaled": ([], [("FCC_Mode : 0|4@1+ (1,0) [0|3]", "FCC_Mode : 0|4@1+ (2,0) [0|6]")], "messages.CTRL_STATUS.signals.Mode", "(2,0)"),
@@ -90,7 +91,8 @@ BAD_MAPS = {  # case: (map edits, DBC edits, key named, value named)
                                              "messages.BRAKE_STATUS.counter", "'none'"),
     "crc algorithm": ([('algorithm = "crc8_sae_j1850", data_id = 0x11A0', 'algorithm = "crc16", data_id = 0x11A0')], [],
                       "messages.RUDDER_CMD.crc.algorithm", "'crc16'"),
-    "crc not a byte": ([('crc = { signal = "WhlSpd_Crc"', 'crc = { signal = "WhlSpd_Quality"')], [], "messages.WHEEL_SPEEDS.crc.signal", "WhlSpd_Quality"),
+    "crc not a byte": ([('crc = { signal = "WhlSpd_Crc"', 'crc = { signal = "WhlSpd_Quality"')], [],
+                       "messages.WHEEL_SPEEDS.crc.signal", "WhlSpd_Quality"),
     "data id": ([("data_id = 0x10A0", "data_id = 0x1FFFF")], [], "messages.WHEEL_SPEEDS.crc.data_id", "131071"),
     "crc key missing": ([('crc = "none"\n', "")], [], "messages.CTRL_STATUS.crc", "no such key"),
     "unmapped DBC signal without a value": ([("fixed = { IRS_Mode = 1 }\n", "")], [], "messages.INERTIAL.fixed.IRS_Mode", "'none'"),
@@ -198,7 +200,8 @@ def test_quantisation_follows_the_supplier_scaling(codec):
     assert rig.quantise("INERTIAL", v)["YawRate"] == pytest.approx(0.1234, abs=1e-12)
     assert codec.quantise("INERTIAL", v)["YawRate"] == pytest.approx(0.1234, abs=1e-12)  # 0.0002 steps
     assert codec.quantise("INERTIAL", v)["LongitudinalAccel"] == pytest.approx(-1.234, abs=1e-12)  # 0.002 steps
-    assert rig.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.333) and codec.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.334)
+    assert rig.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.333)
+    assert codec.quantise("INERTIAL", v)["LateralAccel"] == pytest.approx(0.334)
 
 # --- the rig on the supplier DBC ----------------------------------------------------------
 

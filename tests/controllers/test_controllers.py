@@ -40,7 +40,7 @@ def test_finite_lqr_converges_to_dare_as_horizon_grows():
     p = scipy.linalg.solve_discrete_are(ad, bd, q, r)
     k_inf = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
     errs = [np.linalg.norm(finite_horizon_gain(ad, bd, q, r, q, n) - k_inf) / np.linalg.norm(k_inf) for n in (10, 100, 1000, 5000)]
-    assert all(e1 <= e0 + 1e-12 for e0, e1 in zip(errs, errs[1:])), f"relative gain errors not shrinking: {errs}"
+    assert all(e1 <= e0 + 1e-12 for e0, e1 in zip(errs, errs[1:], strict=False)), f"relative gain errors not shrinking: {errs}"
     # the slowest closed-loop mode (the integral of y) sets the rate: about 1e-5 after 50 s
     assert errs[-1] < 5e-5 and errs[0] > 100 * errs[-1], f"relative gain errors {errs}"
 

@@ -247,7 +247,7 @@ def test_a_lockstep_run_with_faults_completes_counts_match_and_repeats_exactly(t
             assert seen == put, f"{node} saw {seen} {msg} frames, the plant put {put} on the bus"
     # deterministic: the second run is the same, row for row (solve times are wall clock)
     rows = [list(csv.DictReader((r / "timeseries.csv").read_text().splitlines())) for r in runs]
-    diff = [(i, k, a[k], b[k]) for i, (a, b) in enumerate(zip(*rows)) for k in a if k != "solve_time_us" and a[k] != b[k]]
+    diff = [(i, k, a[k], b[k]) for i, (a, b) in enumerate(zip(*rows, strict=True)) for k in a if k != "solve_time_us" and a[k] != b[k]]
     assert len(rows[0]) == len(rows[1]) and not diff, f"{len(rows[0])} vs {len(rows[1])} rows; first differences {diff[:5]}"
     again = json.loads((runs[1] / "nodes" / "plant.json").read_text())["faults_injected"]
     assert again == inj, (again, inj)

@@ -118,7 +118,7 @@ class Rig:
         channel = f"fuzz-{uuid.uuid4().hex[:8]}"
         self.buses = [open_bus(BusSpec("virtual", channel)) for _ in range(len(NODES) + 1)]
         self.tx = self.buses[0]
-        self.nodes = [Node(n, b, CODEC) for n, b in zip(NODES, self.buses[1:])]
+        self.nodes = [Node(n, b, CODEC) for n, b in zip(NODES, self.buses[1:], strict=True)]
         self.last_counter = {n: {} for n in NODES}
         self.end = RunEnded(CODEC)
         self.t = 0.0
@@ -294,7 +294,7 @@ def test_100k_random_frames_through_every_receive_path():
     rig, counters = Rig(), {}
     t0 = time.perf_counter()
     try:
-        for i in range(FRAMES):
+        for _ in range(FRAMES):
             rig.feed(_random_frame(rng, counters))
     finally:
         rig.close()

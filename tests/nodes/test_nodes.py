@@ -176,7 +176,7 @@ def test_controller_goes_safe_when_sensors_stop_and_ends_with_the_run(channel, t
     # it keeps sending in the safe state, a command a cycle by its own alive counter: no cycle
     # skipped (a controller that stopped sending would send no more; one that skipped, a gap)
     counters = [c for _, _, c in safe]
-    gaps = [(a, b) for a, b in zip(counters, counters[1:]) if b != (a + 1) % 16]
+    gaps = [(a, b) for a, b in zip(counters, counters[1:], strict=False) if b != (a + 1) % 16]
     assert len(safe) >= 10 and not gaps, f"the controller must send one safe command a cycle: {len(safe)}, counter gaps {gaps}"
     assert all(r == 0.0 for _, r, _ in safe[-10:]), safe[-10:]
     plant.send(CODEC.encode("PLANT_STATUS", {"SimTime": 1.0, "Phase": 2, "OnRunway": 1, "CommandTimeout": 0, "OverrunCount": 0}, 0))

@@ -102,9 +102,9 @@ def assorted_frames(n: int = 300) -> list[can.Message]:
 
 def same_frames(got, sent, *, channel: str | None = None, remote_dlc: bool = True) -> None:
     assert len(got) == len(sent), f"read back {len(got)} frames, sent {len(sent)}"
-    for i, (g, s) in enumerate(zip(got, sent)):
+    for i, (g, s) in enumerate(zip(got, sent, strict=False)):
         dlc = lambda m: m.dlc if remote_dlc or not m.is_remote_frame else None  # noqa: E731
-        fields = lambda m: (m.arbitration_id, m.is_extended_id, m.is_remote_frame, dlc(m), bytes(m.data))  # noqa: E731
+        fields = lambda m, dlc=dlc: (m.arbitration_id, m.is_extended_id, m.is_remote_frame, dlc(m), bytes(m.data))  # noqa: E731
         assert fields(g) == fields(s), f"frame {i}: {g} != {s}"
         assert channel is None or g.channel == channel, f"frame {i}: channel {g.channel!r}"
 

@@ -78,7 +78,8 @@ def test_nodes_started_as_new_interpreters_give_the_forked_nodes_run(tmp_path, e
     for fid, frames in execd.items():
         n = len(frames) - 1  # the last period's may be cut by the end of the shorter run
         assert n >= 250 and frames[:n] == forked[fid][:n], \
-            f"{fid:#x}: {n} frames started by exec, first difference at {next((i for i, (a, b) in enumerate(zip(frames, forked[fid])) if a != b), None)}"  # fmt: skip
+            f"{fid:#x}: {n} frames started by exec, first difference at " \
+            f"{next((i for i, (a, b) in enumerate(zip(frames, forked[fid], strict=False)) if a != b), None)}"  # fmt: skip
 
 
 def test_bus_log_decodes_with_the_cantools_command_line(ecu_run):
@@ -116,6 +117,19 @@ def test_the_rig_with_the_brake_ecu_keeps_the_runway_and_loses_nothing(ecu_run):
     assert lat["n"] > 1000 and lat["unanswered"] == 0, lat
 
 
+def test_a_clean_lockstep_run_confirms_no_dtc_and_runs_every_monitor(ecu_run):
+    """The emulated ECU's DTC memory as it left it (nodes/becu.json, hil.diag.ecu): on the
+    study's runway, the whole stop, nothing confirmed, nothing pending, and every monitor ran
+    (the testNotCompleted bits, 0x10 and 0x40, cleared)."""
+    becu = json.loads((ecu_run / "nodes" / "becu.json").read_text())
+    dtcs = becu["dtcs"]
+    assert set(dtcs) == {"C1012", "C1013", "C1014", "C1015"}, dtcs
+    said = {code: (f"{d['status']:#04x}", d["bits"]) for code, d in dtcs.items()}
+    assert all(d["status"] & 0x2F == 0 for d in dtcs.values()), f"a DTC set on a clean run: {said}"
+    assert all(d["status"] & 0x50 == 0 for d in dtcs.values()), f"a monitor that never ran: {said}"
+    assert all(d["snapshot"] is None for d in dtcs.values()), said
+
+
 def test_busload_measures_the_recorded_log(ecu_run):
     p = hil("busload", "--log", str(ecu_run / "bus.log"), timeout=120, ok=True)
     assert "500" in p.stdout and "WHEEL_SPEEDS" in p.stdout, p.stdout
@@ -139,7 +153,8 @@ def test_realtime_run_ends_on_time_and_reports_timing(tmp_path):
     steps = plant["periods"] * 10  # 1 kHz physics, 100 Hz periods
     wake = plant["step_timing"].get("wake_late_us", {})
     print(f"\nrun {ev.window()['run_s']:.3f} s wall for {m['sim_time_s']:.2f} s; {len(sensors)} WHEEL_SPEEDS; deadline misses "
-          f"{plant['deadline_misses']} of {steps} steps, woken late p99/max {wake.get('p99', 0) / 1e3:.2f}/{wake.get('max', 0) / 1e3:.2f} ms; latency p50/p99/max {lat['p50_ms']:.2f}/{lat['p99_ms']:.2f}/{lat['max_ms']:.2f} ms, "
+          f"{plant['deadline_misses']} of {steps} steps, woken late p99/max {wake.get('p99', 0) / 1e3:.2f}/{wake.get('max', 0) / 1e3:.2f} ms; "
+          f"latency p50/p99/max {lat['p50_ms']:.2f}/{lat['p99_ms']:.2f}/{lat['max_ms']:.2f} ms, "
           f"{lat['unanswered']} unanswered; WHEEL_SPEEDS rate {jit['rate_vs_dbc']:.4f} of the DBC's, jitter {jit.get('period_jitter')}; "
           f"command time-outs {plant['command_timeouts']}")  # fmt: skip
     # what the rig controls: the simulated end, a sensor frame every period and all of them in the run

@@ -27,6 +27,7 @@ def test_weathercock_term_steadies_the_airframe(fmt):
     """The fin's sideslip force is missing from eq. (14); with it the 0.9/0.7 aircraft drifts
     less, and on 0.9/0.3 it still leaves the runway within the study's range."""
     plain, fin = run_case(0.9, 0.7).metrics, run_case(0.9, 0.7, model={"weathercock": True}).metrics
-    assert fin["max_abs_lateral_m"] < plain["max_abs_lateral_m"], f"0.9/0.7 without fin {fmt(plain, 'max_abs_lateral_m')}, with {fmt(fin, 'max_abs_lateral_m')}"
+    assert fin["max_abs_lateral_m"] < plain["max_abs_lateral_m"], \
+        f"0.9/0.7 without fin {fmt(plain, 'max_abs_lateral_m')}, with {fmt(fin, 'max_abs_lateral_m')}"
     hard = run_case(0.9, 0.3, model={"weathercock": True}).metrics
     assert hard["left_runway"] and 250.0 <= hard["exit_distance_m"] <= 800.0, fmt(hard, "exit_distance_m")

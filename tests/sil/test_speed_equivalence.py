@@ -157,5 +157,5 @@ def test_compiled_kernels_equal_their_python_source_in_closed_loop():
 def test_braking_and_qp_kernels_equal_their_python_source():
     compiled, source = _run(_KERNEL_RUN, False), _run(_KERNEL_RUN, True)
     assert len(compiled) == len(source) == 600
-    for i, (got, want) in enumerate(zip(compiled, source)):
+    for i, (got, want) in enumerate(zip(compiled, source, strict=False)):
         np.testing.assert_allclose(np.array(got), np.array(want), rtol=SOURCE_REL, atol=1e-9, err_msg=f"call {i}")

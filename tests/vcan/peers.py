@@ -30,7 +30,9 @@ SCENARIO = "paper-0.9-0.3"
 # Simulated seconds per run: Python in the VM is ~30 times slower than on the host and a run's
 # start-up (imports) costs about a minute there, so runs are short and each carries many checks.
 DURATION_S = 1.5
-RUN_TIMEOUT_S = 900  # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their first step ahead of the barrier, about 190 s since their imports were cut)
+# wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their
+# first step ahead of the barrier, about 190 s since their imports were cut)
+RUN_TIMEOUT_S = 900
 # Every run in the VM: no plot.png (matplotlib's import and drawing take about a minute of the
 # guest's CPU; the plot is the same code on every bus and the main suite draws it), and a node's
 # loop may stand still longer than on a host before it counts as silent (hil.nodes.launcher's

@@ -121,7 +121,7 @@ def test_three_recorders_agree_frame_for_frame(lockstep_run):
 
 
 def _first_diff(a: list, b: list) -> str:
-    for i, (x, y) in enumerate(zip(a, b)):
+    for i, (x, y) in enumerate(zip(a, b, strict=False)):
         if x != y:
             return f"frame {i}: {x} != {y}"
     return f"length {len(a)} vs {len(b)}"

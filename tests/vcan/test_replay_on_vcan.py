@@ -24,7 +24,7 @@ def _replay_and_compare(original, player_cmd, capture_path, *, error_frames: boo
         p = subprocess.run(player_cmd, capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, f"{player_cmd[:4]}: exit {p.returncode}: {p.stderr[-1500:]}"
     got = [key(m) for m in capture.frames()]
-    first = next((i for i, (a, b) in enumerate(zip(got, sent)) if a != b), None)
+    first = next((i for i, (a, b) in enumerate(zip(got, sent, strict=False)) if a != b), None)
     assert got == sent, f"{original.name}: replayed {len(sent)} frames, candump saw {len(got)}; first difference at {first}"
 
 

@@ -77,7 +77,7 @@ def test_the_node_filter_passes_exactly_what_it_should():
     eff, rtr = socket.CAN_EFF_FLAG, socket.CAN_RTR_FLAG
     for drop in ([0x120, 0x130, 0x210, 0x230], [0x000], [0x7FF], list(range(0, 0x800, 7))):
         filters = complement_filters(drop)
-        passes = lambda can_id: any(can_id & m == i & m for i, m in filters)  # noqa: E731 (the kernel's test)
+        passes = lambda can_id, filters=filters: any(can_id & m == i & m for i, m in filters)  # noqa: E731 (the kernel's test)
         wrong = [fid for fid in range(0x800) if passes(fid) == (fid in drop) or not passes(fid | rtr)]
         wrong += [fid for fid in (0x0, 0x120, 0x12345, 0x1FFFFFFF) if not passes(fid | eff) or not passes(fid | eff | rtr)]
         assert not wrong, f"dropping {len(drop)} ids, {len(filters)} filters: wrong for {wrong[:5]}"
