@@ -116,19 +116,26 @@ def discretise(coeffs, v, dt_scaled, taylor_order, squarings, phi, gam):
         gam[k] = e12
 
 
-@njit
-def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work):
+def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work) -> None:
     """This period's cost into ``work``: ``px`` (P's upper triangle, column by column) and
     ``q``, in the scaled variables; ``resp`` (n_steps, 5, 5 + nv + 2) the response of each
     predicted state to [x0 | U | d]. ``v_steps``: each step's speed; ``x`` the state, ``d`` the
-    disturbance estimate, ``u_prev`` the last command."""
-    block_of_step, sqrt_qz, h_fixed, move_first, scale = cost.block_of_step, cost.sqrt_qz, cost.h_fixed, cost.move_first, cost.scale
-    phi, gam, resp, px, q = work.phi, work.gam, work.resp, work.px, work.q
+    disturbance estimate, ``u_prev`` the last command. The kernel takes them as positional
+    arrays: numba types a tuple argument in Python on every call, an array in C (measured: the
+    named tuples passed to the kernel itself made mpc's step 5 % slower, hil bench's controller
+    p50 191 against 168 us; docs/benchmarks.md)."""
+    _build(*hold, *cost, v_steps, x, d, u_prev, *work)
+
+
+@njit
+def _build(coeffs, dt_scaled, taylor_order, squarings, block_of_step, sqrt_qz, h_fixed, move_first, scale, cost_norm,
+           triu_rows, triu_cols, v_steps, x, d, u_prev, phi, gam, resp, px, q):  # fmt: skip
+    """``build``'s arithmetic, on the named tuples' fields in their order."""
     n_steps = v_steps.shape[0]
     nv = scale.shape[0]
     n_col = resp.shape[2]
     c_d = N_STATES + nv
-    discretise(hold.coeffs, v_steps, hold.dt_scaled, hold.taylor_order, hold.squarings, phi, gam)
+    discretise(coeffs, v_steps, dt_scaled, taylor_order, squarings, phi, gam)
     # resp_{k+1} = Phi_k resp_k + drive_k; drive_k: Gamma_k's input columns in step k's block
     # and its disturbance columns; resp_{-1} = [I | 0 | 0]
     # step k depends on the blocks up to its own only: columns of later blocks stay zero, and
@@ -167,9 +174,9 @@ def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work):
                     gram[a_, N_STATES + j] += za * resp[k, i, N_STATES + j]
                 for j in range(c_d, n_col):
                     gram[a_, j] += za * resp[k, i, j]
-    for n in range(cost.triu_rows.shape[0]):
-        i, j = cost.triu_rows[n], cost.triu_cols[n]
-        px[n] = (scale[i] * (gram[i, N_STATES + j] + h_fixed[i, j]) * scale[j]) * cost.cost_norm
+    for n in range(triu_rows.shape[0]):
+        i, j = triu_rows[n], triu_cols[n]
+        px[n] = (scale[i] * (gram[i, N_STATES + j] + h_fixed[i, j]) * scale[j]) * cost_norm
     for i in range(nv):
         acc = 0.0
         for j in range(N_STATES):
@@ -178,7 +185,7 @@ def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work):
             acc += gram[i, c_d + j] * d[j]
         if i < N_INPUTS:
             acc -= move_first[i] * u_prev[i]
-        q[i] = (scale[i] * acc) * cost.cost_norm
+        q[i] = (scale[i] * acc) * cost_norm
 
 
 @njit

@@ -48,7 +48,7 @@ BUS_METRICS = ("mode", "bus", "nodes", "silent_nodes")  # a bus run's besides
 # a fault case's row in faults.json (hil.campaigns.faultcases, hil.campaigns.fault_judges)
 FAULT_ROW_KEYS = (
     "case", "mode", "expected", "exit_code", "left_processes", "wall_s", "left_runway", "max_abs_lateral_m",
-    "end_reason", "status", "recorder_frames_lost", "injected", "detected", "reaction_s", "notes", "failed", "passed",
+    "end_reason", "status", "recorder_frames_lost", "injected", "detected", "reaction_s", "notes", "failed", "passed", "dtcs",
 )  # fmt: skip
 # an oracle's point besides its metrics (hil.oracle.witness)
 ORACLE_METRICS = (

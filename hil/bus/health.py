@@ -64,6 +64,7 @@ class MessageReport:
     decode_errors: int  # a sound frame whose values cantools cannot decode or the DBC's range excludes
     problems: tuple[str, ...] = field(default=())
     frame: str = "CAN 8 B"  # the DBC's frame format (RigCodec.frame_format): CAN, CAN FD, CAN FD BRS, and its length
+    late_frames: int = 0  # frames that came more than half a cycle after their cycle was due (a period > 1.5 cycles)
 
     @property
     def ok(self) -> bool:
@@ -146,6 +147,7 @@ class BusCheck:
             ts = np.asarray(st.times)
             expected = self.config.duration_s / cycle_s
             period = rate_err = j50 = j99 = jmax = None
+            late = 0
             problems = []
             if ts.size < 2:
                 problems.append("missing" if ts.size == 0 else "1 frame only")
@@ -155,6 +157,7 @@ class BusCheck:
                 rate_err = (period / cycle_s - 1.0) * 100
                 err = np.abs(periods - cycle_s) * 1e3
                 j50, j99, jmax = (float(np.percentile(err, q)) for q in (50, 99, 100))
+                late = int((periods > 1.5 * cycle_s).sum())
                 if abs(rate_err) > tol * 100:
                     problems.append(f"period {period * 1e3:.2f} ms vs {cycle_s * 1e3:g} ms ({rate_err:+.1f} %)")
                 elif ts.size + 1 < (1 - tol) * expected:  # the +1: a window cuts a stream at both ends
@@ -169,7 +172,7 @@ class BusCheck:
                 cycle_ms=cycle_s * 1e3, frames=int(ts.size), expected_frames=expected, period_ms=None if period is None else period * 1e3,
                 rate_error_pct=rate_err, jitter_p50_ms=j50, jitter_p99_ms=j99, jitter_max_ms=jmax, crc_errors=crc,
                 dlc_errors=st.dlc, counter_errors=counter, decode_errors=st.decode, problems=tuple(problems),
-                frame=self.codec.frame_format(name),
+                frame=self.codec.frame_format(name), late_frames=late,
             ))  # fmt: skip
         return CheckReport(bus, self.config.duration_s, tol, tuple(out), self.unknown)
 

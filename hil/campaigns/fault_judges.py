@@ -261,6 +261,21 @@ def babble(ev: Evidence, row: dict, least_share: float = 0.95) -> None:
     row["notes"] = f"{said or ev.babble_text.strip()[:200]}; counted as unknown ids {seen}; least received: {worst} {got.get(worst, 0):.1%}"
 
 
+def dtcs(out: Path, expected: tuple[str, ...] | None, row: dict) -> None:
+    """The DTCs the run's end-of-run read found confirmed (dtcs.json, hil run --diag): the row's
+    ``dtcs``; a case that expects some needs exactly those. ``expected`` None: no read is had."""
+    path = out / "dtcs.json"
+    read = json.loads(path.read_text()) if path.exists() else None
+    if read is None or read.get("error"):
+        row["dtcs"] = None
+        if expected is not None:
+            row.setdefault("failed", []).append(f"the ECU's DTCs were not read: {read['error'] if read else 'no dtcs.json'}")
+        return
+    row["dtcs"] = sorted(d["code"] for d in read["dtcs"] if d["status"] & 0x08)
+    if expected is not None and row["dtcs"] != sorted(expected):
+        row.setdefault("failed", []).append(f"DTCs confirmed {row['dtcs'] or 'none'}, expected {sorted(expected) or 'none'}")
+
+
 def verdict(row: dict) -> dict:
     row["passed"] = not row.get("failed")
     if row.get("failed"):

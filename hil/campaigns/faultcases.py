@@ -45,6 +45,9 @@ class Case:
     at_s: float = 10.0  # simulated time of the action
     expected: str = ""
     judge: Callable[[Evidence, dict], None] | None = None  # hil.campaigns.fault_judges
+    # the DTCs the brake ECU must have confirmed at the run's end (read over UDS: hil run --diag),
+    # exactly these; None where no read can be had (the ECU killed, hil run stopped by a signal)
+    dtcs: tuple[str, ...] | None = ()
 
 
 CASES = (
@@ -55,13 +58,19 @@ CASES = (
     Case("corrupt-1000", "lockstep", "seed = 1\ncorrupt_frames = 1000\ncorrupt_probability = 0.1\n", judge=judges.corrupt,
          expected="1000 injected; each receiver rejects each as crc; none received"),
     # real time: the controller's sensor time-out is a wall-clock one; lockstep has none
+    # the ECU's wheel speeds stop with the sensors: C1015 (its commands go on, the controller's safe ones)
     Case("sensor-stop-10s", "realtime", "seed = 1\nsensor_stop_s = 10.0\n", duration_s=12.0, judge=judges.sensor_stop,
-         expected=f"safe command within {judges.STALE_AFTER_S * 1e3:.0f} ms + 3 cycles of the last sensor frame"),
+         expected=f"safe command within {judges.STALE_AFTER_S * 1e3:.0f} ms + 3 cycles of the last sensor frame; DTC C1015",
+         dtcs=("C1015",)),
+    # a dead controller: the ECU's commands stop (C1012) in real time; in lockstep the plant ends the
+    # run at once and the ECU, stepped by the commands, steps no more: nothing to confirm
     *(Case(f"kill-{node}-{mode}", mode, duration_s=14.0, action=f"kill:{node}", judge=judges.killed(node),
-           expected="exit non-zero; dead node named; folder complete; plant safe; no process left")
+           expected="exit non-zero; dead node named; folder complete; plant safe; no process left"
+                    + ("; DTC C1012" if (node, mode) == ("controller", "realtime") else ""),
+           dtcs=None if node == "brake-ecu" else ("C1012",) if (node, mode) == ("controller", "realtime") else ())
       for node in ("controller", "brake-ecu", "record") for mode in ("realtime", "lockstep")),
     Case("sigterm-hil-run", "realtime", duration_s=14.0, action="sigterm", judge=judges.sigterm,
-         expected="exit 143 (128 + SIGTERM); folder complete; no process left"),
+         expected="exit 143 (128 + SIGTERM); folder complete; no process left", dtcs=None),
     Case("babble-2s", "realtime", duration_s=8.0, action="babble", at_s=3.0, judge=judges.babble,
          expected="exit 0; every node counts the babble; every receiver takes >= 95 % of each message"),
 )
@@ -175,7 +184,7 @@ def run_case(case: Case, root: Path, base_toml: str, controller: str) -> dict:
     scenario = scen_dir / f"{case.name}.toml"
     scenario.write_text(base_toml + (f"\n[faults]\n{case.faults}" if case.faults else ""))
     cmd = [sys.executable, "-m", "hil.cli", "run", "--scenario", str(scenario), "--controller", controller, "--bus", BUS,
-           "--mode", case.mode, "--brakes", "ecu", "--out", str(out)]  # fmt: skip
+           "--mode", case.mode, "--brakes", "ecu", "--diag", "read", "--out", str(out)]  # fmt: skip
     if case.duration_s is not None:
         cmd += ["--duration", str(case.duration_s)]
     console = root / f"{case.name}.console.txt"
@@ -225,17 +234,20 @@ def run_case(case: Case, root: Path, base_toml: str, controller: str) -> dict:
     if watch.error is not None:
         row["notes"] = f"bus watch failed: {watch.error}"
     case.judge(judges.Evidence(run, case.at_s, watch.fired_at, ended, state["pid"], babble_text), row)
+    judges.dtcs(out, case.dtcs, row)
     return judges.verdict(row)
 
 
 COLUMNS = ("case", "mode", "injected", "detected", "reaction_s", "left_runway", "max_abs_lateral_m", "recorder_frames_lost",
-           "exit_code", "passed")  # fmt: skip
+           "dtcs", "exit_code", "passed")  # fmt: skip
 
 
 def markdown(rows: list[dict]) -> str:
     def cell(v) -> str:
         if isinstance(v, float):
             return f"{v:.3f}"
+        if isinstance(v, list):
+            return ", ".join(map(str, v)) or "none"
         return "-" if v is None else str(v)
 
     lines = [markdown_table(COLUMNS, [[cell(r.get(c)) for c in COLUMNS] for r in rows]).rstrip("\n")]
