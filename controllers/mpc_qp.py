@@ -122,8 +122,8 @@ def build(hold: Hold, cost: Cost, v_steps, x, d, u_prev, work: Work) -> None:
     predicted state to [x0 | U | d]. ``v_steps``: each step's speed; ``x`` the state, ``d`` the
     disturbance estimate, ``u_prev`` the last command. The kernel takes them as positional
     arrays: numba types a tuple argument in Python on every call, an array in C (measured: the
-    named tuples passed to the kernel itself made mpc's step 5 % slower, hil bench's controller
-    p50 191 against 168 us; docs/benchmarks.md)."""
+    named tuples passed to the kernel itself made mpc's step 5 % slower, 171 against 163 us a
+    step, the median of twelve runs of 2000 steps each, the two versions taking turns)."""
     _build(*hold, *cost, v_steps, x, d, u_prev, *work)
 
 

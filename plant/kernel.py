@@ -171,15 +171,25 @@ def advance(p, s, u, patches, n, o):
       up at low speed. The Jacobian is taken at zero slip, the steepest point of the curve: that
       over-damps but never destabilises, and leaves the quasi-static slip unchanged.
 
-    Each part is a kernel of its own (``_loads``, ``_tyres``, ``_air``, ``_spin``,
-    ``_rudder_servo``, ``_brake_lag``), compiled into this one: the split costs nothing
-    measurable (``hil bench``'s plant us/step, docs/benchmarks.md).
+    One kernel, on purpose: split into six kernels of its own (loads, adhesion, tyres, air,
+    wheel spin, rudder servo, brakes) that numba compiled into it, the same trajectory to the
+    bit, it cost 8 % of its time (hil bench's plant us/step, run back to back on one machine,
+    before and after, every controller's run: 0.74-0.76 us a step against 0.80-0.83 us).
     """
     dt = p[P_DT]
     m, iz = p[P_M], p[P_IZ]
-    c = p[P_C]
-    d_lim, t_max = p[P_D_LIM], p[P_T_MAX]
+    a, b, c, h = p[P_A], p[P_B], p[P_C], p[P_H]
+    wheelbase = a + b
+    weight = m * p[P_G]
+    r_n, r_m, j_n, j_m, f_n, f_m = p[P_RN], p[P_RM], p[P_JN], p[P_JM], p[P_FN], p[P_FM]
+    lon_n, lat_n, lon_m, lat_m = p[P_LON_N:P_LON_N + 4], p[P_LAT_N:P_LAT_N + 4], p[P_LON_M:P_LON_M + 4], p[P_LAT_M:P_LAT_M + 4]
+    k_n, k_m = p[P_K_N], p[P_K_M]
+    drag_k, rud_k, rud_arm = p[P_DRAG], p[P_RUD], p[P_RUD_ARM]
+    fin_y, fin_n, wind = p[P_FIN_Y], p[P_FIN_N], p[P_WIND]
+
+    d_lim = p[P_D_LIM]
     d_cmd = min(max(u[U_RUDDER], -d_lim), d_lim)
+    t_max = p[P_T_MAX]
     external = u[U_EXTERNAL] != 0.0
     if external:
         tb_l = min(max(u[U_APPLIED_L], 0.0), t_max)
@@ -188,25 +198,72 @@ def advance(p, s, u, patches, n, o):
         tb_l, tb_r = s[S_TB_L], s[S_TB_R]
     tc_l = min(max(u[U_CMD_L], 0.0), t_max)
     tc_r = min(max(u[U_CMD_R], 0.0), t_max)
+    b_gain = dt / p[P_B_TAU]
+    b_step = p[P_B_RATE] * dt
+    kp, ki, kd, t_lim = p[P_KP], p[P_KI], p[P_KD], p[P_T_LIM]
+    rate_lim, hinge, j_surf = p[P_RATE_LIM], p[P_HINGE], p[P_J_SURF]
+    int_lim = t_lim / ki
 
     x, y, psi = s[S_X], s[S_Y], s[S_PSI]
     vx, vy, r = s[S_VX], s[S_VY], s[S_R]
     w_n, w_l, w_r = s[S_WN], s[S_WL], s[S_WR]
     dr, dr_rate, dr_int = s[S_DR], s[S_DR_RATE], s[S_DR_INT]
     ax, ay, dist = s[S_AX], s[S_AY], s[S_DIST]
+    v_min = MIN_WHEEL_SPEED_MPS
     # defined before the loop so that n = 0 leaves them as numbers
     s_n = s_l = s_r = fz_n = fz_l = fz_r = 0.0
     fbn = fsn = fbl = fsl = fbr = fsr = alpha_n = alpha_m = m_rud = 0.0
-    vxn_d = vxl_d = vxr_d = 1.0
     mu_l, mu_r = p[P_MU_L], p[P_MU_R]
 
     for _ in range(n):
         cos_p, sin_p = math.cos(psi), math.sin(psi)
-        fz_n, fz_l, fz_r = _loads(p, ax, ay)
-        mu_l, mu_r, mu_n = _adhesion(p, patches, x, y, cos_p, sin_p)
-        (s_n, s_l, s_r, alpha_n, alpha_m, fbn, fsn, fbl, fsl, fbr, fsr, vxn_d, vxl_d,
-         vxr_d) = _tyres(p, vx, vy, r, w_n, w_l, w_r, fz_n, fz_l, fz_r, mu_n, mu_l, mu_r)  # fmt: skip
-        fx, fy, mz, m_rud = _air(p, vx, vy, dr, cos_p, sin_p, fbn, fsn, fbl, fsl, fbr, fsr)
+        # vertical loads: static split plus transfer from the last step's accelerations
+        fz_n = max((weight * b - m * ax * h) / wheelbase, 0.0)
+        fz_main = (weight * a + m * ax * h) / wheelbase
+        roll = m * ay * h / (2.0 * c)
+        fz_l = max(0.5 * fz_main - roll, 0.0)
+        fz_r = max(0.5 * fz_main + roll, 0.0)
+        # adhesion under each gear: it is where the gear is that counts
+        y_l = y - b * sin_p + c * cos_p
+        y_r = y - b * sin_p - c * cos_p
+        xm = x - b * cos_p
+        mu_l = mu_at(p, patches, xm - c * sin_p, y_l)
+        mu_r = mu_at(p, patches, xm + c * sin_p, y_r)
+        mu_n = mu_at(p, patches, x + a * cos_p, y + a * sin_p)
+
+        # wheel-centre velocities in the body frame, eq. (6)-(7) with no nose-wheel steering
+        vxn, vyn = vx, vy + a * r
+        vxl, vyl = vx - c * r, vy - b * r
+        vxr = vx + c * r
+        vxn_d = vxn if vxn > v_min else v_min
+        vxl_d = vxl if vxl > v_min else v_min
+        vxr_d = vxr if vxr > v_min else v_min
+        s_n = (vxn - r_n * w_n) / vxn_d
+        s_l = (vxl - r_m * w_l) / vxl_d
+        s_r = (vxr - r_m * w_r) / vxr_d
+        alpha_n = math.atan2(vyn, vxn_d)
+        alpha_m = math.atan2(vyl, vxl_d)
+        fbn, fsn = combined(lon_n[0], lon_n[1], lon_n[2], lon_n[3], lat_n[0], lat_n[1], lat_n[2], lat_n[3], s_n, alpha_n, fz_n, mu_n)
+        fbl, fsl = combined(lon_m[0], lon_m[1], lon_m[2], lon_m[3], lat_m[0], lat_m[1], lat_m[2], lat_m[3], s_l, alpha_m, fz_l, mu_l)
+        fbr, fsr = combined(lon_m[0], lon_m[1], lon_m[2], lon_m[3], lat_m[0], lat_m[1], lat_m[2], lat_m[3], s_r,
+                            math.atan2(vyl, vxr_d), fz_r, mu_r)  # fmt: skip
+
+        # aerodynamics, eq. (14), on the air-relative velocity (equal to eq. 14 without wind)
+        ux = vx - wind * sin_p
+        uy = vy - wind * cos_p
+        q_x = ux * ux
+        drag = drag_k * q_x if ux > 0.0 else -drag_k * q_x
+        f_rud = -rud_k * dr * q_x
+        m_rud = -f_rud * rud_arm
+        fx = -(fbn + fbl + fbr) - drag
+        fy = -(fsn + fsl + fsr) + f_rud
+        mz = c * (fbl - fbr) - a * fsn + b * (fsl + fsr) + m_rud
+        if fin_y != 0.0:
+            beta_air = math.atan2(uy, ux)
+            q = ux * ux + uy * uy
+            fy += fin_y * q * beta_air
+            mz += fin_n * q * beta_air
+
         ax = fx / m
         ay = fy / m
         vx += (ax + vy * r) * dt
@@ -216,13 +273,27 @@ def advance(p, s, u, patches, n, o):
         x += (vx * cos_p - vy * sin_p) * dt
         y += (vx * sin_p + vy * cos_p) * dt
         dist += math.sqrt(vx * vx + vy * vy) * dt
-        w_n = _spin(dt, w_n, p[P_RN], p[P_JN], p[P_FN], p[P_K_N], fbn, fz_n, vxn_d, 0.0)
-        w_l = _spin(dt, w_l, p[P_RM], p[P_JM], p[P_FM], p[P_K_M], fbl, fz_l, vxl_d, tb_l)
-        w_r = _spin(dt, w_r, p[P_RM], p[P_JM], p[P_FM], p[P_K_M], fbr, fz_r, vxr_d, tb_r)
-        dr, dr_rate, dr_int = _rudder_servo(p, d_cmd, dr, dr_rate, dr_int)
+
+        # wheel spin, eq. (5), linearised-implicit
+        w_n = max(w_n + dt * (r_n * (fbn - f_n * fz_n)) / j_n / (1.0 + dt * k_n * fz_n / vxn_d), 0.0)
+        w_l = max(w_l + dt * (r_m * (fbl - f_m * fz_l) - tb_l) / j_m / (1.0 + dt * k_m * fz_l / vxl_d), 0.0)
+        w_r = max(w_r + dt * (r_m * (fbr - f_m * fz_r) - tb_r) / j_m / (1.0 + dt * k_m * fz_r / vxr_d), 0.0)
+
+        # rudder servo, Fig. 4(a): PID on angle, torque into the surface
+        err = d_cmd - dr
+        dr_int = min(max(dr_int + err * dt, -int_lim), int_lim)
+        torque = min(max(kp * err + ki * dr_int - kd * dr_rate, -t_lim), t_lim)
+        dr_rate = min(max(dr_rate + (torque - hinge * dr_rate) / j_surf * dt, -rate_lim), rate_lim)
+        dr += dr_rate * dt
+        if dr > d_lim:
+            dr, dr_rate = d_lim, 0.0
+        elif dr < -d_lim:
+            dr, dr_rate = -d_lim, 0.0
+
+        # brake hydraulics, Fig. 4(b): first-order lag, rate-limited
         if not external:
-            tb_l = _brake_lag(p, tc_l, tb_l)
-            tb_r = _brake_lag(p, tc_r, tb_r)
+            tb_l += min(max((tc_l - tb_l) * b_gain, -b_step), b_step)
+            tb_r += min(max((tc_r - tb_r) * b_gain, -b_step), b_step)
 
     s[S_X], s[S_Y], s[S_PSI] = x, y, psi
     s[S_VX], s[S_VY], s[S_R] = vx, vy, r
@@ -237,104 +308,3 @@ def advance(p, s, u, patches, n, o):
         o[O_FX_N], o[O_FY_N], o[O_FX_L], o[O_FY_L], o[O_FX_R], o[O_FY_R] = fbn, fsn, fbl, fsl, fbr, fsr
         o[O_ALPHA_N], o[O_ALPHA_M], o[O_MU_L], o[O_MU_R] = alpha_n, alpha_m, mu_l, mu_r
     derive(p, s, o)
-
-
-@njit
-def _loads(p, ax, ay):
-    """Vertical loads (nose, left, right): static split plus transfer from the last step's accelerations."""
-    m, a, b, c, h = p[P_M], p[P_A], p[P_B], p[P_C], p[P_H]
-    wheelbase, weight = a + b, m * p[P_G]
-    fz_main = (weight * a + m * ax * h) / wheelbase
-    roll = m * ay * h / (2.0 * c)
-    return max((weight * b - m * ax * h) / wheelbase, 0.0), max(0.5 * fz_main - roll, 0.0), max(0.5 * fz_main + roll, 0.0)
-
-
-@njit
-def _adhesion(p, patches, x, y, cos_p, sin_p):
-    """Adhesion under each gear (left, right, nose): it is where the gear is that counts."""
-    a, b, c = p[P_A], p[P_B], p[P_C]
-    xm = x - b * cos_p
-    mu_l = mu_at(p, patches, xm - c * sin_p, y - b * sin_p + c * cos_p)
-    mu_r = mu_at(p, patches, xm + c * sin_p, y - b * sin_p - c * cos_p)
-    return mu_l, mu_r, mu_at(p, patches, x + a * cos_p, y + a * sin_p)
-
-
-@njit
-def _tyres(p, vx, vy, r, w_n, w_l, w_r, fz_n, fz_l, fz_r, mu_n, mu_l, mu_r):
-    """Slips, slip angles, each tyre's braking and side force, and the forward speeds floored
-    (wheel-centre velocities in the body frame, eq. (6)-(7), with no nose-wheel steering)."""
-    a, b, c, r_n, r_m = p[P_A], p[P_B], p[P_C], p[P_RN], p[P_RM]
-    lon_n, lat_n, lon_m, lat_m = p[P_LON_N:P_LON_N + 4], p[P_LAT_N:P_LAT_N + 4], p[P_LON_M:P_LON_M + 4], p[P_LAT_M:P_LAT_M + 4]
-    v_min = MIN_WHEEL_SPEED_MPS
-    vxn, vyn = vx, vy + a * r
-    vxl, vyl = vx - c * r, vy - b * r
-    vxr = vx + c * r
-    vxn_d = vxn if vxn > v_min else v_min
-    vxl_d = vxl if vxl > v_min else v_min
-    vxr_d = vxr if vxr > v_min else v_min
-    s_n = (vxn - r_n * w_n) / vxn_d
-    s_l = (vxl - r_m * w_l) / vxl_d
-    s_r = (vxr - r_m * w_r) / vxr_d
-    alpha_n = math.atan2(vyn, vxn_d)
-    alpha_m = math.atan2(vyl, vxl_d)
-    fbn, fsn = combined(lon_n[0], lon_n[1], lon_n[2], lon_n[3], lat_n[0], lat_n[1], lat_n[2], lat_n[3], s_n, alpha_n, fz_n, mu_n)
-    fbl, fsl = combined(lon_m[0], lon_m[1], lon_m[2], lon_m[3], lat_m[0], lat_m[1], lat_m[2], lat_m[3], s_l, alpha_m, fz_l, mu_l)
-    fbr, fsr = combined(lon_m[0], lon_m[1], lon_m[2], lon_m[3], lat_m[0], lat_m[1], lat_m[2], lat_m[3], s_r,
-                        math.atan2(vyl, vxr_d), fz_r, mu_r)  # fmt: skip
-    return s_n, s_l, s_r, alpha_n, alpha_m, fbn, fsn, fbl, fsl, fbr, fsr, vxn_d, vxl_d, vxr_d
-
-
-@njit
-def _air(p, vx, vy, dr, cos_p, sin_p, fbn, fsn, fbl, fsl, fbr, fsr):
-    """The body's force along and across it, its yaw moment and the rudder's share of it:
-    tyres, and aerodynamics, eq. (14), on the air-relative velocity (eq. 14 itself without wind)."""
-    a, b, c = p[P_A], p[P_B], p[P_C]
-    drag_k, rud_k, rud_arm = p[P_DRAG], p[P_RUD], p[P_RUD_ARM]
-    fin_y, fin_n, wind = p[P_FIN_Y], p[P_FIN_N], p[P_WIND]
-    ux = vx - wind * sin_p
-    uy = vy - wind * cos_p
-    q_x = ux * ux
-    drag = drag_k * q_x if ux > 0.0 else -drag_k * q_x
-    f_rud = -rud_k * dr * q_x
-    m_rud = -f_rud * rud_arm
-    fx = -(fbn + fbl + fbr) - drag
-    fy = -(fsn + fsl + fsr) + f_rud
-    mz = c * (fbl - fbr) - a * fsn + b * (fsl + fsr) + m_rud
-    if fin_y != 0.0:
-        beta_air = math.atan2(uy, ux)
-        q = ux * ux + uy * uy
-        fy += fin_y * q * beta_air
-        mz += fin_n * q * beta_air
-    return fx, fy, mz, m_rud
-
-
-@njit
-def _spin(dt, w, radius, inertia, rolling, damping, fb, fz, v_d, brake):
-    """A wheel's spin after the step, eq. (5), linearised-implicit (never below 0)."""
-    return max(w + dt * (radius * (fb - rolling * fz) - brake) / inertia / (1.0 + dt * damping * fz / v_d), 0.0)
-
-
-@njit
-def _rudder_servo(p, d_cmd, dr, dr_rate, dr_int):
-    """The rudder servo, Fig. 4(a): PID on angle, torque into the surface, rate- and travel-limited."""
-    dt, d_lim = p[P_DT], p[P_D_LIM]
-    kp, ki, kd, t_lim = p[P_KP], p[P_KI], p[P_KD], p[P_T_LIM]
-    rate_lim, hinge, j_surf = p[P_RATE_LIM], p[P_HINGE], p[P_J_SURF]
-    int_lim = t_lim / ki
-    err = d_cmd - dr
-    dr_int = min(max(dr_int + err * dt, -int_lim), int_lim)
-    torque = min(max(kp * err + ki * dr_int - kd * dr_rate, -t_lim), t_lim)
-    dr_rate = min(max(dr_rate + (torque - hinge * dr_rate) / j_surf * dt, -rate_lim), rate_lim)
-    dr += dr_rate * dt
-    if dr > d_lim:
-        return d_lim, 0.0, dr_int
-    if dr < -d_lim:
-        return -d_lim, 0.0, dr_int
-    return dr, dr_rate, dr_int
-
-
-@njit
-def _brake_lag(p, tc, tb):
-    """Brake hydraulics, Fig. 4(b): a first-order lag to the command, rate-limited."""
-    dt = p[P_DT]
-    return tb + min(max((tc - tb) * (dt / p[P_B_TAU]), -p[P_B_RATE] * dt), p[P_B_RATE] * dt)
