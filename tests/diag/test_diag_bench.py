@@ -12,13 +12,15 @@ Run as a script, this file does the bus part inside the private namespace the te
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+
+if __name__ == "__main__":  # run as a script inside the namespace: the checkout on the path for tests.*
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.bus, pytest.mark.realtime, pytest.mark.slow]
@@ -86,11 +88,11 @@ def _by_hand(bus, can) -> dict:
 
 
 def session(out: Path) -> dict:
-    ecu = subprocess.Popen([*HIL, "brake-ecu", "--serve", "--bus", "udp_multicast", "--mode", "realtime", "--scenario",
-                            "paper-0.9-0.3", "--out", str(out / "ecu")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    from tests.diag.serving import serving_ecu
+
     res: dict = {}
-    try:
-        res["ready"] = ecu.stdout.readline().strip()
+    with serving_ecu(out) as (ecu, ready):
+        res["ready"] = ready
         run = ["run", "--mode", "realtime", "--bus", "udp_multicast", "--brakes", "external", "--controller", "lqr"]
         p = _hil(*run, "--scenario", str(FAULTED), "--out", str(out / "run1"), timeout=300)
         res["run1"] = [p.returncode, p.stderr[-600:]]
@@ -104,13 +106,6 @@ def session(out: Path) -> dict:
         res["after_clear"] = _dtcs(None)
         p = _hil("diag", "--bus", "udp_multicast", "read", "0x1234")
         res["unknown_did"] = [p.returncode, p.stderr.strip()]
-    finally:
-        ecu.send_signal(signal.SIGTERM)
-        try:
-            ecu.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            ecu.kill()
-            ecu.communicate()
     res["ecu_rc"] = ecu.returncode
     return res
 

@@ -11,7 +11,6 @@ Run as a script, this file does the bus part inside the private namespace the te
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -19,6 +18,9 @@ import time
 from pathlib import Path
 
 import pytest
+
+if __name__ == "__main__":  # run as a script inside the namespace: the checkout on the path for tests.*
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 pytestmark = [pytest.mark.bus, pytest.mark.realtime]
 
@@ -53,11 +55,11 @@ def _poll(stop: threading.Event, counts: dict) -> None:
 
 
 def measure(out: Path) -> dict:
-    ecu = subprocess.Popen([*HIL, "brake-ecu", "--serve", "--bus", "udp_multicast", "--mode", "realtime", "--scenario",
-                            "paper-0.9-0.3", "--out", str(out / "ecu")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    from tests.diag.serving import serving_ecu
+
     res: dict = {}
-    try:
-        res["ready"] = ecu.stdout.readline().strip()
+    with serving_ecu(out) as (_, ready):
+        res["ready"] = ready
         res["quiet_a"] = _check(out, "quiet_a")
         stop, counts = threading.Event(), {"requests": 0, "errors": []}
         tester = threading.Thread(target=_poll, args=(stop, counts), daemon=True)
@@ -71,13 +73,6 @@ def measure(out: Path) -> dict:
         res["requests_per_s"] = counts["requests"] / (took + 0.5)
         res["tester_errors"] = counts["errors"][:5]
         res["quiet_b"] = _check(out, "quiet_b")
-    finally:
-        ecu.send_signal(signal.SIGTERM)
-        try:
-            ecu.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            ecu.kill()
-            ecu.communicate()
     becu = out / "ecu" / "becu.json"
     res["uds_requests"] = json.loads(becu.read_text()).get("uds_requests") if becu.exists() else None
     return res
