@@ -218,6 +218,9 @@ def _run_nodes(plan: RunPlan, nodes: list[NodeProcess], losses: Losses, stop: St
                 if n.name in losses.silent:
                     n.close()
             if plan.diag and plan.brakes != "internal":
+                for n in nodes:  # the others follow the end first: the tester's frames are in no node's counts, nor in bus.log
+                    if n.name != "brake-ecu":
+                        n.wait(END_GRACE_S)
                 _read_dtcs(plan, out, nodes)
             stop_in_order(nodes, wait_first_s=END_GRACE_S)  # they follow the plant's end
             if plant.proc.returncode not in (0, IO_ERROR_EXIT) and not losses.lost:

@@ -54,5 +54,6 @@ def lockstep_run(tmp_path_factory) -> InjectedRun:
     of them start-up."""
     d = tmp_path_factory.mktemp("lockstep")
     frames = [*fault_frames(load_dbc()).values(), ERROR_FRAME]
-    return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "ecu"), frames,
+    # --diag read: the brake ECU's DTCs read over UDS on vcan0 at the run's end (test_faults_on_vcan)
+    return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "ecu", "--diag", "read"), frames,
                                record_to=(d / "bus.asc", d / "bus.blf"))  # fmt: skip

@@ -62,3 +62,18 @@ def test_the_rig_with_the_brake_ecu_node_keeps_the_runway_and_its_frames_sound(l
     rig = [f for f in without_injected(run) if not f.is_error_frame]
     counters = check_e2e(DB, rig)
     assert counters.get("BRAKE_STATUS"), sorted(counters)
+
+
+def test_the_brake_ecu_answers_uds_on_vcan0_at_the_runs_end(lockstep_run):
+    """``hil run --diag read`` on the kernel's vcan0: the tester's ISO-TP requests and the ECU's
+    answers on dbc/aog_diag.toml's ids are in candump's capture, after the run's nodes but the
+    ECU had gone; dtcs.json was read without an error, and this run's injected frames (a bad-CRC
+    WHEEL_SPEEDS among them) are each one period's, shorter than any DTC's debounce, so none is
+    set."""
+    read = json.loads((lockstep_run.out / "dtcs.json").read_text())
+    assert read["error"] is None, read
+    assert all(d["status"] & 0x2F == 0 for d in read["dtcs"]), read["dtcs"]
+    ids = [m.arbitration_id for m in lockstep_run.capture]
+    assert 0x7A0 in ids and 0x7A8 in ids, "no ISO-TP request (0x7A0) or response (0x7A8) on vcan0"
+    becu = json.loads((lockstep_run.out / "nodes" / "becu.json").read_text())
+    assert becu["uds_requests"] >= 1 and becu["isotp_frames_sent"] >= 1, {k: becu.get(k) for k in ("uds_requests", "isotp_frames_sent")}

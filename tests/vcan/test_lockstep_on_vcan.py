@@ -16,6 +16,7 @@ from tests.metrics_equal import metrics_differ
 from tests.vcan.peers import (BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
                               read_log, without_injected)  # fmt: skip
 
+DIAG_IDS = (0x7A0, 0x7A8, 0x7DF)  # dbc/aog_diag.toml's request, response and functional ids
 pytestmark = pytest.mark.vcan
 
 PERIODIC = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "RUDDER_CMD", "BRAKE_TORQUE_CMD")  # one per period, run only
@@ -78,7 +79,9 @@ def test_candump_sees_every_frame_of_the_rig_sound_by_the_icd_alone(lockstep_run
     alive counter advances by one. The start barrier's announcements come before the run's
     first WHEEL_SPEEDS; a sender may restart its counter there (lockstep counters are the
     period number), nowhere else."""
-    frames = [f for f in without_injected(lockstep_run) if not f.is_error_frame]  # the injected error frame
+    # the injected error frame out, and the diagnostic link's frames after the run (hil run --diag's
+    # tester and the ECU: ISO-TP on dbc/aog_diag.toml's ids, not the ICD's)
+    frames = [f for f in without_injected(lockstep_run) if not f.is_error_frame and f.arbitration_id not in DIAG_IDS]
     counters_all = check_e2e(load_dbc(), frames)
     first = next(i for i, m in enumerate(frames) if m.arbitration_id == 0x110)
     before = check_e2e(load_dbc(), frames[:first])
