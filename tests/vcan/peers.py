@@ -30,6 +30,7 @@ SCENARIO = "paper-0.9-0.3"
 # Simulated seconds per run: Python in the VM is ~30 times slower than on the host and a run's
 # start-up (imports) costs about a minute there, so runs are short and each carries many checks.
 DURATION_S = 1.5
+DIAG_IDS = (0x7A0, 0x7A8, 0x7DF)  # dbc/aog_diag.toml's ISO-TP ids: the tester's and the ECU's frames after the run, not the ICD's
 # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their
 # first step ahead of the barrier, about 190 s since their imports were cut)
 RUN_TIMEOUT_S = 900

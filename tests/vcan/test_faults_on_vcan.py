@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from tests.vcan.peers import DURATION_S, check_e2e, ignored_by, load_dbc, without_injected
+from tests.vcan.peers import DIAG_IDS, DURATION_S, check_e2e, ignored_by, load_dbc, without_injected
 
 pytestmark = pytest.mark.vcan
 
@@ -59,7 +59,7 @@ def test_the_rig_with_the_brake_ecu_node_keeps_the_runway_and_its_frames_sound(l
     assert sent == becu["periods"] >= round(DURATION_S / 0.01) and sent <= got <= sent + announced, \
         f"BRAKE_STATUS: ECU sent {sent} in {becu['periods']} periods and announced {announced}; plant received {got}"  # fmt: skip
     # the rig's own frames on the wire, without the injected ones
-    rig = [f for f in without_injected(run) if not f.is_error_frame]
+    rig = [f for f in without_injected(run) if not f.is_error_frame and f.arbitration_id not in DIAG_IDS]
     counters = check_e2e(DB, rig)
     assert counters.get("BRAKE_STATUS"), sorted(counters)
 

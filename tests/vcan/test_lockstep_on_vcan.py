@@ -13,10 +13,9 @@ import pytest
 from hil.config.scenario import load_scenario
 from hil.sil.loop import run_sil
 from tests.metrics_equal import metrics_differ
-from tests.vcan.peers import (BUS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
+from tests.vcan.peers import (BUS, DIAG_IDS, DURATION_S, SCENARIO, check_e2e, counter_breaks, ignored_by, injected_keys, key, load_dbc,
                               read_log, without_injected)  # fmt: skip
 
-DIAG_IDS = (0x7A0, 0x7A8, 0x7DF)  # dbc/aog_diag.toml's request, response and functional ids
 pytestmark = pytest.mark.vcan
 
 PERIODIC = ("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "RUDDER_CMD", "BRAKE_TORQUE_CMD")  # one per period, run only
