@@ -32,12 +32,15 @@ _ROLLING_RADPS = 2.0  # the nose wheel's spin above which a main wheel's is judg
 
 
 class EcuDiagnostics:
-    def __init__(self, node, nose_radius_m: float, desc: Description | None = None):
+    def __init__(self, node, nose_radius_m: float, counters, desc: Description | None = None):
+        """``counters()``: the ECU's (periods, anti-skid periods, periods without a valid command,
+        runs served), read when a tester asks for DID 0x0101."""
         self.desc = desc or load_description()
         self.node = node
         self.nose_radius_m = nose_radius_m
+        self.counters = counters
         self.memory = DtcMemory(self.desc.dtcs)
-        self.counters = {"periods": 0, "antiskid_periods": 0, "timeout_periods": 0, "runs_served": 0}
+        self._known = {d.code for d in self.desc.dtcs}
         self.fault = EcuFault.NONE
         self.speed_mps = 0.0
         self.server = UdsServer(self.desc, self.memory, self._did, lambda: self.speed_mps)
@@ -76,9 +79,8 @@ class EcuDiagnostics:
             "C1015": (wheels is None or _implausible(wheels)) if self._had_wheels else None,
         }
         self._rejected = rejected
-        known = {d.code for d in self.desc.dtcs}
         for code, bad in failing.items():
-            if code in known and bad is not None:
+            if code in self._known and bad is not None:
                 self.memory.report(code, bad, t_s, snap)
 
     def report(self) -> dict:
@@ -101,8 +103,7 @@ class EcuDiagnostics:
             return self.desc.software_version.encode()
         if name == "ecu_mode":
             return bytes([int(self.fault), self.server.session])
-        c = self.counters
-        return struct.pack(">IIII", *(min(c[k], 0xFFFFFFFF) for k in ("periods", "antiskid_periods", "timeout_periods", "runs_served")))
+        return struct.pack(">IIII", *(min(c, 0xFFFFFFFF) for c in self.counters()))
 
 
 def _implausible(wheels: tuple[float, float, float]) -> bool:

@@ -51,6 +51,8 @@ class UdsServer:
         self.requests = 0
         self.negative: dict[int, int] = {}  # NRC -> times answered
         self._dids = {d.id: d.name for d in desc.dids}
+        self._services = {0x10: self._session, 0x11: self._reset, 0x14: self._clear, 0x19: self._dtc_info,
+                          0x22: self._read, 0x3E: self._present}  # fmt: skip
 
     def tick(self, now_s: float) -> None:
         if self.session != DEFAULT and now_s - self.last_request_s > self.desc.s3_s:
@@ -63,8 +65,7 @@ class UdsServer:
         if not req:
             return []
         sid = req[0]
-        handler = {0x10: self._session, 0x11: self._reset, 0x14: self._clear, 0x19: self._dtc_info,
-                   0x22: self._read, 0x3E: self._present}.get(sid)  # fmt: skip
+        handler = self._services.get(sid)
         out = handler(req, now_s) if handler else [(now_s, self._nrc(sid, 0x11))]
         if functional:  # a functional request is answered only where it succeeded
             out = [(t, r) for t, r in out if r[0] != 0x7F]

@@ -62,7 +62,8 @@ class BrakeEcuNode:
 
             self._log = RowLog(Recording(*recording), entities.ecu_batches(realtime))
         # its DTCs, its UDS server and the ISO-TP link on this bus (docs/ecu.md, "Diagnostics")
-        self.diag = EcuDiagnostics(self.node, self.aircraft.nose_gear.rolling_radius_m)
+        self.diag = EcuDiagnostics(self.node, self.aircraft.nose_gear.rolling_radius_m,
+                                   lambda: (self.steps, self.antiskid_periods, self.timeouts, self.runs_served))
         ecu_first_step(scenario)  # before it says it is there
 
     def _wheels(self, t_s: float) -> tuple[float, float, float] | None:
@@ -85,8 +86,6 @@ class BrakeEcuNode:
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
         self.timeouts += int(st.fault != 0)
         self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
-        self.diag.counters.update(periods=self.steps, antiskid_periods=self.antiskid_periods, timeout_periods=self.timeouts,
-                                  runs_served=self.runs_served)  # fmt: skip
         self.diag.monitor(sim_t, st, cmd, wheels)  # after the frame: diagnostics never delay BRAKE_STATUS
 
     def _fresh(self) -> None:

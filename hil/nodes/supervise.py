@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
+from hil.artefacts.names import RunStatus
 from hil.errors import IO_ERROR_EXIT
 from hil.nodes.lifetime import StopRequest
 from hil.nodes.process import NodeProcess
@@ -63,8 +64,6 @@ class Losses:
         return text
 
     def status(self, default: str) -> tuple[str, str]:
-        from hil.artefacts.names import RunStatus
-
         if self.io_errors:
             return RunStatus.IO_ERROR, "; ".join(self.io_errors + self.lost)
         if self.lost:
