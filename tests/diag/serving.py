@@ -13,9 +13,9 @@ HIL = [sys.executable, "-m", "hil.cli"]
 
 
 @contextlib.contextmanager
-def serving_ecu(out: Path):
+def serving_ecu(out: Path, bus: str = "udp_multicast"):
     """The ECU's process and its first line (READY once its bus is open); SIGTERM and reaped at the end."""
-    ecu = subprocess.Popen([*HIL, "brake-ecu", "--serve", "--bus", "udp_multicast", "--mode", "realtime", "--scenario",
+    ecu = subprocess.Popen([*HIL, "brake-ecu", "--serve", "--bus", bus, "--mode", "realtime", "--scenario",
                             "paper-0.9-0.3", "--out", str(out / "ecu")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         yield ecu, ecu.stdout.readline().strip()
