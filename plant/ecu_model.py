@@ -11,6 +11,14 @@ two torques on both gears, under the smaller of the two anti-skid scales: symmet
 keeps decelerating without yawing the aircraft. It reports CMD_TIMEOUT. Without valid wheel
 speeds the anti-skid holds its scales (slip from stale speeds would never recover).
 
+A brake whose hydraulics fail (``capacity``, the share of its torque it can still give: a fault
+the caller injects) follows its command only up to what is left. The ECU watches each brake as
+a brake control unit watches its pressure transducers: against a model of a healthy brake run on
+the same commands; a brake more than ``hydraulic_tolerance`` of the maximum torque short of that
+model is HYDRAULIC (over CMD_TIMEOUT in the one Fault field; ``command_lost`` keeps the time-out).
+It keeps braking what it can: the yaw of a lost brake is the controller's to answer, with the
+rudder and the other brake, as a pilot's is (the ECU cannot tell which of the two a law wants).
+
 Pure: time and the inputs are arguments; the node owns the bus and the clock.
 """
 
@@ -47,29 +55,33 @@ class BrakeStatus:
     antiskid_left: bool
     antiskid_right: bool
     fault: EcuFault
+    command_lost: bool = False  # no valid command for the time-out (CMD_TIMEOUT, or under HYDRAULIC)
 
 
 class BrakeEcu:
     def __init__(
         self, aircraft: AircraftParams, antiskid: AntiskidParams = AntiskidParams(), *,
-        command_timeout_s: float = 0.05, inner_dt_s: float = 0.001,
+        command_timeout_s: float = 0.05, inner_dt_s: float = 0.001, hydraulic_tolerance: float = 0.1,
     ):  # fmt: skip
         self.ac = aircraft
         self.antiskid = antiskid
         self.command_timeout_s = command_timeout_s
         self.inner_dt_s = inner_dt_s
+        self.hydraulic_tolerance = hydraulic_tolerance
         self.applied = [0.0, 0.0]
+        self.healthy = [0.0, 0.0]  # the monitor's model: what each brake would apply were it sound
         self.scale = [1.0, 1.0]  # anti-skid torque scale per gear
         self._last_cmd = (0.0, 0.0)
         self._last_cmd_t: float | None = None
 
     def step(
         self, t_s: float, dt_s: float, cmd: tuple[float, float] | None,
-        wheel_speeds_radps: tuple[float, float, float] | None,
+        wheel_speeds_radps: tuple[float, float, float] | None, capacity: tuple[float, float] = (1.0, 1.0),
     ) -> BrakeStatus:  # fmt: skip
         """Advance ``dt_s`` from ``t_s``. ``cmd`` (left, right torque) is None when no valid
         command came this period; ``wheel_speeds_radps`` (nose, left, right) None when they
-        are not valid."""
+        are not valid; ``capacity`` each brake's share of its maximum torque its hydraulics can
+        still give (1: sound, 0: no pressure)."""
         fault = EcuFault.NONE
         if cmd is not None:
             self._last_cmd, self._last_cmd_t = cmd, t_s
@@ -84,18 +96,27 @@ class BrakeEcu:
         active = (self.scale[0] < 1.0, self.scale[1] < 1.0)
         scales = self.scale if fault == EcuFault.NONE else [min(self.scale)] * 2
         t_max = self.ac.main_gear.max_brake_torque_Nm
-        hyd = self.ac.brakes
         n = max(1, round(dt_s / self.inner_dt_s))
-        h = dt_s / n
+        short = False
         for i in (0, 1):
             goal = min(max(target[i], 0.0), t_max) * scales[i]
-            step_max = hyd.rate_limit_Nmps * h
-            x = self.applied[i]
-            for _ in range(n):
-                dx = (goal - x) * h / hyd.time_constant_s
-                x += step_max if dx > step_max else (-step_max if dx < -step_max else dx)
-            self.applied[i] = x
-        return BrakeStatus(self.applied[0], self.applied[1], active[0], active[1], fault)
+            sound = capacity[i] >= 1.0 and self.healthy[i] == self.applied[i]
+            self.applied[i] = self._track(self.applied[i], min(goal, max(capacity[i], 0.0) * t_max), dt_s, n)
+            # a sound brake is its own model (the same arithmetic): tracked twice only once it differs
+            self.healthy[i] = self.applied[i] if sound else self._track(self.healthy[i], goal, dt_s, n)
+            short = short or self.healthy[i] - self.applied[i] > self.hydraulic_tolerance * t_max
+        lost = fault == EcuFault.CMD_TIMEOUT
+        return BrakeStatus(self.applied[0], self.applied[1], active[0], active[1], EcuFault.HYDRAULIC if short else fault, lost)
+
+    def _track(self, x: float, goal: float, dt_s: float, n: int) -> float:
+        """One brake's torque after ``dt_s`` towards ``goal``: first-order lag, rate limit."""
+        hyd = self.ac.brakes
+        h = dt_s / n
+        step_max = hyd.rate_limit_Nmps * h
+        for _ in range(n):
+            dx = (goal - x) * h / hyd.time_constant_s
+            x += step_max if dx > step_max else (-step_max if dx < -step_max else dx)
+        return x
 
     def _antiskid(self, dt_s: float, w: tuple[float, float, float]) -> None:
         p = self.antiskid

@@ -205,9 +205,10 @@ def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
     p = hil("test", "acceptance", "--out", str(out), "--dask", "local:1", timeout=900)
     assert p.returncode == 0, f"{p.stdout[-4000:]}\n{p.stderr[-2000:]}"
     doc = json.loads((out / "verdicts.json").read_text())
-    # skipped in SIL: ACC-7 to ACC-12, the bus's (ACC-7 to ACC-11 run in real time below, ACC-12's
-    # lockstep DTC check is test_the_same_checks_run_in_lockstep_and_skip_what_cannot's B-1)
-    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 6} and doc["source"] == "builtin:acceptance", doc["counts"]
+    # skipped in SIL: ACC-7 to ACC-13, the bus's (ACC-7 to ACC-11 run in real time below, ACC-12's
+    # lockstep DTC check is test_the_same_checks_run_in_lockstep_and_skip_what_cannot's B-1, ACC-13
+    # runs in lockstep below)
+    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 7} and doc["source"] == "builtin:acceptance", doc["counts"]
 
 
 @pytest.mark.realtime
@@ -242,6 +243,30 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
     assert judged["no dtc confirmed but C1012"]["measured"] == 0 and judged["dtc cleared stays cleared"]["measured"] == 0, judged
     read = json.loads((out / "checks" / "ACC-11-1" / "run" / "dtcs.json").read_text())
     assert [d["code"] for d in read["dtcs"]] == ["C1012"] and read["dtcs"][0]["snapshot"]["t_s"] > 3.0, read
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_a_failed_brake_is_confirmed_hydraulic_and_the_runway_kept_in_lockstep(tmp_path):
+    """``hil test acceptance --mode lockstep --only ACC-13``: the fault case brake-left-hydraulic-3s,
+    an 8 s lockstep run with the ECU's DTCs read at its end (about 15 s)."""
+    out = tmp_path / "out"
+    p = hil("test", "acceptance", "--mode", "lockstep", "--only", "ACC-13", "--out", str(out), timeout=600)
+    doc = json.loads((out / "verdicts.json").read_text())
+    (v,) = [v for v in doc["verdicts"] if v["requirement"] == "ACC-13"]
+    assert p.returncode == 0 and v["verdict"] == "pass", (v, p.stdout[-2000:], p.stderr[-2000:])
+    (row,) = json.loads((out / "checks" / "ACC-13-1" / "faults.json").read_text())
+    # at the step of 40 kN m or so that the left brake holds at 3 s: 10 % of 90 kN m short at 300 kN m/s
+    # is 30 ms, confirmed 20 ms later; the ECU's snapshot is stamped in whole milliseconds
+    assert row["dtcs"] == ["C1014"] and 0.03 <= row["reaction_s"] <= 0.1, row
+    series = (out / "checks" / "ACC-13-1" / "brake-left-hydraulic-3s" / "timeseries.csv").read_text().splitlines()
+    cols = series[0].split(",")
+    t, left, right = cols.index("t_s"), cols.index("brake_left_Nm"), cols.index("brake_right_Nm")
+    rows = [[float(x) for x in line.split(",")] for line in series[1:]]
+    before = [r for r in rows if 2.5 <= r[t] < 3.0]
+    after = [r for r in rows if r[t] >= 3.5]
+    assert min(r[left] for r in before) > 20e3 and max(r[left] for r in after) < 1e3, "the left brake held, then lost everything"
+    assert max(r[right] for r in after) > 0.0, "the right brake goes on braking"
 
 
 @pytest.mark.bus

@@ -9,6 +9,7 @@ line to ``row["failed"]`` for every expectation the run did not meet. ``verdict`
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import signal
@@ -259,6 +260,38 @@ def babble(ev: Evidence, row: dict, least_share: float = 0.95) -> None:
     _need(row, len(seen) == 3 and all(v > 0 for v in seen.values()), f"babble frames counted per node: {seen}")
     _need(row, worst is not None and got[worst] >= least_share, f"{worst} received {got.get(worst, 0):.1%} of the frames sent")
     row["notes"] = f"{said or ev.babble_text.strip()[:200]}; counted as unknown ids {seen}; least received: {worst} {got.get(worst, 0):.1%}"
+
+
+def brake_failure(side: str, from_s: float, limit_s: float = 0.1):
+    """The judge of a brake whose hydraulics fail at ``from_s`` (lockstep: exact times): the ECU
+    confirms C1014 within ``limit_s`` (its snapshot's time, on the ECU's simulated clock: a
+    detection of 30 ms at 40 kN m, plant.ecu_model, and the DTC's 20 ms debounce), the brake
+    gives under 1 kN m from half a second after, and the aircraft keeps the runway."""
+    def judge(ev: Evidence, row: dict) -> None:
+        run = ev.run
+        path = run.out / "dtcs.json"
+        read = json.loads(path.read_text()) if path.exists() else {}
+        snap = next((d.get("snapshot") for d in read.get("dtcs", []) if d["code"] == "C1014"), None)
+        reaction = None if not snap else round(snap["t_s"] - from_s, 3)
+        left = _after(run.out / "timeseries.csv", f"brake_{side}_Nm", from_s + 0.5)
+        row.update(injected=1, detected=int(snap is not None), reaction_s=reaction)
+        _need(row, run.rc == 0, f"exit {run.rc}")
+        _need(row, reaction is not None and 0.0 <= reaction <= limit_s, f"C1014 confirmed {reaction} s after the failure (limit {limit_s} s)")
+        _need(row, left is not None and left < 1e3, f"the failed {side} brake still gave {left} N m half a second after")
+        _need(row, run.metrics.get("left_runway") is False, f"left the runway: {run.headline()}")
+        row["notes"] = (f"C1014 confirmed {reaction and reaction * 1e3:.0f} ms after the {side} brake failed (snapshot {snap}); "
+                        f"its torque from +0.5 s at most {left} N m; max |y| {run.metrics.get('max_abs_lateral_m')} m")  # fmt: skip
+    return judge
+
+
+def _after(series: Path, column: str, from_s: float) -> float | None:
+    """The largest value of ``column`` in a run's timeseries.csv from ``from_s`` on (None: none there)."""
+    if not series.exists():
+        return None
+    with series.open() as fh:
+        rows = csv.DictReader(fh)
+        values = [float(r[column]) for r in rows if float(r["t_s"]) >= from_s - 1e-9]
+    return round(max(values), 1) if values else None
 
 
 def dtcs(out: Path, expected: tuple[str, ...] | None, row: dict) -> None:

@@ -69,6 +69,11 @@ CASES = (
                     + ("; DTC C1012" if (node, mode) == ("controller", "realtime") else ""),
            dtcs=None if node == "brake-ecu" else ("C1012",) if (node, mode) == ("controller", "realtime") else ())
       for node in ("controller", "brake-ecu", "record") for mode in ("realtime", "lockstep")),
+    # the emulated ECU's left (high-mu) brake loses its hydraulics at 3 s: physics, not frames, so
+    # lockstep and exact; the ECU sees the brake short of its model and confirms C1014
+    Case("brake-left-hydraulic-3s", "lockstep", "[[faults.brake]]\nside = \"left\"\nfrom_s = 3.0\n", duration_s=8.0,
+         judge=judges.brake_failure("left", 3.0), dtcs=("C1014",),
+         expected="DTC C1014 within 100 ms; the left brake gives nothing from +0.5 s; stays on the runway"),
     Case("sigterm-hil-run", "realtime", duration_s=14.0, action="sigterm", judge=judges.sigterm,
          expected="exit 143 (128 + SIGTERM); folder complete; no process left", dtcs=None),
     Case("babble-2s", "realtime", duration_s=8.0, action="babble", at_s=3.0, judge=judges.babble,

@@ -17,7 +17,7 @@ from hil.bus.transport import parse_bus_spec
 from hil.commands._args import (MODES, add_bus_argument, add_controller_argument, add_out_arguments, check_bus_scenario, check_startup_timeout,
                                controller_arg, private_netns)  # fmt: skip
 from hil.commands.sil import BRAKES_SAID, print_headline
-from hil.config.fault_plan import check_mode
+from hil.config.fault_plan import check_brakes, check_mode
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
 from hil.kernels.warm import ensure_warm
@@ -93,6 +93,7 @@ def run(args) -> int:
     codec = load_codec(args.dbc, args.signal_map)
     check_bus_scenario(scenario, codec)
     check_mode(scenario.faults, args.mode, scenario.source)  # faults a lockstep run cannot take
+    check_brakes(scenario.faults, args.brakes, scenario.source)  # a brake failure needs the emulated ECU
     spec = fd_spec(parse_bus_spec(args.bus), codec)  # every node opens the bus for CAN FD if the codec has any
     if spec.interface == "virtual":
         raise ConfigError("--bus", "bus", "a bus between processes (socketcan:..., udp_multicast, auto); virtual is in-process only", args.bus)

@@ -11,6 +11,7 @@ from hil.artefacts.folder import check_writable
 from hil.bus.codec import load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.commands._args import add_controller_argument, add_out_arguments, controller_arg, prepare_out
+from hil.config.fault_plan import check_brakes
 from hil.config.ranges import check_ranges
 from hil.config.scenario import builtin_names, load_scenario
 from hil.kernels.warm import ensure_warm
@@ -68,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(args.out)
     scenario = load_scenario(args.scenario)
     codec = load_codec(args.dbc, args.signal_map)
+    check_brakes(scenario.faults, args.brakes, scenario.source)  # before the folder: a brake failure needs --brakes ecu
     if not ctrl.builtin:
         build_controller(ctrl.spec, controller_context(scenario))  # a plugin that cannot be built: before the folder
     check_ranges(codec, scenario)  # a DBC too narrow for this scenario's physics is named, not run wrongly

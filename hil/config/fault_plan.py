@@ -34,6 +34,11 @@ Schema (every key optional; unknown keys are errors naming file and key)::
     node = "CTRL"                     # PLANT, CTRL or BECU
     stop_s = 12.0
 
+    [[faults.brake]]                  # a brake's hydraulics fail (the emulated ECU's, --brakes ecu)
+    side = "left"                     # left or right main gear
+    from_s = 3.0                      # from this simulated time on ...
+    capacity = 0.0                    # ... it gives at most this share of its maximum torque
+
 Times are the sending node's simulated time (``Node.sim_time_s``). A babbling node is a
 process of its own: ``python -m hil.inject.babble --bus SPEC --duration 2 [--id 0x000]``.
 
@@ -49,7 +54,8 @@ fed with exactly the frames it put on the bus), so the plant does not wait for i
 the last command while it is fresh, as the plant's supervision decides. Frame faults on
 a message the plant waits for (RUDDER_CMD, BRAKE_TORQUE_CMD, BRAKE_STATUS; a silent CTRL or
 BECU) cannot be told from a slow peer in lockstep, so ``check_mode`` refuses them there: use
-real time. Value faults on them are fine.
+real time. Value faults on them are fine, and so are brake failures: physics in the ECU's
+model (plant.ecu_model), not frames, so SIL and lockstep run them alike.
 """
 from __future__ import annotations
 
@@ -67,11 +73,13 @@ LOG_NAMES = {"PLANT": "plant", "CTRL": "controller", "BECU": "brake-ecu"}  # the
 DEFAULT_CORRUPT_PROBABILITY = 0.1
 
 _FAULTS_KEYS = ("seed", "sensor_loss_probability", "sensor_stop_s", "corrupt_frames", "corrupt_probability",
-                "message", "signal", "node")  # fmt: skip
+                "message", "signal", "node", "brake")  # fmt: skip
 _MESSAGE_KEYS = ("message", "loss_probability", "delay_s", "jitter_s", "duplicate_probability",
                  "freeze_counter_from_s", "corrupt_from_s", "stop_s")  # fmt: skip
 _SIGNAL_KEYS = ("message", "signal", "bias", "noise_std", "from_s", "stuck_from_s")
 _NODE_KEYS = ("node", "stop_s")
+_BRAKE_KEYS = ("side", "from_s", "capacity")
+SIDES = ("left", "right")
 _TIME = "[0, 600]"  # a scenario's max_time_s is at most 600 s
 
 
@@ -119,11 +127,21 @@ class Faults:
     messages: tuple[MessageFaults, ...] = ()
     signals: tuple[SignalFaults, ...] = ()
     node_stops: tuple[tuple[str, float], ...] = ()  # (node, stop_s)
+    brakes: tuple[tuple[str, float, float], ...] = ()  # (side, from_s, capacity)
 
     @property
     def active(self) -> bool:
+        """Frame or value faults for the nodes' injectors (brake failures are the ECU model's)."""
         return bool(self.sensor_loss_probability or self.sensor_stop_s is not None or self.corrupt_frames
                     or self.messages or self.signals or self.node_stops)  # fmt: skip
+
+    def brake_capacity(self, t_s: float) -> tuple[float, float]:
+        """Each brake's share of its maximum torque at simulated time ``t_s`` (plant.ecu_model)."""
+        left = right = 1.0
+        for side, from_s, capacity in self.brakes:
+            if t_s >= from_s - 1e-9:
+                left, right = (min(left, capacity), right) if side == "left" else (left, min(right, capacity))
+        return left, right
 
     def message_plan(self, message: str) -> MessageFaults | None:
         """The frame faults of ``message``: its own entry over the global sensor keys."""
@@ -202,7 +220,29 @@ def parse_faults(raw: Any, source: str) -> Faults:
         if at is None:
             r.fail(f"{key}.stop_s", f"a number in {_TIME} (the key is required)", Said("nothing"))
         stops.append((node, at))
-    return Faults(seed, loss, stop, corrupt, corrupt_p, tuple(messages), tuple(signals), tuple(stops))
+    return Faults(seed, loss, stop, corrupt, corrupt_p, tuple(messages), tuple(signals), tuple(stops), _brakes(r, t))
+
+
+def _brakes(r: Reader, t: dict) -> tuple[tuple[str, float, float], ...]:
+    brakes: list[tuple[str, float, float]] = []
+    for i, e in enumerate(r.entries(t.get("brake", []), "faults.brake")):
+        key = f"faults.brake[{i}]"
+        r.table(e, key, _BRAKE_KEYS, "[[faults.brake]]")
+        side = r.name(e, f"{key}.side", SIDES, "a main gear")
+        if any(b[0] == side for b in brakes):
+            r.fail(f"{key}.side", "one [[faults.brake]] entry per side", side)
+        at = r.number(e, f"{key}.from_s", "[0, 600]", None)
+        if at is None:
+            r.fail(f"{key}.from_s", f"a number in {_TIME} (the key is required)", Said("nothing"))
+        brakes.append((side, at, r.number(e, f"{key}.capacity", "[0, 1)", 0.0)))
+    return tuple(brakes)
+
+
+def check_brakes(faults: Faults, brakes: str, source: str) -> None:
+    """A brake failure is the emulated ECU's: refused (naming the scenario and key) where the rig
+    runs none (``brakes`` internal: the plant's own hydraulics; external: an ECU the rig cannot reach into)."""
+    if faults.brakes and brakes != "ecu":
+        raise ConfigError(source, "faults.brake[0]", "--brakes ecu: a brake failure is the emulated brake ECU's", f"--brakes {brakes}")
 
 
 def check_mode(faults: Faults, mode: str, source: str) -> None:

@@ -3,11 +3,12 @@ its DTC memory, its UDS server and the ISO-TP link on the run's bus.
 
 The monitors run every period the ECU steps, on what it sees (``monitor``):
 
-- C1012 brake commands lost: the ECU's command time-out (BRAKE_STATUS.Fault CMD_TIMEOUT), once a
-  valid command has come this cycle (before the first one nothing was lost);
+- C1012 brake commands lost: the ECU's command time-out (BRAKE_STATUS.Fault CMD_TIMEOUT, or under
+  HYDRAULIC), once a valid command has come this cycle (before the first one nothing was lost);
 - C1013 brake command invalid: BRAKE_TORQUE_CMD frames rejected since the last period (CRC,
   counter, a value out of range);
-- C1014 hydraulic fault: BRAKE_STATUS.Fault HYDRAULIC;
+- C1014 hydraulic fault: BRAKE_STATUS.Fault HYDRAULIC, a brake more than 10 % of its maximum torque
+  short of the ECU's model of a sound one (plant.ecu_model);
 - C1015 wheel speed implausible: WHEEL_SPEEDS not valid once they have come, or a main wheel
   spinning faster than 1.5 x the nose wheel + 5 rad/s while the nose wheel rolls.
 
@@ -73,7 +74,7 @@ class EcuDiagnostics:
         self._had_frames = self._had_frames or rejected > 0 or self._had_command
         # None: the monitor's enable condition does not hold (nothing to judge yet): not tested
         failing = {
-            "C1012": st.fault == EcuFault.CMD_TIMEOUT if self._had_command else None,
+            "C1012": st.command_lost if self._had_command else None,
             "C1013": rejected > self._rejected if self._had_frames else None,
             "C1014": st.fault == EcuFault.HYDRAULIC,
             "C1015": (wheels is None or _implausible(wheels)) if self._had_wheels else None,

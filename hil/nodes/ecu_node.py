@@ -36,6 +36,7 @@ class BrakeEcuNode:
                  startup_timeout_s: float = STARTUP_TIMEOUT_S, recording: tuple[Path | None, str, str | None] | None = None,
                  linger_s: float = 0.0):  # fmt: skip
         self.aircraft = scenario.plant.aircraft
+        self.brake_capacity = scenario.faults.brake_capacity  # the scenario's brake failures, on the ECU's simulated time
         self.ecu = BrakeEcu(self.aircraft)
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
         self.node.faults = injector_for(scenario.faults, "BECU", codec)  # the scenario's [faults] in its sending
@@ -77,14 +78,14 @@ class BrakeEcuNode:
         self.node.sim_time_s = sim_t  # for the faults' schedule
         wheels = self._wheels(t_s)
         self._commanded = self._commanded or cmd is not None
-        st = self.ecu.step(t_s, self.period, cmd, wheels)
+        st = self.ecu.step(t_s, self.period, cmd, wheels, self.brake_capacity(sim_t))
         if self._log is not None:
             left, right = cmd if cmd is not None else (math.nan, math.nan)
             self._log.add((sim_t, left, right, st.left_applied_Nm, st.right_applied_Nm, float(st.antiskid_left),
                            float(st.antiskid_right), float(st.fault)), time.time())  # fmt: skip
         self.steps += 1
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
-        self.timeouts += int(st.fault != 0)
+        self.timeouts += int(st.command_lost)
         self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
         self.diag.monitor(sim_t, st, cmd, wheels)  # after the frame: diagnostics never delay BRAKE_STATUS
 

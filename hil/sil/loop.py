@@ -21,6 +21,7 @@ from hil.artefacts.names import SERIES_COLUMNS
 from hil.bus.codec import RigCodec
 from hil.bus.signals import (WireQuantiser, brake_status_frame, command_frames, command_from, measurement_from, plant_inputs,
                              sensor_frames)  # fmt: skip
+from hil.config.fault_plan import Faults, check_brakes
 from hil.config.scenario import Scenario
 from hil.plugins import build_controller
 from hil.artefacts.names import RunStatus
@@ -98,9 +99,10 @@ def controller_context(scenario: Scenario) -> ControllerContext:
     )
 
 
-def _ecu_loop(quantiser: WireQuantiser, ecu: BrakeEcu, period_s: float):
+def _ecu_loop(quantiser: WireQuantiser, ecu: BrakeEcu, period_s: float, faults: Faults):
     """measure/actuate with the brake ECU in between: period k's command and wheel speeds step
-    the ECU from t = k * period, and the plant applies the torques it reports."""
+    the ECU from t = k * period (its brakes as the scenario's brake failures leave them), and
+    the plant applies the torques it reports."""
     state = {"k": 0, "wheels": None}
 
     def measure(sensors: Sensors) -> Measurement:
@@ -112,7 +114,8 @@ def _ecu_loop(quantiser: WireQuantiser, ecu: BrakeEcu, period_s: float):
     def actuate(cmd: Command) -> PlantInputs:
         frames = quantiser.through(command_frames(cmd))
         torque = frames["BRAKE_TORQUE_CMD"]
-        st = ecu.step(state["k"] * period_s, period_s, (torque["LeftBrakeTorqueCmd"], torque["RightBrakeTorqueCmd"]), state["wheels"])
+        t = state["k"] * period_s
+        st = ecu.step(t, period_s, (torque["LeftBrakeTorqueCmd"], torque["RightBrakeTorqueCmd"]), state["wheels"], faults.brake_capacity(t))
         state["k"] += 1
         status = quantiser.through({"BRAKE_STATUS": brake_status_frame(st)})["BRAKE_STATUS"]
         return plant_inputs(command_from(frames), status)
@@ -128,7 +131,7 @@ def _exchange(scenario: Scenario, wire: bool, brakes: str, codec: RigCodec | Non
         return ideal_measurement, _float_inputs
     quantiser = WireQuantiser(codec or RigCodec())
     if brakes == "ecu":
-        return _ecu_loop(quantiser, BrakeEcu(scenario.plant.aircraft), scenario.control_period_s)
+        return _ecu_loop(quantiser, BrakeEcu(scenario.plant.aircraft), scenario.control_period_s, scenario.faults)
     return quantiser.measure, quantiser.actuate
 
 
@@ -201,6 +204,7 @@ def run_sil(
         raise ValueError(f"brakes: expected internal or ecu, got {brakes!r}")
     if brakes == "ecu" and not wire:
         raise ValueError("brakes='ecu' needs the wire: the ECU is stepped on the frames' values")
+    check_brakes(scenario.faults, brakes, scenario.source)  # a brake failure where no ECU runs is refused, not dropped
     cfg = scenario.plant
     plant = AircraftPlant(cfg, steps_per_call=round(scenario.control_period_s / cfg.physics_dt_s))
     ctrl = build_controller(controller, controller_context(scenario), **(controller_options or {}))

@@ -89,18 +89,20 @@ def by_hand(bus, can) -> dict:
     return {"frames": [f.hex() if f else None for f in frames], "payload": payload.hex() if payload else None}
 
 
-def assert_commands_lost(after: dict, stop_s: float, late_s: float = 0.25) -> dict:
-    """The DTCs read between two runs of a serving ECU after one whose BRAKE_TORQUE_CMD stopped at
-    ``stop_s`` (the sending controller's simulated time): C1012 confirmed, and only it, its
-    snapshot taken at the stop + LOST_AFTER_S on the ECU's clock, within ``late_s`` (the ECU's
-    clock starts at the plant's first frame, the controller's within a period or two of it)."""
+def assert_commands_lost(after: dict, stop_s: float, late_s: float = 0.25, between_runs: bool = True) -> dict:
+    """The DTCs read after a run whose BRAKE_TORQUE_CMD stopped at ``stop_s`` (the sending
+    controller's simulated time): C1012 confirmed, and only it, its snapshot taken at the stop +
+    LOST_AFTER_S on the ECU's clock, within ``late_s`` (the ECU's clock starts at the plant's
+    first frame, the controller's within a period or two of it). ``between_runs``: read from a
+    serving ECU once the run is over (a new operation cycle), else at the run's end (hil run --diag)."""
     assert after["rc"] == 0, after
     by = {d["code"]: d for d in after["out"]["dtcs"]}
     lost = by.get("C1012")
-    # the run that failed was the last operation cycle: the DTC is confirmed and pending, and this
-    # cycle has tested nothing yet
-    assert lost and {"confirmedDTC", "pendingDTC", "testNotCompletedThisOperationCycle"} <= set(lost["bits"]), after
-    assert "testFailedThisOperationCycle" not in lost["bits"], after
+    if between_runs:  # the run that failed was the last operation cycle: this one has tested nothing yet
+        assert lost and {"confirmedDTC", "pendingDTC", "testNotCompletedThisOperationCycle"} <= set(lost["bits"]), after
+        assert "testFailedThisOperationCycle" not in lost["bits"], after
+    else:  # the commands are still lost: failing now, in this cycle
+        assert lost and {"confirmedDTC", "pendingDTC", "testFailed", "testFailedThisOperationCycle"} <= set(lost["bits"]), after
     confirmed = sorted(c for c, d in by.items() if "confirmedDTC" in d["bits"])
     assert confirmed == ["C1012"], f"only the commands-lost DTC is the fault's: {confirmed}"
     snap = lost["snapshot"]

@@ -14,7 +14,7 @@ import pytest
 
 from hil.bus.codec import RigCodec
 from hil.bus.transport import BusSpec, open_bus
-from hil.config.fault_plan import check_mode, parse_faults
+from hil.config.fault_plan import check_brakes, check_mode, parse_faults
 from hil.config.scenario import parse_scenario
 from hil.errors import ConfigError
 from hil.inject.injector import FaultInjector, injector_for
@@ -55,6 +55,11 @@ def faults(**table):
         ({"signal": [{"message": "INERTIAL", "signal": "YawRate", "bias": math.inf}]}, "faults.signal[0].bias"),
         ({"node": [{"node": "GPS", "stop_s": 1.0}]}, "faults.node[0].node"),
         ({"node": [{"node": "CTRL"}]}, "faults.node[0].stop_s"),
+        ({"brake": [{"side": "nose", "from_s": 1.0}]}, "faults.brake[0].side"),
+        ({"brake": [{"side": "left"}]}, "faults.brake[0].from_s"),
+        ({"brake": [{"side": "left", "from_s": 1.0, "capacity": 1.0}]}, "faults.brake[0].capacity"),
+        ({"brake": [{"side": "left", "from_s": 1.0}, {"side": "left", "from_s": 2.0}]}, "faults.brake[1].side"),
+        ({"brake": [{"side": "left", "from_s": 1.0, "pressure": 0.0}]}, "faults.brake[0].pressure"),
     ],
 )
 def test_every_bad_key_is_one_line_naming_file_and_key(table, key):
@@ -77,6 +82,17 @@ def test_faults_default_to_none_and_parse_into_frozen_dataclasses():
         f.seed = 4  # frozen
     # only the plant sends sensor frames: the others get no injector
     assert injector_for(f, "CTRL", CODEC) is None and injector_for(f, "BECU", CODEC) is None
+
+
+def test_a_brake_failure_is_the_emulated_ecus_and_runs_in_lockstep():
+    f = faults(brake=[{"side": "right", "from_s": 2.0, "capacity": 0.25}])
+    assert not f.active and f.brake_capacity(1.99) == (1.0, 1.0) and f.brake_capacity(2.0) == (1.0, 0.25)
+    check_mode(f, "lockstep", SRC)  # physics in the ECU's model, not a withheld frame
+    check_brakes(f, "ecu", SRC)
+    for brakes in ("internal", "external"):
+        with pytest.raises(ConfigError) as info:
+            check_brakes(f, brakes, SRC)
+        assert info.value.key == "faults.brake[0]" and "--brakes ecu" in str(info.value), str(info.value)
 
 
 def test_lockstep_refuses_frame_faults_on_what_the_plant_waits_for():

@@ -13,7 +13,7 @@ import shutil
 import pytest
 
 from hil.bus.transport import parse_bus_spec
-from tests.vcan.peers import ERROR_FRAME, InjectedRun, fault_frames, load_dbc, run_with_injections
+from tests.vcan.peers import ERROR_FRAME, PYTHONCAN_OPTIONS, InjectedRun, fault_frames, load_dbc, run_with_injections
 
 SCRIPT = "tests/vcan/run-in-vm.sh"
 CAN_UTILS = ("candump", "cansend", "canplayer")
@@ -55,5 +55,6 @@ def lockstep_run(tmp_path_factory) -> InjectedRun:
     d = tmp_path_factory.mktemp("lockstep")
     frames = [*fault_frames(load_dbc()).values(), ERROR_FRAME]
     # --diag read: the brake ECU's DTCs read over UDS on vcan0 at the run's end (test_faults_on_vcan)
+    # the BLF's recorder opens vcan0 by python-can's own bus options (-i socketcan -c vcan0 -b 500000)
     return run_with_injections(d / "run", d / "capture.log", ("--controller", "lqr", "--brakes", "ecu", "--diag", "read"), frames,
-                               record_to=(d / "bus.asc", d / "bus.blf"))  # fmt: skip
+                               record_to=(d / "bus.asc", d / "bus.blf"), record_bus={d / "bus.blf": PYTHONCAN_OPTIONS})  # fmt: skip

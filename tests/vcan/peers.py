@@ -30,6 +30,7 @@ SCENARIO = "paper-0.9-0.3"
 # Simulated seconds per run: Python in the VM is ~30 times slower than on the host and a run's
 # start-up (imports) costs about a minute there, so runs are short and each carries many checks.
 DURATION_S = 1.5
+PYTHONCAN_OPTIONS = ("-i", "socketcan", "-c", CHANNEL, "-b", "500000")  # vcan0 opened by python-can's own bus options
 DIAG_IDS = (0x7A0, 0x7A8, 0x7DF)  # dbc/aog_diag.toml's ISO-TP ids: the tester's and the ECU's frames after the run, not the ICD's
 # wall time one `hil run` may take in the VM (measured: about 330 s once the nodes took their
 # first step ahead of the barrier, about 190 s since their imports were cut)
@@ -145,13 +146,14 @@ def node_logs(out: Path) -> str:
 
 
 class HilRecord:
-    """``hil record --bus socketcan:vcan0 --out PATH`` as a process, waited for until READY; it
+    """``hil record --bus socketcan:vcan0 --out PATH`` (or the bus given by ``bus_args``, such as
+    python-can's own options, ``PYTHONCAN_OPTIONS``) as a process, waited for until READY; it
     stops by itself at the end of the run (PLANT_STATUS Phase >= 2)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, bus_args: tuple[str, ...] = ("--bus", BUS)):
         self.path = Path(path)
         self.err = self.path.with_suffix(self.path.suffix + ".stderr")
-        self.proc = subprocess.Popen(hil_cmd("record", "--bus", BUS, "--out", str(self.path)), stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen(hil_cmd("record", *bus_args, "--out", str(self.path)), stdout=subprocess.PIPE,
                                      stderr=open(self.err, "w"), text=True)  # fmt: skip
 
     def wait_ready(self, timeout_s: float = 300) -> None:
@@ -248,8 +250,9 @@ class InjectedRun:
 
 
 def run_with_injections(out: Path, capture_path: Path, run_args: tuple[str, ...], frames: list[str], *,
-                        record_to: tuple[Path, ...] = (), after_sensors: int = 40) -> InjectedRun:  # fmt: skip
-    """`hil run` on vcan0 with candump (and a `hil record` per ``record_to``) listening from
+                        record_to: tuple[Path, ...] = (), after_sensors: int = 40, record_bus: dict | None = None) -> InjectedRun:  # fmt: skip
+    """`hil run` on vcan0 with candump (and a `hil record` per ``record_to``, on the bus arguments
+    ``record_bus`` gives it, ``--bus socketcan:vcan0`` by default) listening from
     before its first frame; once ``after_sensors`` WHEEL_SPEEDS frames have passed (the run has
     started and every node's supervision is fresh), ``frames`` go out through cansend, one
     process each, while the run goes on.
@@ -261,7 +264,7 @@ def run_with_injections(out: Path, capture_path: Path, run_args: tuple[str, ...]
     recorders: list[HilRecord] = []
     try:
         with Candump(capture_path) as capture, open_bus(SPEC, can_filters=id_filters([0x110])) as watch:
-            recorders = [HilRecord(path) for path in record_to]
+            recorders = [HilRecord(path, *([record_bus[path]] if path in (record_bus or {}) else [])) for path in record_to]
             for r in recorders:
                 r.wait_ready()
             proc = subprocess.Popen(run_cmd(out, *run_args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

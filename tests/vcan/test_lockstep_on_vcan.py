@@ -105,7 +105,8 @@ def same_frames(a: list, b: list) -> bool:
 
 
 def test_three_recorders_agree_frame_for_frame(lockstep_run):
-    """candump -L, hil record to .asc and to .blf, all listening before the first frame: the
+    """candump -L, hil record to .asc and to .blf (the latter opening vcan0 by python-can's own
+    options, ``-i socketcan -c vcan0 -b 500000``), all listening before the first frame: the
     two hil recordings are the capture up to the end-of-run frame, injected frames included,
     and the run's own bus.log (its recorder starts with the run) is a contiguous part of it:
     every frame, none twice, each id's in order (``same_frames``)."""
