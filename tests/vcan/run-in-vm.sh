@@ -90,10 +90,10 @@ if [ "${1:-}" = "--guest" ]; then
     # Two halves at once, each in a network namespace of its own with a vcan0 of its own, so
     # their runs never see each other's frames: the guest has two CPUs, which one pytest at a
     # time left partly idle (the tier 609 -> 484 s; docs/testing.md). The files that share the
-    # session's lockstep run stay together, with the diagnostic run beside them (the halves then
-    # take about as long); every other file, a new one too, goes to the second.
+    # session's lockstep run stay together, with the socket options' short tests beside them (the
+    # halves then take about as long); every other file, a new one too, goes to the second.
     first=(tests/vcan/test_lockstep_on_vcan.py tests/vcan/test_faults_on_vcan.py tests/vcan/test_replay_on_vcan.py
-           tests/vcan/test_diag_on_vcan.py)
+           tests/vcan/test_socket_options_on_vcan.py)
     half "$out" a "${first[@]}" &
     pid_a=$!
     half "$out" b "${first[@]/#/--ignore=}" tests/vcan &

@@ -25,7 +25,7 @@ from hil.bus.transport import CAN_EFF_FLAG, id_filters, kernel_filters, open_bus
 from hil.nodes.node import ENOBUFS_RETRIES
 from hil.nodes.node import Node
 from plant.ecu_model import BrakeStatus, EcuFault
-from tests.vcan.peers import CHANNEL, SPEC, cansend, e2e_fields, fault_frames, load_dbc, with_good_crc
+from tests.vcan.peers import CHANNEL, PYTHONCAN_OPTIONS, SPEC, cansend, e2e_fields, fault_frames, load_dbc, with_good_crc
 
 pytestmark = pytest.mark.vcan
 
@@ -156,3 +156,29 @@ def test_enobufs_is_retried_counted_and_never_raised(qdisc):
         heard = drain(listener, 0.5)
     assert st["tx_dropped"] == {"BRAKE_STATUS": 5} and st["tx_retries"] == 5 * ENOBUFS_RETRIES, st
     assert not st["sent"] and not heard, (st["sent"], len(heard))
+
+
+def test_hil_check_opens_vcan0_by_pythoncans_own_options(capsys):
+    """``hil check -i socketcan -c vcan0 -b 500000``, python-can's own bus options, called in this
+    process (a process of its own costs a minute of the guest's CPU; hil record's are the
+    lockstep run's BLF recorder, tests/vcan/conftest.py), with frames from a bus of this test's
+    own on vcan0 during its window."""
+    import threading
+
+    from hil.cli import main
+
+    def send():
+        with open_bus(SPEC) as bus:
+            for i in range(40):
+                bus.send(can.Message(arbitration_id=0x7F0, data=bytes([i] * 8), is_extended_id=False))
+                time.sleep(0.01)
+
+    sender = threading.Timer(0.1, send)
+    sender.start()
+    try:
+        rc = main(["check", *PYTHONCAN_OPTIONS, "--duration", "0.8"])
+    finally:
+        sender.join()
+    said = capsys.readouterr().out
+    assert "socketcan:vcan0,bitrate=500000, 0.8 s" in said, said[-800:]
+    assert rc == 1 and "frames of ids the DBC does not define" in said, (rc, said[-1500:])  # the rig's messages missing; 0x7F0 unknown
