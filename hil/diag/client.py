@@ -30,6 +30,7 @@ class Tester:
     def __init__(self, bus: can.BusABC, desc: Description):
         self.bus, self.desc = bus, desc
         self._client = self._stack = None
+        self.retries = 0  # requests asked again after no answer within P2
 
     def __enter__(self) -> Tester:
         import isotp
@@ -107,13 +108,20 @@ class Tester:
 
         name = SERVICE_NAMES.get(sid, f"{sid:#04x}")
         try:
-            return call(self._client)
+            try:
+                return call(self._client)
+            except ex.TimeoutException:
+                # no answer within P2: asked once more, as testers do (ISO 14229-2 lets the client
+                # repeat a request); a late answer to the first is dropped with the receive queue
+                self.retries += 1
+                return call(self._client)
         except ex.NegativeResponseException as e:
             code = e.response.code
             raise DiagError(f"{name}: negative response {code:#04x} {NRC.get(code, e.response.code_name)}") from None
         except ex.TimeoutException:
             raise DiagError(f"{name}: no answer from {self.desc.request_id:#05x} on the response id {self.desc.response_id:#05x} "
-                            f"within P2 {self.desc.p2_s * 1e3:g} ms (P2* {self.desc.p2_star_s * 1e3:g} ms after a response pending)") from None
+                            f"within P2 {self.desc.p2_s * 1e3:g} ms (P2* {self.desc.p2_star_s * 1e3:g} ms after a response pending), "
+                            "asked twice") from None
         except (ex.InvalidResponseException, ex.UnexpectedResponseException) as e:
             raise DiagError(f"{name}: an answer that is not one: {e}") from None
 

@@ -158,27 +158,31 @@ def test_enobufs_is_retried_counted_and_never_raised(qdisc):
     assert not st["sent"] and not heard, (st["sent"], len(heard))
 
 
-def test_hil_check_opens_vcan0_by_pythoncans_own_options(capsys):
+def test_hil_check_opens_vcan0_by_pythoncans_own_options(tmp_path, capsys):
     """``hil check -i socketcan -c vcan0 -b 500000``, python-can's own bus options, called in this
     process (a process of its own costs a minute of the guest's CPU; hil record's are the
-    lockstep run's BLF recorder, tests/vcan/conftest.py), with frames from a bus of this test's
-    own on vcan0 during its window."""
+    lockstep run's BLF recorder, tests/vcan/conftest.py), while a bus of this test's own sends
+    BRAKE_STATUS on vcan0 during its window."""
+    import json
     import threading
 
     from hil.cli import main
 
+    codec = RigCodec()
+
     def send():
         with open_bus(SPEC) as bus:
-            for i in range(40):
-                bus.send(can.Message(arbitration_id=0x7F0, data=bytes([i] * 8), is_extended_id=False))
+            for k in range(60):
+                bus.send(codec.encode("BRAKE_STATUS", brake_status_frame(BrakeStatus(1000.0, 1000.0, False, False, EcuFault.NONE)), k & 0xF))
                 time.sleep(0.01)
 
     sender = threading.Timer(0.1, send)
     sender.start()
     try:
-        rc = main(["check", *PYTHONCAN_OPTIONS, "--duration", "0.8"])
+        main(["check", *PYTHONCAN_OPTIONS, "--messages", "BRAKE_STATUS", "--duration", "0.8", "--json", str(tmp_path / "c.json")])
     finally:
         sender.join()
     said = capsys.readouterr().out
     assert "socketcan:vcan0,bitrate=500000, 0.8 s" in said, said[-800:]
-    assert rc == 1 and "frames of ids the DBC does not define" in said, (rc, said[-1500:])  # the rig's messages missing; 0x7F0 unknown
+    got = json.loads((tmp_path / "c.json").read_text())["messages"]["BRAKE_STATUS"]
+    assert got["frames"] >= 20 and got["crc_errors"] == 0 and got["counter_errors"] == 0, got
