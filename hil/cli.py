@@ -11,12 +11,12 @@ import sys
 from hil.errors import IO_ERROR_EXIT, HilError, RunIOError
 from hil.artefacts.names import RunStatus
 
-NODE_COMMANDS = ("plant", "controller", "brake-ecu", "record")  # the processes hil run starts
+NODE_COMMANDS = ("plant", "controller", "brake-ecu", "restbus", "record")  # the processes hil run starts
 
 
 # commands that read no MF4 through python-can; those that write one (hil run's bus.mf4) write
 # it through hil.artefacts.mf4, which loads python-can's MF4 module again once it is needed
-NO_MF4 = ("plant", "controller", "brake-ecu", "check", "run", "sil", "compare", "test")
+NO_MF4 = ("plant", "controller", "brake-ecu", "restbus", "check", "run", "sil", "compare", "test")
 
 
 def _command_word(argv: list[str]) -> str | None:
@@ -56,7 +56,7 @@ if _without_mf4(sys.argv[1:]) and __name__ == "__main__":
 # every subcommand and its module in hil/commands, in the order ``hil --help`` lists them
 COMMANDS = {"run": "run", "sil": "sil", "compare": "compare", "sweep": "sweep", "sweep-m": "sweep_m", "test": "test",
             "review": "review", "snapshot": "snapshot", "export": "export", "plant": "plant", "controller": "controller",
-            "brake-ecu": "brake_ecu", "record": "record", "check": "check", "busload": "busload", "bench": "bench",
+            "brake-ecu": "brake_ecu", "restbus": "restbus", "record": "record", "check": "check", "busload": "busload", "bench": "bench",
             "faults": "faults", "results": "results", "oracle": "oracle", "diag": "diag"}  # fmt: skip
 
 

@@ -8,8 +8,12 @@ nose wheel's, as the controllers use it.
 
 Without a valid command for ``command_timeout_s`` it holds the mean of the last valid command's
 two torques on both gears, under the smaller of the two anti-skid scales: symmetric braking
-keeps decelerating without yawing the aircraft. It reports CMD_TIMEOUT. Without valid wheel
-speeds the anti-skid holds its scales (slip from stale speeds would never recover).
+keeps decelerating without yawing the aircraft. It reports CMD_TIMEOUT. ``degraded`` (the
+caller's verdict on the aircraft data the ECU needs besides its commands: weight on wheels, air
+data...) gives the same symmetric braking on the commands as they come, and DEGRADED: without
+knowing the aircraft is on the ground and rolling, an ECU does not trust a differential
+command. Without valid wheel speeds the anti-skid holds its scales (slip from stale speeds
+would never recover).
 
 A brake whose hydraulics fail (``capacity``, the share of its torque it can still give: a fault
 the caller injects) follows its command only up to what is left. The ECU watches each brake as
@@ -37,6 +41,7 @@ class EcuFault(IntEnum):
     CMD_TIMEOUT = 1
     CMD_INVALID = 2
     HYDRAULIC = 3
+    DEGRADED = 4  # the aircraft data it needs is missing or implausible: symmetric braking only
 
 
 @dataclass(frozen=True)
@@ -77,11 +82,12 @@ class BrakeEcu:
     def step(
         self, t_s: float, dt_s: float, cmd: tuple[float, float] | None,
         wheel_speeds_radps: tuple[float, float, float] | None, capacity: tuple[float, float] = (1.0, 1.0),
+        degraded: bool = False,
     ) -> BrakeStatus:  # fmt: skip
         """Advance ``dt_s`` from ``t_s``. ``cmd`` (left, right torque) is None when no valid
         command came this period; ``wheel_speeds_radps`` (nose, left, right) None when they
         are not valid; ``capacity`` each brake's share of its maximum torque its hydraulics can
-        still give (1: sound, 0: no pressure)."""
+        still give (1: sound, 0: no pressure); ``degraded`` symmetric braking, as above."""
         fault = EcuFault.NONE
         if cmd is not None:
             self._last_cmd, self._last_cmd_t = cmd, t_s
@@ -91,6 +97,9 @@ class BrakeEcu:
         else:
             mean = 0.5 * (self._last_cmd[0] + self._last_cmd[1])
             target, fault = (mean, mean), EcuFault.CMD_TIMEOUT
+        if degraded and fault == EcuFault.NONE:
+            mean = 0.5 * (target[0] + target[1])
+            target, fault = (mean, mean), EcuFault.DEGRADED
         if wheel_speeds_radps is not None:
             self._antiskid(dt_s, wheel_speeds_radps)
         active = (self.scale[0] < 1.0, self.scale[1] < 1.0)

@@ -137,6 +137,8 @@ class RigCodec:
             for mm in signal_map.messages:
                 renamed = tuple((lo, ph) for lo, ph in mm.signals if lo != ph)
                 self._where[mm.logical] = Where(str(signal_map.dbc), mm.physical, renamed)
+            for rb in signal_map.restbus_sent:
+                self._where[rb.name] = Where(str(signal_map.dbc), rb.name)
         self._check_rig_messages()
         self._specs: dict[str, Spec] = {
             m.name: build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""))
@@ -196,6 +198,15 @@ class RigCodec:
 
     def message_names(self) -> tuple[str, ...]:
         return tuple(self._specs)
+
+    @property
+    def restbus(self) -> tuple:
+        """The restbus's messages (``hil.config.restbus.RestbusMessage``) this codec's map lists, sent or not."""
+        return () if self.signal_map is None else self.signal_map.restbus
+
+    def restbus_names(self) -> tuple[str, ...]:
+        """The messages the restbus sends (each a message of this codec, under its DBC name)."""
+        return tuple(r.name for r in self.restbus if r.sent)
 
     def signal_names(self, name: str) -> tuple[str, ...]:
         """The signals a caller gives to ``encode``/``quantise`` (Counter and Crc excluded)."""

@@ -12,6 +12,7 @@ from hil.bus.codec import RigCodec, load_codec
 from hil.bus.dbc import DEFAULT_DBC
 from hil.bus.netns import in_private_netns, reexec_in_private_netns, setup_loopback_multicast
 from hil.bus.transport import open_bus, parse_bus_spec
+from hil.config.fault_plan import check_restbus
 from hil.config.ranges import check_ranges
 from hil.config.scenario import Scenario
 from hil.errors import ConfigError
@@ -147,6 +148,7 @@ def check_bus_scenario(scenario: Scenario, codec: RigCodec) -> None:
     if abs(scenario.control_period_s - cycle) > 1e-9:
         raise ConfigError(scenario.source, "sim.control_period_s", f"the DBC's sensor cycle, {cycle:g} s, for a bus run", scenario.control_period_s)
     check_ranges(codec, scenario)
+    check_restbus(scenario.faults, codec, scenario.source)  # [[faults.restbus]] against this run's map
 
 
 def check_startup_timeout(seconds: float, option: str = "--startup-timeout") -> None:

@@ -49,6 +49,13 @@ def add_subparser(sub, common) -> None:
                    help="instead: the rig in real time (hil run --mode realtime --duration 20, mpc, brake ECU) "
                         "--repeat times: deadline misses, message rates against the DBC, sensor-to-command latency")  # fmt: skip
     p.add_argument("--duration", type=float, default=20.0, help="with --rig: simulated seconds a run (default: 20)")
+    p.add_argument("--restbus", action="store_true",
+                   help="instead: the restbus node's send timing, period p50/p99/max per message, from --repeat real-time runs "
+                        "of --duration on --signal-map (default: the example supplier map); docs/bench.md")  # fmt: skip
+    p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="with --restbus: a map with a [restbus]")
+    p.add_argument("--bus", default=None, help="with --restbus: the bus (default: hil run's, udp_multicast here)")
+    p.add_argument("--docs", type=Path, default=None, metavar="FILE",
+                   help="with --restbus: also write the table into FILE between its restbus-timing markers")
     p.add_argument("--live", action="store_true",
                    help="with --rig: each repeat twice, back to back, without and with hil run --live and a viewer "
                         "connected: both medians and the live view's cost")  # fmt: skip
@@ -66,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     _whole("--repeat", args.repeat, 1)
     if args.rig:
         return run_rig(args)
+    if args.restbus:
+        return run_restbus(args)
     names = controller_names() if args.controllers == "all" else [c.spec for c in controller_list(args.controllers)]
     sweep_repeat = min(args.repeat, 3) if args.sweep_repeat is None else args.sweep_repeat
     _whole("--sweep-repeat", sweep_repeat, 0)
@@ -115,4 +124,39 @@ def run_rig(args: argparse.Namespace) -> int:
         print(f"  {k:24s} {v:10.3f}" + (f" {report['median_live'][k]:10.3f} (live)" if args.live else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def run_restbus(args: argparse.Namespace) -> int:
+    """The restbus node's send timing: ``--repeat`` real-time runs, medians per message."""
+    import datetime
+    import shlex
+
+    from hil.bench.report import say
+    from hil.bench.restbus import median, restbus_once, table, write_docs
+    from hil.bus.codec import load_codec
+    from hil.bus.dbc import shipped
+
+    signal_map = args.signal_map or shipped("examples") / "supplier_ecu.toml"
+    if not load_codec(None, signal_map).restbus_names():
+        raise ConfigError("--signal-map", "restbus", "a map with a [restbus] that sends something", str(signal_map))
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
+        for i in range(args.repeat):
+            runs.append(restbus_once(args.scenario, args.duration, Path(tmp) / f"run{i}", signal_map, args.bus))
+            say(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{n} p99 {m.get('p99_ms', float('nan')):.2f} ms" for n, m in runs[-1]["messages"].items()))
+    command = "hil " + shlex.join(getattr(args, "argv", ["bench", "--restbus"]))
+    report = {"scenario": load_scenario(args.scenario).name, "repeat": args.repeat, "duration_s": args.duration, "bus": runs[0]["bus"],
+              "signal_map": Path(signal_map).name, "command": command, "date": datetime.date.today().isoformat(),
+              "median": median(runs), "runs": runs}  # fmt: skip
+    if args.json == "-":
+        print(json.dumps(report, indent=2))
+        return 0
+    text = table(report)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    if args.docs:
+        write_docs(args.docs, text, report["command"])
+        say(f"table written into {args.docs}")
     return 0

@@ -21,6 +21,7 @@ def add_subparser(sub, common) -> None:
     add_node_arguments(p, out_help="run folder to write")
     p.add_argument("--brakes", choices=("internal", "ecu"), default="internal",
                    help="internal: the plant's own hydraulics track BRAKE_TORQUE_CMD; ecu: apply BRAKE_STATUS (default: internal)")  # fmt: skip
+    p.add_argument("--restbus", action="store_true", help="wait at the start barrier for the restbus node too (hil run passes it)")
     p.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds (default: the scenario's max_time_s)")
     p.set_defaults(func=run)
 
@@ -29,7 +30,7 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario)
     with node_bus(args, scenario) as (codec, bus):
         node = PlantNode(scenario, bus, codec, brakes=args.brakes, out_dir=args.out, duration_s=args.duration,
-                         startup_timeout_s=args.startup_timeout, recording=recording_arg(args))  # fmt: skip
+                         startup_timeout_s=args.startup_timeout, recording=recording_arg(args), restbus=args.restbus)  # fmt: skip
         node.node.run_id = args.run_id
         node.node.install_signal_handlers()
         node.node.announce_ready()

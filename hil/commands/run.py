@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shlex
@@ -62,6 +63,9 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--diag", choices=("read", "read-clear"), default=None,
                    help="at the run's end, read the brake ECU's DTCs over UDS (the rig's own ECU, or an external one) "
                         "into dtcs.json; read-clear then clears them and reads again (docs/ecu.md#diagnostics-dtcs-over-uds)")  # fmt: skip
+    p.add_argument("--restbus", choices=("on", "off"), default="on",
+                   help="on (default): where the signal map has a [restbus], a restbus node sends the rest of the ECU's bus "
+                        "(weight on wheels, air data, autobrake...); off: none, as a bench without it (docs/bench.md)")  # fmt: skip
     p.add_argument("--no-plot", action="store_true",
                    help="skip plot.png (faster: on a slow PC the plot is the longest of the files written at the end)")  # fmt: skip
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
@@ -119,7 +123,8 @@ def run(args) -> int:
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
                    run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after,
-                   controller_name=name, verbose=args.verbose, diag=args.diag or "")  # fmt: skip
+                   controller_name=name, verbose=args.verbose, diag=args.diag or "",
+                   restbus=args.restbus == "on" and bool(codec.restbus_names()))  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:
@@ -127,6 +132,28 @@ def run(args) -> int:
         raise
     report(args, bus, result)
     return 0
+
+
+def _restbus_lines(args, out: Path) -> None:
+    """Under a map with a [restbus]: what the restbus sent, and whether the brake ECU had to do
+    without it (its degraded mode, and what it lacked), from the nodes' own files."""
+    def read(name: str) -> dict:
+        try:
+            return json.loads((out / "nodes" / name).read_text())
+        except (OSError, ValueError):
+            return {}
+
+    rest, becu = read("rest.json"), read("becu.json")
+    if rest:
+        cycles = ", ".join(f"{n} {c['cycle_ms']:g} ms" for n, c in rest.get("restbus", {}).items())
+        unsent = ", ".join(f"{n} ({k})" for n, k in rest.get("not_sent", {}).items())
+        print(f"  {'restbus':22s} {sum(rest.get('sent', {}).values())} frames: {cycles}" + (f"; not sent: {unsent}" if unsent else ""))
+    elif args.signal_map is not None and args.restbus == "off":
+        print(f"  {'restbus':22s} off (--restbus off): the brake ECU hears only the rig's messages")
+    if becu.get("degraded_periods"):
+        lacking = ", ".join(f"{m} {n}" for m, n in becu.get("aircraft_data_lacking", {}).items())
+        print(f"  {'BRAKE ECU DEGRADED':22s} {becu['degraded_periods']} of {becu.get('periods')} periods: symmetric braking, "
+              f"DTC C1016; periods lacking {lacking}")  # fmt: skip
 
 
 def report(args, bus: str, result: dict) -> None:
@@ -145,6 +172,7 @@ def report(args, bus: str, result: dict) -> None:
     if args.mode == "realtime" and t.get("plant_realtime_priority") is False:
         print(f"  {'real-time priority':22s} none: SCHED_FIFO needs root (CAP_SYS_NICE); the deadlines above are the "
               "default scheduler's")  # fmt: skip
+    _restbus_lines(args, Path(args.out))
     rejected = {n: r for n, e in t["per_message"].items() for r in [e["rejected"]] if any(r.values())}
     print(f"  {'rejected frames':22s} {rejected or 'none'}")
     saturated = {f"{n}: {sig}": c for n, h in t.get("bus_health", {}).items() for sig, c in (h.get("saturated") or {}).items()}

@@ -34,6 +34,13 @@ Schema (every key optional; unknown keys are errors naming file and key)::
     node = "CTRL"                     # PLANT, CTRL or BECU
     stop_s = 12.0
 
+    [[faults.restbus]]                # a restbus message's (hil.config.restbus), checked against the run's map
+    message = "LGCIU_WOW"
+    signal = "WOW_Left"               # with value: this signal sends it ...
+    value = 0.0
+    from_s = 3.0                      # ... from this time on
+    stop_s = 3.0                      # and the frame faults of [[faults.message]], by the same keys
+
     [[faults.brake]]                  # a brake's hydraulics fail (the emulated ECU's, --brakes ecu)
     side = "left"                     # left or right main gear
     from_s = 3.0                      # from this simulated time on ...
@@ -73,12 +80,13 @@ LOG_NAMES = {"PLANT": "plant", "CTRL": "controller", "BECU": "brake-ecu"}  # the
 DEFAULT_CORRUPT_PROBABILITY = 0.1
 
 _FAULTS_KEYS = ("seed", "sensor_loss_probability", "sensor_stop_s", "corrupt_frames", "corrupt_probability",
-                "message", "signal", "node", "brake")  # fmt: skip
+                "message", "signal", "node", "brake", "restbus")  # fmt: skip
 _MESSAGE_KEYS = ("message", "loss_probability", "delay_s", "jitter_s", "duplicate_probability",
                  "freeze_counter_from_s", "corrupt_from_s", "stop_s")  # fmt: skip
 _SIGNAL_KEYS = ("message", "signal", "bias", "noise_std", "from_s", "stuck_from_s")
 _NODE_KEYS = ("node", "stop_s")
 _BRAKE_KEYS = ("side", "from_s", "capacity")
+_RESTBUS_KEYS = ("message", "signal", "value", "from_s", *_MESSAGE_KEYS[1:])
 SIDES = ("left", "right")
 _TIME = "[0, 600]"  # a scenario's max_time_s is at most 600 s
 
@@ -113,6 +121,7 @@ class SignalFaults:
     noise_std: float = 0.0
     from_s: float = 0.0
     stuck_from_s: float | None = None
+    value: float | None = None  # sent instead of the signal's own value from ``from_s`` on
 
 
 @dataclass(frozen=True)
@@ -128,6 +137,7 @@ class Faults:
     signals: tuple[SignalFaults, ...] = ()
     node_stops: tuple[tuple[str, float], ...] = ()  # (node, stop_s)
     brakes: tuple[tuple[str, float, float], ...] = ()  # (side, from_s, capacity)
+    restbus: tuple[tuple[str, str, str | None], ...] = ()  # (key, message, signal) to check against the run's map
 
     @property
     def active(self) -> bool:
@@ -220,7 +230,52 @@ def parse_faults(raw: Any, source: str) -> Faults:
         if at is None:
             r.fail(f"{key}.stop_s", f"a number in {_TIME} (the key is required)", Said("nothing"))
         stops.append((node, at))
-    return Faults(seed, loss, stop, corrupt, corrupt_p, tuple(messages), tuple(signals), tuple(stops), _brakes(r, t))
+    restbus = _restbus(r, t, messages, signals)
+    return Faults(seed, loss, stop, corrupt, corrupt_p, tuple(messages), tuple(signals), tuple(stops), _brakes(r, t), restbus)
+
+
+def _restbus(r: Reader, t: dict, messages: list, signals: list) -> tuple[tuple[str, str, str | None], ...]:
+    """[[faults.restbus]] into the same frame and value faults as the rig's messages get; which
+    messages and signals there are is the run's signal map's, checked by ``check_restbus``."""
+    named: list[tuple[str, str, str | None]] = []
+    for i, e in enumerate(r.entries(t.get("restbus", []), "faults.restbus")):
+        key = f"faults.restbus[{i}]"
+        r.table(e, key, _RESTBUS_KEYS, "[[faults.restbus]]")
+        msg = e.get("message")
+        if not isinstance(msg, str) or not msg:
+            r.fail(f"{key}.message", "a restbus message's name (the key is required)", msg if "message" in e else Said("nothing"))
+        if any(m.message == msg for m in messages):
+            r.fail(f"{key}.message", "one entry per message", msg)
+        signal = e.get("signal")
+        if (signal is None) != ("value" not in e):
+            r.fail(f"{key}.{'value' if signal is not None else 'signal'}", "signal and value together", Said("one without the other"))
+        if signal is not None:
+            signals.append(SignalFaults(msg, str(signal), value=r.number(e, f"{key}.value", None),
+                                        from_s=r.number(e, f"{key}.from_s", "[0, 600]", 0.0)))  # fmt: skip
+        frame = MessageFaults(
+            msg,
+            loss_probability=r.number(e, f"{key}.loss_probability", "[0, 1]", 0.0),
+            delay_s=r.number(e, f"{key}.delay_s", "[0, 10]", 0.0),
+            jitter_s=r.number(e, f"{key}.jitter_s", "[0, 10]", 0.0),
+            duplicate_probability=r.number(e, f"{key}.duplicate_probability", "[0, 1]", 0.0),
+            freeze_counter_from_s=r.number(e, f"{key}.freeze_counter_from_s", "[0, 600]", None),
+            corrupt_from_s=r.number(e, f"{key}.corrupt_from_s", "[0, 600]", None),
+            stop_s=r.number(e, f"{key}.stop_s", "[0, 600]", None),
+        )  # fmt: skip
+        if frame != MessageFaults(msg):
+            messages.append(frame)
+        named.append((key, msg, None if signal is None else str(signal)))
+    return tuple(named)
+
+
+def check_restbus(faults: Faults, codec, source: str) -> None:
+    """Every [[faults.restbus]] names a message the run's restbus sends, and a value signal of it."""
+    sent = codec.restbus_names()
+    for key, msg, signal in faults.restbus:
+        if msg not in sent:
+            raise ConfigError(source, f"{key}.message", f"a message the restbus sends ({', '.join(sent) or 'none: the map has no [restbus]'})", msg)
+        if signal is not None and signal not in codec.signal_names(msg):
+            raise ConfigError(source, f"{key}.signal", f"a value signal of {msg} ({', '.join(codec.signal_names(msg))})", signal)
 
 
 def _brakes(r: Reader, t: dict) -> tuple[tuple[str, float, float], ...]:

@@ -65,6 +65,7 @@ from cantools.database.can import Database, Message, Signal
 from hil.bus import dbc as dbcmod
 from hil.bus.icd_rules import CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, id_text
 from hil.bus.signals import COMMAND_MESSAGES, SENSOR_MESSAGES
+from hil.config.restbus import RestbusMessage, read_restbus
 from hil.errors import ConfigError
 
 # paired by their alive counter: the controller groups one period's sensors by it, the plant
@@ -95,10 +96,15 @@ class SignalMap:
     messages: tuple[MessageMap, ...]
     kept: tuple[str, ...]  # rig messages taken unchanged from the rig's DBC
     database: Database
+    restbus: tuple[RestbusMessage, ...] = ()  # the rest of the ECU's bus (hil.config.restbus), sent or listed
 
     @property
     def schemes(self) -> dict[str, E2EScheme]:
-        return {m.logical: m.scheme for m in self.messages}
+        return {**{m.logical: m.scheme for m in self.messages}, **{r.name: r.scheme for r in self.restbus if r.sent}}
+
+    @property
+    def restbus_sent(self) -> tuple[RestbusMessage, ...]:
+        return tuple(r for r in self.restbus if r.sent)
 
     @property
     def fixed(self) -> dict[str, dict[str, float]]:
@@ -185,7 +191,7 @@ class _Reader:
             raise self.fail("toml", "a TOML file", str(exc)) from None
         except OSError as exc:
             raise self.fail("file", "a readable file", str(exc)) from None
-        self.only("", data, ("dbc", "nodes", "messages"))
+        self.only("", data, ("dbc", "nodes", "messages", "restbus"))
         if "dbc" not in data:
             raise self.fail("dbc", "the path of the DBC the map refers to", "no dbc key")
         dbc_path = (self.path.parent / self.string("dbc", data["dbc"])).resolve()
@@ -197,7 +203,8 @@ class _Reader:
         maps = [self._message(name, entry) for name, entry in messages.items()]
         kept = tuple(n for n in self.rig_names if n not in messages)
         self._check_ids(kept)
-        return SignalMap(self.path, dbc_path, tuple(self.nodes.items()), tuple(maps), kept, self._database(maps))
+        restbus = read_restbus(self, data["restbus"], self.sup, self.nodes, self.taken) if "restbus" in data else ()
+        return SignalMap(self.path, dbc_path, tuple(self.nodes.items()), tuple(maps), kept, self._database(maps, restbus), restbus)
 
     def _nodes(self, table: dict) -> dict[str, str]:
         rig_nodes = [n.name for n in self.rig.nodes]
@@ -387,13 +394,18 @@ class _Reader:
                 raise self.fail(f"messages.{name}", f"a map for {name}: kept from the rig's DBC its id {id_text(fid)} collides with the DBC's",
                                 sup_ids[fid])  # fmt: skip
 
-    def _database(self, maps: list[MessageMap]) -> Database:
+    def _database(self, maps: list[MessageMap], restbus=()) -> Database:
         by_logical = {m.logical: m for m in maps}
         messages = []
         for rig_msg in self.rig.messages:
             m = by_logical.get(rig_msg.name)
             messages.append(rig_msg if m is None else _logical_message(rig_msg, self.sup.get_message_by_name(m.physical), m))
-        return Database(messages=messages, nodes=list(self.rig.nodes), buses=list(self.rig.buses), strict=True,
+        # the restbus's messages under their own names; their senders are nodes of the bus too
+        rig_node = {sup: rig for rig, sup in self.nodes.items()}
+        sent = [_restbus_message(self.sup.get_message_by_name(r.name), rig_node) for r in restbus if r.sent]
+        senders = {r.sender for r in restbus if r.sent}
+        nodes = [*self.rig.nodes, *(n for n in self.sup.nodes if n.name in senders)]
+        return Database(messages=messages + sent, nodes=nodes, buses=list(self.rig.buses), strict=True,
                         dbc_specifics=self._specifics())  # fmt: skip
 
     def _specifics(self):
@@ -423,6 +435,20 @@ def _logical_message(rig_msg: Message, pm: Message, m: MessageMap) -> Message:
     ]
     # the supplier's frame format goes along: FD, its bit-rate switch (CANFD_BRS in dbc_specifics), a 29-bit id
     return Message(frame_id=pm.frame_id, name=rig_msg.name, length=pm.length, signals=signals, senders=list(rig_msg.senders),
+                   cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
+                   dbc_specifics=pm.dbc, strict=True)  # fmt: skip
+
+
+def _restbus_message(pm: Message, rig_node: dict[str, str]) -> Message:
+    """A restbus message as the supplier's DBC has it, its receivers under the rig's node names
+    where the map names them (the BSCU is the rig's BECU), so the rig's nodes take it."""
+    signals = [
+        Signal(name=s.name, start=s.start, length=s.length, byte_order=s.byte_order, is_signed=s.is_signed,
+               raw_initial=s.raw_initial, raw_invalid=s.raw_invalid, conversion=s.conversion, minimum=s.minimum,
+               maximum=s.maximum, unit=s.unit, comment=s.comment, receivers=[rig_node.get(r, r) for r in s.receivers])  # fmt: skip
+        for s in pm.signals
+    ]
+    return Message(frame_id=pm.frame_id, name=pm.name, length=pm.length, signals=signals, senders=list(pm.senders),
                    cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
                    dbc_specifics=pm.dbc, strict=True)  # fmt: skip
 

@@ -10,7 +10,11 @@ The monitors run every period the ECU steps, on what it sees (``monitor``):
 - C1014 hydraulic fault: BRAKE_STATUS.Fault HYDRAULIC, a brake more than 10 % of its maximum torque
   short of the ECU's model of a sound one (plant.ecu_model);
 - C1015 wheel speed implausible: WHEEL_SPEEDS not valid once they have come, or a main wheel
-  spinning faster than 1.5 x the nose wheel + 5 rad/s while the nose wheel rolls.
+  spinning faster than 1.5 x the nose wheel + 5 rad/s while the nose wheel rolls;
+- C1016 aircraft data lost: under a signal map with a ``[restbus]``, a message of it not valid
+  or off its ``expect`` (hil.config.restbus), from the run's first period: an ECU without its
+  aircraft data is degraded from power-on. While C1016 is testFailed (its debounce passed, the
+  condition still there) the ECU is in its degraded mode (``degraded``).
 
 A monitor whose condition cannot be judged yet (no command, no wheel speeds this cycle) does not
 report: its testNotCompleted bits stay. The memory lives as long as the process: across the
@@ -23,7 +27,7 @@ from __future__ import annotations
 import struct
 
 from hil.diag.description import Description, load_description
-from hil.diag.dtc import DtcMemory, Snapshot, status_names
+from hil.diag.dtc import TEST_FAILED, DtcMemory, Snapshot, status_names
 from hil.diag.link import IsoTpLink
 from hil.diag.server import UdsServer, parse_snapshot, snapshot_bytes
 from plant.ecu_model import BrakeStatus, EcuFault
@@ -60,9 +64,14 @@ class EcuDiagnostics:
     def service(self, now_s: float) -> None:
         self.link.service(now_s)
 
-    def monitor(self, t_s: float, st: BrakeStatus, cmd, wheels) -> None:
-        """This period's monitors, on the ECU's status, the command it took (None: none valid)
-        and the wheel speeds (None: not valid)."""
+    @property
+    def degraded(self) -> bool:
+        """The aircraft data's DTC is failing now, past its debounce: the ECU's degraded mode."""
+        return "C1016" in self._known and bool(self.memory.status("C1016") & TEST_FAILED)
+
+    def monitor(self, t_s: float, st: BrakeStatus, cmd, wheels, aircraft_data_bad: list[str] | None = None) -> None:
+        """This period's monitors, on the ECU's status, the command it took (None: none valid),
+        the wheel speeds (None: not valid) and the restbus messages it lacks (None: no restbus)."""
         self.fault = st.fault
         if cmd is not None:
             self._had_command, self._last_cmd = True, cmd
@@ -78,6 +87,7 @@ class EcuDiagnostics:
             "C1013": rejected > self._rejected if self._had_frames else None,
             "C1014": st.fault == EcuFault.HYDRAULIC,
             "C1015": (wheels is None or _implausible(wheels)) if self._had_wheels else None,
+            "C1016": None if aircraft_data_bad is None else bool(aircraft_data_bad),
         }
         self._rejected = rejected
         for code, bad in failing.items():

@@ -43,7 +43,8 @@ class FaultInjector:
     """The ``Node.faults`` hook for one node (see ``hil.nodes.node``): ``values``, ``frames``,
     ``due``, ``counts``. Build it with ``injector_for``."""
 
-    def __init__(self, faults: Faults, node: str, codec):
+    def __init__(self, faults: Faults, node: str, codec, messages: tuple[str, ...] | None = None):
+        """``messages``: what ``node`` sends, where its DBC senders do not say (the restbus's)."""
         from hil.bus.e2e import MessageSupervisor, SupervisionConfig
         from hil.bus.signals import SignalRanges
 
@@ -58,7 +59,7 @@ class FaultInjector:
         self._corrupt_p = faults.corrupt_probability
         self._stop_all = dict(faults.node_stops).get(node)
         self._plans: dict[str, _Plan] = {}
-        sent_here = [m for m in codec.message_names() if node in codec.senders(m)]
+        sent_here = list(messages) if messages is not None else [m for m in codec.message_names() if node in codec.senders(m)]
         for m in sent_here:
             plan = _Plan(faults.message_plan(m), tuple(s for s in faults.signals if s.message == m))
             if plan.frame is None and not plan.signals and not (self._corrupt_left and m in SENSOR_MESSAGES) and self._stop_all is None:
@@ -103,6 +104,9 @@ class FaultInjector:
                 v = plan.stuck.setdefault(s.signal, v)  # the value it had when it stuck
                 self._count("stuck", message, t_s)
             noise = plan.streams["noise"].gauss(0.0, s.noise_std) if s.noise_std else 0.0  # drawn every frame
+            if s.value is not None and t_s >= s.from_s:
+                v = s.value
+                self._count("set", message, t_s)
             if t_s >= s.from_s:
                 if s.bias:
                     v += s.bias
@@ -250,12 +254,12 @@ def _copy(frame: can.Message, data: bytes | bytearray | None = None) -> can.Mess
                        dlc=frame.dlc, data=bytes(frame.data if data is None else data))  # fmt: skip
 
 
-def injector_for(faults: Faults | None, node: str, codec) -> FaultInjector | None:
-    """The injector for ``node``'s sending, or None when the scenario gives it nothing to do
-    (so a run without faults pays nothing)."""
+def injector_for(faults: Faults | None, node: str, codec, messages: tuple[str, ...] | None = None) -> FaultInjector | None:
+    """The injector for ``node``'s sending (``messages``: what it sends, where its DBC senders
+    do not say), or None when the scenario gives it nothing to do (so a run without faults pays nothing)."""
     if faults is None or not faults.active:
         return None
-    inj = FaultInjector(faults, node, codec)
+    inj = FaultInjector(faults, node, codec, messages)
     return inj if inj.active else None
 
 

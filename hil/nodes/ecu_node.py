@@ -38,7 +38,12 @@ class BrakeEcuNode:
         self.aircraft = scenario.plant.aircraft
         self.brake_capacity = scenario.faults.brake_capacity  # the scenario's brake failures, on the ECU's simulated time
         self.ecu = BrakeEcu(self.aircraft)
-        self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",), receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS"))
+        # the rest of the aircraft's bus it needs, under a signal map with a [restbus] (hil.config.restbus)
+        self.restbus = [r for r in codec.restbus if r.sent]
+        self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",),
+                         receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS", *(r.name for r in self.restbus)))  # fmt: skip
+        self.degraded_periods = 0
+        self.lacking: dict[str, int] = {}  # restbus message -> periods the ECU lacked it
         self.node.faults = injector_for(scenario.faults, "BECU", codec)  # the scenario's [faults] in its sending
         self.realtime = realtime
         self.out_dir = Path(out_dir)
@@ -78,7 +83,9 @@ class BrakeEcuNode:
         self.node.sim_time_s = sim_t  # for the faults' schedule
         wheels = self._wheels(t_s)
         self._commanded = self._commanded or cmd is not None
-        st = self.ecu.step(t_s, self.period, cmd, wheels, self.brake_capacity(sim_t))
+        st = self.ecu.step(t_s, self.period, cmd, wheels, self.brake_capacity(sim_t), degraded=self.diag.degraded)
+        lacking = self._lacking(t_s) if self.restbus else None
+        self.degraded_periods += int(st.fault == EcuFault.DEGRADED)
         if self._log is not None:
             left, right = cmd if cmd is not None else (math.nan, math.nan)
             self._log.add((sim_t, left, right, st.left_applied_Nm, st.right_applied_Nm, float(st.antiskid_left),
@@ -87,7 +94,17 @@ class BrakeEcuNode:
         self.antiskid_periods += int(st.antiskid_left or st.antiskid_right)
         self.timeouts += int(st.command_lost)
         self.node.send("BRAKE_STATUS", brake_status_frame(st), counter=counter)
-        self.diag.monitor(sim_t, st, cmd, wheels)  # after the frame: diagnostics never delay BRAKE_STATUS
+        self.diag.monitor(sim_t, st, cmd, wheels, lacking)  # after the frame: diagnostics never delay BRAKE_STATUS
+
+    def _lacking(self, t_s: float) -> list[str]:
+        """The restbus messages not valid now, or off what the ECU expects of them."""
+        out = []
+        for r in self.restbus:
+            dec = self.node.latest.get(r.name)
+            if dec is None or not self.node.valid(r.name, t_s) or any(dec.values.get(s) != v for s, v in r.expect):
+                out.append(r.name)
+                self.lacking[r.name] = self.lacking.get(r.name, 0) + 1
+        return out
 
     def _fresh(self) -> None:
         """The state of a new run (``serve``): a fresh ECU and fresh supervision, as at power-on."""
@@ -138,9 +155,13 @@ class BrakeEcuNode:
             self._log.close()
         self.node.write_stats(self.out_dir, {"periods": self.steps, "antiskid_periods": self.antiskid_periods,
                                              "command_timeout_periods": self.timeouts, "ended_by_plant": ended,
+                                             "degraded_periods": self.degraded_periods, "aircraft_data_lacking": self.lacking,
                                              "abort_cause": self.abort_cause, "runs_served": self.runs_served,
                                              **self.diag.report()})  # fmt: skip
         log("brake-ecu", f"{self.steps} periods, anti-skid active in {self.antiskid_periods}")
+        if self.degraded_periods:
+            log("brake-ecu", f"degraded (symmetric braking, C1016) in {self.degraded_periods} periods: lacking "
+                             + ", ".join(f"{m} {n} periods" for m, n in self.lacking.items()))  # fmt: skip
 
     def run(self, serve: bool = False) -> int:
         """One run; with ``serve``, one run after another until SIGTERM or Ctrl-C, as a bench

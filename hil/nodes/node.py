@@ -74,12 +74,16 @@ class Heartbeat:
 
 class Node:
     def __init__(self, name: str, bus: can.BusABC, codec: RigCodec, config: SupervisionConfig = SupervisionConfig(),
-                 *, sends: tuple[str, ...] = (), receives: tuple[str, ...] = ()):  # fmt: skip
+                 *, sends: tuple[str, ...] = (), receives: tuple[str, ...] = (), sends_for: tuple[str, ...] = (),
+                 hears: tuple[str, ...] = ()):  # fmt: skip
+        """``sends_for``: other DBC nodes whose messages this node sends too; ``hears``: messages it
+        takes though the DBC does not name it a receiver (the restbus node sends for the aircraft's
+        computers the rig stands in for, and follows the plant's periods and phase)."""
         self.name = name
         self.bus = bus
         self.codec = codec
-        self.tx = [m for m in codec.message_names() if name in codec.senders(m)]
-        self.rx = [m for m in codec.message_names() if name in codec.receivers(m)]
+        self.tx = [m for m in codec.message_names() if name in codec.senders(m) or set(sends_for) & set(codec.senders(m))]
+        self.rx = [m for m in codec.message_names() if name in codec.receivers(m) or m in hears]
         for role, needed, have in (("senders", sends, self.tx), ("receivers", receives, self.rx)):
             for m in needed:
                 if m not in have:

@@ -57,11 +57,14 @@ class PlantNode:
     def __init__(
         self, scenario: Scenario, bus, codec: RigCodec, *, brakes: str = "internal", out_dir: Path,
         duration_s: float | None = None, command_timeout_s: float | None = None, startup_timeout_s: float = STARTUP_TIMEOUT_S,
-        recording: tuple[Path | None, str, str | None] | None = None,
+        recording: tuple[Path | None, str, str | None] | None = None, restbus: bool = False,
     ):  # fmt: skip
         self.scenario = scenario
+        # restbus: the run has a restbus node (hil.nodes.restbus_node), waited for at the barrier by its first message
+        self.restbus_sign = codec.restbus_names()[0] if restbus and codec.restbus_names() else None
+        heard = () if self.restbus_sign is None else (self.restbus_sign,)
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
-                         receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS"))  # fmt: skip
+                         receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS", *heard), hears=heard)  # fmt: skip
         self.node.faults = injector_for(scenario.faults, "PLANT", codec)  # the scenario's [faults] in its sending
         self.brakes = brakes
         self.out_dir = Path(out_dir)
@@ -222,6 +225,8 @@ class PlantNode:
         """True once every peer is there (and, in lockstep, has heard "go"); False on a stop
         or the start-up limit, with ``abort_cause`` saying who is missing."""
         wanted = {m: ANNOUNCERS[m] for m in ("CTRL_STATUS", "BRAKE_STATUS") if m != "BRAKE_STATUS" or self.brakes == "ecu"}
+        if self.restbus_sign is not None:
+            wanted[self.restbus_sign] = f"restbus ({self.restbus_sign})"
         heard: set[str] = set()
         start = time.monotonic()
         deadline = start + self.startup_timeout_s

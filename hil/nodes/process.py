@@ -34,9 +34,10 @@ from hil.nodes.forked import ForkedNode, can_fork
 _STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped by a signal",
            "t": "stopped by a debugger", "Z": "exited, not reaped", "X": "dead"}  # proc(5)  # fmt: skip
 # the order a stop goes in: commands to safe first, then the plant (it writes the run), then
-# the brake ECU, and the recorder last so it logs everything the others said on the way out
-STOP_ORDER = ("controller", "plant", "brake-ecu", "record")
-GRACE_S = {"controller": 3.0, "plant": 15.0, "brake-ecu": 3.0, "record": 5.0}
+# the brake ECU, then the restbus (the aircraft's bus outlives the ECU under test), and the
+# recorder last so it logs everything the others said on the way out
+STOP_ORDER = ("controller", "plant", "brake-ecu", "restbus", "record")
+GRACE_S = {"controller": 3.0, "plant": 15.0, "brake-ecu": 3.0, "restbus": 3.0, "record": 5.0}
 
 
 def node_role(pid: int) -> str | None:

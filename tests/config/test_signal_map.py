@@ -44,10 +44,11 @@ def supplier():
 
 def test_the_example_map_puts_every_rig_message_but_plant_status_on_the_supplier_dbc(codec, supplier):
     rig = RigCodec()
-    assert codec.message_names() == rig.message_names()
+    # the rig's messages, then the restbus's (tests/config/test_restbus.py)
+    assert codec.message_names() == rig.message_names() + codec.restbus_names()
     m = codec.signal_map
     assert m.kept == ("PLANT_STATUS",) and m.dbc == SUPPLIER_DBC.resolve()
-    for name in codec.message_names():
+    for name in rig.message_names():
         assert codec.signal_names(name) == rig.signal_names(name), name  # the rig's names, unchanged
         assert (codec.senders(name), codec.receivers(name)) == (rig.senders(name), rig.receivers(name)), name
         assert codec.cycle_time_s(name) == rig.cycle_time_s(name), name
@@ -253,6 +254,31 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
             assert not rejected, f"{name}: {node} rejected {rejected}"  # CTRL_STATUS (no E2E) included
     lat = timing["sensor_to_command_latency"]
     assert lat["n"] > 1000 and lat["unanswered"] == 0, lat  # counters found where the map puts them
+    # the restbus (the map's [restbus]) was on the bus all along, sound, its counters consecutive, and
+    # the emulated ECU never lacked it (so the run is SIL's, above)
+    periods = json.loads((run_out / "nodes" / "rest.json").read_text())["periods"]
+    for name in codec.restbus_names():
+        mine = [d for d in decoded if d.name == name]
+        every = round(codec.cycle_time_s(name) / 0.01)
+        # in lockstep one frame every `every` plant periods, and the announcements before the start
+        assert len(mine) >= periods // every and all(d.counter is not None for d in mine), (name, len(mine), periods)
+        steps = {(b.counter - a.counter) % 16 for a, b in zip(mine, mine[1:], strict=False)}
+        assert steps == {1}, (name, steps)
+    becu = json.loads((run_out / "nodes" / "becu.json").read_text())
+    assert becu["degraded_periods"] == 0 and becu["aircraft_data_lacking"] == {}, {k: becu[k] for k in ("degraded_periods", "aircraft_data_lacking")}
+    # its values are in the recording (the bus's entities, from bus.log) and in the MF4 (through bus.dbc)
+    import asammdf
+
+    from hil.recording.read import entity_rows
+
+    rows = entity_rows(run_out / "recording.rrd")
+    mdf = asammdf.MDF(str(run_out / "bus.mf4"))
+    for name in codec.restbus_names():
+        n = sum(d.name == name for d in decoded)
+        for sig in codec.signal_names(name):
+            assert rows.get(f"bus/{name}/{sig}") == n, (name, sig, rows.get(f"bus/{name}/{sig}"), n)
+            group, index = mdf.whereis(f"{name}.{sig}")[0]
+            assert len(mdf.get(f"{name}.{sig}", group=group, index=index).samples) == n, (name, sig)
 
 def test_the_rig_dbc_itself_is_unchanged_by_the_example():
     # the example must not leak into the default: no map, the rig's ICD

@@ -64,7 +64,7 @@ def udsoncan_reads(bus_text: str) -> dict:
 
 
 def by_hand(bus, can) -> dict:
-    """ReadDTCInformation 0x0A (19 bytes back: a first frame and two consecutive frames) with
+    """ReadDTCInformation 0x0A (3 bytes and 4 a DTC back: a first frame and consecutive frames) with
     every ISO-TP frame written and read here."""
     def recv(deadline: float):
         while time.monotonic() < deadline:
@@ -114,10 +114,14 @@ def assert_commands_lost(after: dict, stop_s: float, late_s: float = 0.25, betwe
 def assert_independent_reads(u: dict, lost: dict) -> None:
     """udsoncan's client and the hand-made ISO-TP frames read what hil diag read."""
     assert u["confirmed"] == [f"501200:{lost['status']:02X}"] and u["part_number"] == "AOG-BSCU-0001", u
+    from hil.diag.description import load_description
+
     frames, payload = u["by_hand"]["frames"], u["by_hand"]["payload"]
-    assert frames[0].startswith("1013590a7f"), frames  # a first frame of 19 bytes: 59 0A, the availability mask...
-    assert [f[:2] for f in frames[1:]] == ["21", "22"] and payload.startswith("590a7f501200"), u["by_hand"]
-    assert len(bytes.fromhex(payload)) == 3 + 4 * 4, payload
+    length = 3 + 4 * len(load_description().dtcs)  # 59 0A, the availability mask, then 3 bytes and a status per DTC
+    assert frames[0].startswith(f"10{length:02x}590a7f"), frames  # a first frame: its 12-bit length, then the first 6 bytes
+    consecutive = [f"{0x21 + i:02x}" for i in range(-(-(length - 6) // 7))]  # 7 bytes each after the first frame's 6
+    assert [f[:2] for f in frames[1:]] == consecutive and payload.startswith("590a7f501200"), u["by_hand"]
+    assert len(bytes.fromhex(payload)) == length, payload
 
 
 def serve_reads(bus: str) -> None:

@@ -70,7 +70,7 @@ def test_read_dtc_information_by_mask_count_snapshot_and_supported():
     fail_for(mem, "C1012", 0.2)
     assert ask(srv, "190108") == ["59017f010001"]  # one DTC confirmed; format 1 is ISO 14229-1
     assert ask(srv, "190208") == ["59027f5012002f"]
-    assert ask(srv, "190a")[0] == "590a7f" + "5012002f" + "".join(f"50{c}0050" for c in ("13", "14", "15"))
+    assert ask(srv, "190a")[0] == "590a7f" + "5012002f" + "".join(f"50{c}0050" for c in ("13", "14", "15", "16"))
     (snap,) = ask(srv, "19045012000" + "1")
     assert snap.startswith("59045012002f0104"), snap
     got = parse_snapshot(bytes.fromhex(snap)[8:])

@@ -55,6 +55,9 @@ def faults(**table):
         ({"signal": [{"message": "INERTIAL", "signal": "YawRate", "bias": math.inf}]}, "faults.signal[0].bias"),
         ({"node": [{"node": "GPS", "stop_s": 1.0}]}, "faults.node[0].node"),
         ({"node": [{"node": "CTRL"}]}, "faults.node[0].stop_s"),
+        ({"restbus": [{"signal": "WOW_Left", "value": 0}]}, "faults.restbus[0].message"),
+        ({"restbus": [{"message": "LGCIU_WOW", "signal": "WOW_Left"}]}, "faults.restbus[0].value"),
+        ({"restbus": [{"message": "LGCIU_WOW", "stop": 3.0}]}, "faults.restbus[0].stop"),
         ({"brake": [{"side": "nose", "from_s": 1.0}]}, "faults.brake[0].side"),
         ({"brake": [{"side": "left"}]}, "faults.brake[0].from_s"),
         ({"brake": [{"side": "left", "from_s": 1.0, "capacity": 1.0}]}, "faults.brake[0].capacity"),
@@ -82,6 +85,30 @@ def test_faults_default_to_none_and_parse_into_frozen_dataclasses():
         f.seed = 4  # frozen
     # only the plant sends sensor frames: the others get no injector
     assert injector_for(f, "CTRL", CODEC) is None and injector_for(f, "BECU", CODEC) is None
+
+
+def test_restbus_faults_are_the_rigs_frame_and_value_faults_checked_against_the_runs_map():
+    from hil.bus.codec import load_codec
+    from hil.bus.dbc import shipped
+    from hil.config.fault_plan import check_restbus
+
+    f = faults(restbus=[{"message": "LGCIU_WOW", "signal": "WOW_Left", "value": 0, "from_s": 3.0},
+                        {"message": "ADIRU_AIR", "stop_s": 2.0}])  # fmt: skip
+    assert f.active and f.message_plan("ADIRU_AIR").stop_s == 2.0 and f.message_plan("LGCIU_WOW") is None
+    (wow,) = [x for x in f.signals if x.message == "LGCIU_WOW"]
+    assert (wow.signal, wow.value, wow.from_s) == ("WOW_Left", 0.0, 3.0)
+    mapped = load_codec(None, shipped("examples") / "supplier_ecu.toml")
+    check_restbus(f, mapped, SRC)
+    inj = FaultInjector(f, "REST", mapped, messages=mapped.restbus_names())
+    assert inj.values("LGCIU_WOW", {"WOW_Nose": 1, "WOW_Left": 1, "WOW_Right": 1, "Gear_DownLocked": 1}, 3.0)["WOW_Left"] == 0
+    assert inj.values("LGCIU_WOW", {"WOW_Nose": 1, "WOW_Left": 1, "WOW_Right": 1, "Gear_DownLocked": 1}, 2.99)["WOW_Left"] == 1
+    for bad, key in ((faults(restbus=[{"message": "WOW", "stop_s": 1.0}]), "faults.restbus[0].message"),
+                     (faults(restbus=[{"message": "LGCIU_WOW", "signal": "WOW", "value": 0}]), "faults.restbus[0].signal")):  # fmt: skip
+        for codec in (mapped, CODEC):  # the rig's own DBC has no restbus at all
+            with pytest.raises(ConfigError) as info:
+                check_restbus(bad, codec, SRC)
+            if codec is mapped or key.endswith("message"):
+                assert info.value.key == key, str(info.value)
 
 
 def test_a_brake_failure_is_the_emulated_ecus_and_runs_in_lockstep():

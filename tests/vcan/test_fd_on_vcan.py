@@ -1,6 +1,7 @@
 """CAN FD on the kernel's vcan0 (MTU 72, set up by run-in-vm.sh): the rig in lockstep on the
 example FD supplier DBC through its signal map gives hil sil --signal-map's metrics exactly, and
-hil check, listening on vcan0 while it runs, lists the FD frames with sound CRCs and lengths."""
+hil check, listening on vcan0 while it runs, lists the FD frames with sound CRCs and lengths,
+and the map's restbus message (weight on wheels) with sound counter and CRC."""
 
 from __future__ import annotations
 
@@ -40,7 +41,11 @@ def test_an_fd_map_runs_on_vcan0_as_in_sil_and_hil_check_lists_its_fd_frames(tmp
     diff = metrics_differ(sil, bus)
     assert not diff, f"lockstep on vcan0 through the FD map differs from SIL through it (sil, bus) in {diff}"
     messages = json.loads(report.read_text())["messages"]
-    for name, frame in (("WHEEL_SPEEDS", "CAN FD 16 B"), ("BRAKE_TORQUE_CMD", "CAN FD BRS 12 B"), ("BRAKE_STATUS", "CAN FD BRS 64 B")):
+    # the map's restbus (weight on wheels, a classical frame among the FD ones) with them, and the ECU never lacked it
+    becu = json.loads((tmp_path / "run" / "nodes" / "becu.json").read_text())
+    assert becu["degraded_periods"] == 0 and becu["aircraft_data_lacking"] == {}, becu["aircraft_data_lacking"]
+    for name, frame in (("WHEEL_SPEEDS", "CAN FD 16 B"), ("BRAKE_TORQUE_CMD", "CAN FD BRS 12 B"), ("BRAKE_STATUS", "CAN FD BRS 64 B"),
+                        ("LGCIU_WOW", "CAN 8 B")):
         m = messages[name]
-        assert m["frame"] == frame and m["frames"] > 50 and m["crc_errors"] == m["dlc_errors"] == 0, m
+        assert m["frame"] == frame and m["frames"] > 50 and m["crc_errors"] == m["dlc_errors"] == 0 and not m["counter_errors"], m
         assert any(line.startswith(name) and frame in line for line in stdout.splitlines()), stdout[-3000:]

@@ -1,0 +1,114 @@
+"""The restbus (``hil.config.restbus``, ``hil.nodes.restbus_node``): the example supplier map's
+``[restbus]`` sends every message the BSCU receives that no rig message is mapped onto, each at
+its DBC cycle with its start values, counter and CRC; a bad ``[restbus]`` is one line naming
+file, key and value; the emulated ECU without it is degraded (symmetric braking, C1016), and
+says so; with it, the mapped lockstep run is SIL's (tests/config/test_signal_map.py, the same
+run) and its frames are sound."""
+
+from __future__ import annotations
+
+import json
+
+import cantools
+import pytest
+
+from hil.bus.codec import load_codec
+from hil.bus.dbc import shipped
+from hil.errors import ConfigError
+from plant.ecu_model import BrakeEcu, EcuFault
+from plant.presets import A320
+from tests.bus.crc_reference import crc8_j1850_bitwise
+from tests.config.test_signal_map import variant
+from tests.conftest import hil
+
+MAP = shipped("examples") / "supplier_ecu.toml"
+SUPPLIER = cantools.database.load_file(shipped("examples") / "supplier_ecu.dbc", strict=True)
+RESTBUS = {"LGCIU_WOW": 0.02, "ADIRU_AIR": 0.05, "ACP_AUTOBRK": 0.1}  # the BSCU's receptions no rig message maps, and their DBC cycles
+
+
+def test_the_restbus_is_every_cyclic_message_the_ecu_receives_that_no_rig_node_sends():
+    codec = load_codec(None, MAP)
+    assert {n: codec.cycle_time_s(n) for n in codec.restbus_names()} == RESTBUS
+    by = {r.name: r for r in codec.restbus}
+    assert by["ACP_BRK_TEST"].send_type == "OnChange" and not by["ACP_BRK_TEST"].sent  # listed, not sent
+    received = {m.name for m in SUPPLIER.messages if "BSCU" in m.receivers}
+    mapped = {m.physical for m in codec.signal_map.messages}
+    assert set(by) == received - mapped, (set(by), received - mapped)
+    # start values from the DBC's GenSigStartValue (raw) in physical units
+    assert dict(by["ADIRU_AIR"].values) == {"ADR_Cas": 72.0, "ADR_AltBaro": 12, "ADR_Status": 3}
+    assert dict(by["LGCIU_WOW"].expect) == {"WOW_Left": 1, "WOW_Right": 1}
+
+
+@pytest.mark.parametrize("counter", [0, 7, 15])
+def test_a_restbus_frame_is_the_supplier_dbcs_with_its_counter_and_crc(counter):
+    codec = load_codec(None, MAP)
+    for r in codec.restbus:
+        if not r.sent:
+            continue
+        frame = codec.encode(r.name, dict(r.values), counter)
+        phys = SUPPLIER.get_message_by_name(r.name)
+        raw = phys.decode(bytes(frame.data), decode_choices=False)
+        assert frame.arbitration_id == phys.frame_id and {k: raw[k] for k, _ in r.values} == dict(r.values), r.name
+        e = r.scheme
+        others = bytes(frame.data[: e.crc_byte] + frame.data[e.crc_byte + 1 :])
+        assert raw[e.crc_signal] == crc8_j1850_bitwise(bytes([e.data_id & 0xFF, e.data_id >> 8]) + others), r.name
+        assert raw[e.counter_signal] % 16 == counter and codec.decode(frame).reason is None, r.name
+
+
+BAD = {  # case: (map edits, DBC edits, key named, value named)
+    "not the ECU's": ([("[restbus.messages.ACP_AUTOBRK]", "[restbus.messages.BSCU_DIAG]")], [], "restbus.messages.BSCU_DIAG",
+                      "not one the ECU receives"),
+    "mapped": ([("[restbus.messages.ACP_AUTOBRK]", "[restbus.messages.BSCU_CMD]")], [], "restbus.messages.BSCU_CMD", "mapped from BRAKE_TORQUE_CMD"),
+    "unknown key": ([("expect = { WOW_Left = 1, WOW_Right = 1 }", "expects = { WOW_Left = 1 }")], [],
+                    "restbus.messages.LGCIU_WOW.expects", "expects"),
+    "expect unknown signal": ([("expect = { WOW_Left = 1, WOW_Right = 1 }", "expect = { WOW_Centre = 1 }")], [],
+                              "restbus.messages.LGCIU_WOW.expect.WOW_Centre", "WOW_Centre"),
+    "value out of range": ([('ecu = "BSCU"', 'ecu = "BSCU"\n[restbus.messages.ACP_AUTOBRK.values]\nABRK_Mode = 9')], [],
+                           "restbus.messages.ACP_AUTOBRK.values.ABRK_Mode", "9"),
+    "no cycle time": ([], [('BA_ "GenMsgCycleTime" BO_ 720 50;\n', "")], "restbus.messages.ADIRU_AIR", "None"),
+    "counter not a field": ([('counter = { signal = "LG_Alive", modulo = 16 }', 'counter = { signal = "WOW_Nose", modulo = 16 }')], [],
+                            "restbus.messages.LGCIU_WOW.counter.signal", "WOW_Nose"),
+    "unknown ecu": ([('ecu = "BSCU"', 'ecu = "ABS"')], [], "restbus.ecu", "'ABS'"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_a_bad_restbus_is_one_line_naming_file_key_and_value(tmp_path, case):
+    map_edits, dbc_edits, key, value = BAD[case]
+    path = variant(tmp_path, map_edits, dbc_edits)
+    with pytest.raises(ConfigError) as info:
+        load_codec(None, path)
+    text = str(info.value)
+    assert text.startswith(f"{path}: {key}") and ": expected " in text and "\n" not in text, f"{case}: {text}"
+    assert value in text, f"{case}: {value!r} not in {text}"
+
+
+def test_a_degraded_ecu_brakes_symmetrically_and_says_so_under_a_worse_fault():
+    ecu = BrakeEcu(A320)
+    wheels = (190.0, 125.0, 125.0)
+    for k in range(50):
+        st = ecu.step(k * 0.01, 0.01, (20000.0, 60000.0), wheels, degraded=True)
+    assert st.fault == EcuFault.DEGRADED and st.left_applied_Nm == pytest.approx(st.right_applied_Nm) == pytest.approx(40000.0, rel=1e-3)
+    for k in range(50, 100):  # the commands stop too: the time-out is said, the braking stays symmetric
+        st = ecu.step(k * 0.01, 0.01, None, wheels, degraded=True)
+    assert st.fault == EcuFault.CMD_TIMEOUT and st.command_lost
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_without_the_restbus_the_emulated_ecu_is_degraded_from_the_start_and_the_run_says_why(tmp_path):
+    """A 2 s lockstep run on the example map with ``--restbus off`` (about 6 s)."""
+    out = tmp_path / "run"
+    p = hil("run", "--bus", "udp_multicast", "--mode", "lockstep", "--brakes", "ecu", "--controller", "lqr", "--signal-map", str(MAP),
+            "--restbus", "off", "--duration", "2", "--no-plot", "--out", str(out), timeout=600)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    becu = json.loads((out / "nodes" / "becu.json").read_text())
+    # C1016 fails at 0.1 s (period 10: its 100 ms debounce), the monitor running after each period's
+    # step, so the ECU brakes degraded from period 11 on
+    assert becu["degraded_periods"] == becu["periods"] - 11 and becu["aircraft_data_lacking"] == {n: becu["periods"] for n in RESTBUS}, becu
+    c1016 = becu["dtcs"]["C1016"]
+    assert "confirmedDTC" in c1016["bits"] and c1016["snapshot"]["t_s"] == pytest.approx(0.1), c1016
+    assert [c for c, d in becu["dtcs"].items() if "confirmedDTC" in d["bits"]] == ["C1016"], becu["dtcs"]
+    said = [line for line in p.stdout.splitlines() if "BRAKE ECU DEGRADED" in line or line.strip().startswith("restbus")]
+    assert len(said) == 2 and "C1016" in said[1] and "LGCIU_WOW 201" in said[1], p.stdout[-2000:]
+    assert not (out / "nodes" / "rest.json").exists()
