@@ -162,25 +162,30 @@ def test_hil_check_opens_vcan0_by_pythoncans_own_options(tmp_path, capsys):
     """``hil check -i socketcan -c vcan0 -b 500000``, python-can's own bus options, called in this
     process (a process of its own costs a minute of the guest's CPU; hil record's are the
     lockstep run's BLF recorder, tests/vcan/conftest.py), while a bus of this test's own sends
-    BRAKE_STATUS on vcan0 during its window."""
+    BRAKE_STATUS on vcan0 every 10 ms until the check is done."""
     import json
     import threading
 
+    import hil.commands.check  # noqa: F401 - imported before the window: in the guest an import takes seconds
     from hil.cli import main
 
     codec = RigCodec()
+    done = threading.Event()
 
     def send():
         with open_bus(SPEC) as bus:
-            for k in range(60):
+            k = 0
+            while not done.is_set():
                 bus.send(codec.encode("BRAKE_STATUS", brake_status_frame(BrakeStatus(1000.0, 1000.0, False, False, EcuFault.NONE)), k & 0xF))
+                k += 1
                 time.sleep(0.01)
 
-    sender = threading.Timer(0.1, send)
+    sender = threading.Thread(target=send)
     sender.start()
     try:
         main(["check", *PYTHONCAN_OPTIONS, "--messages", "BRAKE_STATUS", "--duration", "0.8", "--json", str(tmp_path / "c.json")])
     finally:
+        done.set()
         sender.join()
     said = capsys.readouterr().out
     assert "socketcan:vcan0,bitrate=500000, 0.8 s" in said, said[-800:]
