@@ -205,10 +205,10 @@ def test_the_rigs_own_claims_pass_as_the_builtin_acceptance_spec(tmp_path):
     p = hil("test", "acceptance", "--out", str(out), "--dask", "local:1", timeout=900)
     assert p.returncode == 0, f"{p.stdout[-4000:]}\n{p.stderr[-2000:]}"
     doc = json.loads((out / "verdicts.json").read_text())
-    # skipped in SIL: ACC-7 to ACC-13, the bus's (ACC-7 to ACC-11 run in real time below, ACC-12's
+    # skipped in SIL: ACC-7 to ACC-14, the bus's (ACC-7 to ACC-11 run in real time below, ACC-12's
     # lockstep DTC check is test_the_same_checks_run_in_lockstep_and_skip_what_cannot's B-1, ACC-13
-    # runs in lockstep below)
-    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 7} and doc["source"] == "builtin:acceptance", doc["counts"]
+    # and ACC-14 run in lockstep below)
+    assert doc["counts"] == {"pass": 8, "fail": 0, "error": 0, "skipped": 8} and doc["source"] == "builtin:acceptance", doc["counts"]
 
 
 @pytest.mark.realtime
@@ -247,14 +247,19 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
 
 @pytest.mark.bus
 @pytest.mark.slow
-def test_a_failed_brake_is_confirmed_hydraulic_and_the_runway_kept_in_lockstep(tmp_path):
-    """``hil test acceptance --mode lockstep --only ACC-13``: the fault case brake-left-hydraulic-3s,
-    an 8 s lockstep run with the ECU's DTCs read at its end (about 15 s)."""
+def test_a_failed_brake_and_a_lost_weight_on_wheels_are_each_their_dtc_in_lockstep(tmp_path):
+    """``hil test acceptance --mode lockstep --only ACC-13,ACC-14``: the fault cases
+    brake-left-hydraulic-3s and restbus-wow-lost-3s, two 8 s lockstep runs with the ECU's DTCs
+    read at their end (about 25 s)."""
     out = tmp_path / "out"
-    p = hil("test", "acceptance", "--mode", "lockstep", "--only", "ACC-13", "--out", str(out), timeout=600)
+    p = hil("test", "acceptance", "--mode", "lockstep", "--only", "ACC-13,ACC-14", "--out", str(out), timeout=600)
     doc = json.loads((out / "verdicts.json").read_text())
-    (v,) = [v for v in doc["verdicts"] if v["requirement"] == "ACC-13"]
-    assert p.returncode == 0 and v["verdict"] == "pass", (v, p.stdout[-2000:], p.stderr[-2000:])
+    by = {v["requirement"]: v for v in doc["verdicts"]}
+    assert p.returncode == 0 and by["ACC-13"]["verdict"] == by["ACC-14"]["verdict"] == "pass", (by, p.stdout[-2000:], p.stderr[-2000:])
+    # ACC-14: weight on the left main gear lost on the supplier map's restbus at 3 s; the ECU sees it in the
+    # period of 3.00 or 3.01 s (LGCIU_WOW goes every other period), C1016's 100 ms later
+    (rest,) = json.loads((out / "checks" / "ACC-14-1" / "faults.json").read_text())
+    assert rest["dtcs"] == ["C1016"] and 0.1 <= rest["reaction_s"] <= 0.12 and rest["recorder_frames_lost"] == 0, rest
     (row,) = json.loads((out / "checks" / "ACC-13-1" / "faults.json").read_text())
     # at the step of 40 kN m or so that the left brake holds at 3 s: 10 % of 90 kN m short at 300 kN m/s
     # is 30 ms, confirmed 20 ms later; the ECU's snapshot is stamped in whole milliseconds

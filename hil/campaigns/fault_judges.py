@@ -33,6 +33,7 @@ class RunView:
     out: Path
     console: str
     rc: int | None
+    codec: RigCodec | None = None  # the run's (a case under a signal map); None: the rig's DBC
     nodes: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     frames: list = field(default_factory=list)
@@ -65,7 +66,7 @@ class RunView:
         answers then in flight: see ``tail``). None when bus.log is missing."""
         if not (self.out / "bus.log").exists():
             return None
-        codec = RigCodec()
+        codec = self.codec or RigCodec()
         ids = {codec.frame_id(m): m for m in codec.message_names()}
         logged: dict[str, int] = {}
         for f in self.frames:
@@ -284,13 +285,37 @@ def brake_failure(side: str, from_s: float, limit_s: float = 0.1):
     return judge
 
 
+def aircraft_data_lost(from_s: float, limit_s: float = 0.12):
+    """The judge of a restbus message the emulated ECU needs going wrong at ``from_s`` (lockstep:
+    exact times): C1016 confirmed its 100 ms debounce after the ECU first saw it (the restbus
+    sends it every other period, so within ``limit_s``), the ECU degraded from then to the run's
+    end, its two applied torques alike from 0.2 s after, and the aircraft on the runway."""
+    def judge(ev: Evidence, row: dict) -> None:
+        run = ev.run
+        becu = run.nodes.get("becu", {})
+        snap = (becu.get("dtcs", {}).get("C1016") or {}).get("snapshot")
+        reaction = None if not snap else round(snap["t_s"] - from_s, 3)
+        worst = _after(run.out / "timeseries.csv", "brake_asymmetry", from_s + 0.2)
+        row.update(injected=1, detected=int(snap is not None), reaction_s=reaction)
+        _need(row, run.rc == 0, f"exit {run.rc}")
+        _need(row, reaction is not None and 0.1 <= reaction <= limit_s, f"C1016 confirmed {reaction} s after (limit {limit_s} s)")
+        _need(row, becu.get("degraded_periods", 0) > 0, "the ECU never degraded")
+        _need(row, worst is not None and worst <= 8.0, f"the applied torques differ by {worst} N m in the degraded mode")
+        _need(row, run.metrics.get("left_runway") is False, f"left the runway: {run.headline()}")
+        row["notes"] = (f"C1016 confirmed {reaction and reaction * 1e3:.0f} ms after; degraded {becu.get('degraded_periods')} periods, "
+                        f"lacking {becu.get('aircraft_data_lacking')}; torques apart by at most {worst} N m from +0.2 s")  # fmt: skip
+    return judge
+
+
 def _after(series: Path, column: str, from_s: float) -> float | None:
-    """The largest value of ``column`` in a run's timeseries.csv from ``from_s`` on (None: none there)."""
+    """The largest value of ``column`` in a run's timeseries.csv from ``from_s`` on (None: none
+    there); "brake_asymmetry": |left - right| applied torque."""
     if not series.exists():
         return None
     with series.open() as fh:
         rows = csv.DictReader(fh)
-        values = [float(r[column]) for r in rows if float(r["t_s"]) >= from_s - 1e-9]
+        values = [abs(float(r["brake_left_Nm"]) - float(r["brake_right_Nm"])) if column == "brake_asymmetry" else float(r[column])
+                  for r in rows if float(r["t_s"]) >= from_s - 1e-9]  # fmt: skip
     return round(max(values), 1) if values else None
 
 

@@ -48,6 +48,7 @@ class Case:
     # the DTCs the brake ECU must have confirmed at the run's end (read over UDS: hil run --diag),
     # exactly these; None where no read can be had (the ECU killed, hil run stopped by a signal)
     dtcs: tuple[str, ...] | None = ()
+    signal_map: str = ""  # a shipped example map (dbc/examples), where the case needs the supplier's bus
 
 
 CASES = (
@@ -74,6 +75,11 @@ CASES = (
     Case("brake-left-hydraulic-3s", "lockstep", "[[faults.brake]]\nside = \"left\"\nfrom_s = 3.0\n", duration_s=8.0,
          judge=judges.brake_failure("left", 3.0), dtcs=("C1014",),
          expected="DTC C1014 within 100 ms; the left brake gives nothing from +0.5 s; stays on the runway"),
+    # weight on the left main gear lost at 3 s on the example supplier map's restbus: the frames
+    # still come, saying the gear is off the ground; the emulated BSCU degrades (C1016)
+    Case("restbus-wow-lost-3s", "lockstep", "[[faults.restbus]]\nmessage = \"LGCIU_WOW\"\nsignal = \"WOW_Left\"\nvalue = 0\n"
+         "from_s = 3.0\n", duration_s=8.0, judge=judges.aircraft_data_lost(3.0), dtcs=("C1016",), signal_map="supplier_ecu.toml",
+         expected="DTC C1016 within 120 ms; degraded, symmetric braking to the end; stays on the runway"),
     Case("sigterm-hil-run", "realtime", duration_s=14.0, action="sigterm", judge=judges.sigterm,
          expected="exit 143 (128 + SIGTERM); folder complete; no process left", dtcs=None),
     Case("babble-2s", "realtime", duration_s=8.0, action="babble", at_s=3.0, judge=judges.babble,
@@ -192,6 +198,13 @@ def run_case(case: Case, root: Path, base_toml: str, controller: str) -> dict:
            "--mode", case.mode, "--brakes", "ecu", "--diag", "read", "--out", str(out)]  # fmt: skip
     if case.duration_s is not None:
         cmd += ["--duration", str(case.duration_s)]
+    codec = None
+    if case.signal_map:
+        from hil.bus.codec import load_codec
+        from hil.bus.dbc import shipped
+
+        cmd += ["--signal-map", str(shipped("examples") / case.signal_map)]
+        codec = load_codec(None, shipped("examples") / case.signal_map)
     console = root / f"{case.name}.console.txt"
     state: dict = {"pid": None, "babble": None}
     proc: subprocess.Popen | None = None
@@ -232,7 +245,7 @@ def run_case(case: Case, root: Path, base_toml: str, controller: str) -> dict:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-    run = judges.RunView(out, console.read_text(), rc)
+    run = judges.RunView(out, console.read_text(), rc, codec)
     row = {"case": case.name, "mode": case.mode, "expected": case.expected, "exit_code": rc,
            "left_processes": [" ".join(a[2:5]) for _, a in left], "wall_s": round(ended - start, 1)}  # fmt: skip
     row.update(run.headline())
