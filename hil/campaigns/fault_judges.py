@@ -289,13 +289,15 @@ def aircraft_data_lost(from_s: float, limit_s: float = 0.12):
     """The judge of a restbus message the emulated ECU needs going wrong at ``from_s`` (lockstep:
     exact times): C1016 confirmed its 100 ms debounce after the ECU first saw it (the restbus
     sends it every other period, so within ``limit_s``), the ECU degraded from then to the run's
-    end, its two applied torques alike from 0.2 s after, and the aircraft on the runway."""
+    end, its two applied torques alike (within two of the wire's 4 N m steps) once the hydraulics
+    have followed the common target (half a second: 60 ms lag from a differential of some kN m),
+    and the aircraft on the runway."""
     def judge(ev: Evidence, row: dict) -> None:
         run = ev.run
         becu = run.nodes.get("becu", {})
         snap = (becu.get("dtcs", {}).get("C1016") or {}).get("snapshot")
         reaction = None if not snap else round(snap["t_s"] - from_s, 3)
-        worst = _after(run.out / "timeseries.csv", "brake_asymmetry", from_s + 0.2)
+        worst = _after(run.out / "timeseries.csv", "brake_asymmetry", from_s + 0.5)
         row.update(injected=1, detected=int(snap is not None), reaction_s=reaction)
         _need(row, run.rc == 0, f"exit {run.rc}")
         _need(row, reaction is not None and 0.1 <= reaction <= limit_s, f"C1016 confirmed {reaction} s after (limit {limit_s} s)")
@@ -303,7 +305,7 @@ def aircraft_data_lost(from_s: float, limit_s: float = 0.12):
         _need(row, worst is not None and worst <= 8.0, f"the applied torques differ by {worst} N m in the degraded mode")
         _need(row, run.metrics.get("left_runway") is False, f"left the runway: {run.headline()}")
         row["notes"] = (f"C1016 confirmed {reaction and reaction * 1e3:.0f} ms after; degraded {becu.get('degraded_periods')} periods, "
-                        f"lacking {becu.get('aircraft_data_lacking')}; torques apart by at most {worst} N m from +0.2 s")  # fmt: skip
+                        f"lacking {becu.get('aircraft_data_lacking')}; torques apart by at most {worst} N m from +0.5 s")  # fmt: skip
     return judge
 
 

@@ -12,9 +12,10 @@ The monitors run every period the ECU steps, on what it sees (``monitor``):
 - C1015 wheel speed implausible: WHEEL_SPEEDS not valid once they have come, or a main wheel
   spinning faster than 1.5 x the nose wheel + 5 rad/s while the nose wheel rolls;
 - C1016 aircraft data lost: under a signal map with a ``[restbus]``, a message of it not valid
-  or off its ``expect`` (hil.config.restbus), from the run's first period: an ECU without its
-  aircraft data is degraded from power-on. While C1016 is testFailed (its debounce passed, the
-  condition still there) the ECU is in its degraded mode (``degraded``).
+  or off its ``expect`` (hil.config.restbus), from the run's first period (the node judges it
+  once the run rolls, not while the nodes start up): an ECU without its aircraft data is
+  degraded from the start. While C1016 is testFailed (its debounce passed, the condition still
+  there) the ECU is in its degraded mode (``degraded``).
 
 A monitor whose condition cannot be judged yet (no command, no wheel speeds this cycle) does not
 report: its testNotCompleted bits stay. The memory lives as long as the process: across the

@@ -84,7 +84,11 @@ class BrakeEcuNode:
         wheels = self._wheels(t_s)
         self._commanded = self._commanded or cmd is not None
         st = self.ecu.step(t_s, self.period, cmd, wheels, self.brake_capacity(sim_t), degraded=self.diag.degraded)
-        lacking = self._lacking(t_s) if self.restbus else None
+        # the aircraft data is judged once the run rolls (in real time the ECU steps from its own
+        # start, while the other nodes still start up and the restbus may come late): an enable
+        # condition, as a real ECU's monitors have
+        rolling = not self.realtime or self._t0 is not None
+        lacking = self._lacking(t_s) if self.restbus and rolling else None
         self.degraded_periods += int(st.fault == EcuFault.DEGRADED)
         if self._log is not None:
             left, right = cmd if cmd is not None else (math.nan, math.nan)
