@@ -311,7 +311,9 @@ text = "SIL only"
     # the emulated ECU's DTCs, read over UDS at the run's end (hil run --diag read): a clean lockstep run sets none
     assert judged["no dtc confirmed"]["passed"] and judged["no dtc confirmed"]["measured"] == 0, judged["no dtc confirmed"]
     read = json.loads((out / "checks" / "B-1-1" / "run" / "dtcs.json").read_text())
-    assert read["error"] is None and read["dtcs"] == [], read
+    # every DTC tested and passed but C1016, the aircraft data's, which a run without a restbus
+    # never tests (its testNotCompleted bits, 0x50, as ISO 14229-1 has an untested DTC)
+    assert read["error"] is None and [(d["code"], d["status"]) for d in read["dtcs"]] == [("C1016", 0x50)], read
 
 
 @pytest.mark.slow

@@ -51,7 +51,7 @@ ICD = {  # id, sender, receivers, cycle ms: ARCHITECTURE.md's table (BRAKE_TORQU
     "CTRL_STATUS": (0x230, "CTRL", {"PLANT"}, 100),
     "BRAKE_STATUS": (0x310, "BECU", {"PLANT", "CTRL"}, 10),
 }
-ENUMS = {"Phase": 7, "Mode": 4, "Fault": 4}  # signal: number of named values
+ENUMS = {"Phase": 7, "Mode": 4, "Fault": 5}  # signal: number of named values
 
 
 def test_dbc_loads_without_warnings():
