@@ -53,7 +53,7 @@ def add_subparser(sub, common) -> None:
                    help="instead: the restbus node's send timing, period p50/p99/max per message, from --repeat real-time runs "
                         "of --duration on --signal-map (default: the example supplier map); docs/bench.md")  # fmt: skip
     p.add_argument("--signal-map", type=Path, default=None, metavar="FILE", help="with --restbus: a map with a [restbus]")
-    p.add_argument("--bus", default=None, help="with --restbus: the bus (default: hil run's, udp_multicast here)")
+    p.add_argument("--bus", default="auto", help="with --restbus: the bus hil run opens (default: auto, udp_multicast where there is no vcan0)")
     p.add_argument("--docs", type=Path, default=None, metavar="FILE",
                    help="with --restbus: also write the table into FILE between its restbus-timing markers")
     p.add_argument("--live", action="store_true",
