@@ -132,7 +132,15 @@ class Node:
         """On SocketCAN, have the kernel drop the DBC's messages this node neither reads nor
         sends (``hil.bus.sockopts``); unknown ids still arrive to be counted. True if set."""
         others = self._known_ids - self._rx_ids - self._tx_ids
-        return drop_in_kernel(self.bus, sorted(k for k in others if not k & EFF_FLAG))  # the filters drop 11-bit ids
+        if not drop_in_kernel(self.bus, sorted(k for k in others if not k & EFF_FLAG)):  # the filters drop 11-bit ids
+            return False
+        # what the socket queued between its opening and the filter, the other nodes' start-up
+        # traffic, is no frame of this node's yet (the barrier's announcements repeat): dropped
+        # here too, so a frame the filter would have kept out is never sorted out by hand
+        for _ in range(100_000):
+            if self.bus.recv(0.0) is None:
+                break
+        return True
 
     def reset_supervision(self, messages: tuple[str, ...] | None = None) -> None:
         """Fresh supervision for ``messages`` (default: every received message): the start
