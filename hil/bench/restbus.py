@@ -46,6 +46,19 @@ def restbus_once(scenario: str, duration_s: float, out: Path, signal_map: Path, 
     return {"bus": json.loads((out / "timing.json").read_text()).get("bus"), "messages": per}
 
 
+def cyclic_once(duration_s: float, signal_map: Path, bus: str) -> dict:
+    """The baseline (``hil.bench.restbus_cyclic``): python-can's cyclic tasks, in a private network
+    namespace of their own where the bus is udp_multicast (as hil run's is)."""
+    from hil.bus.netns import run_in_private_netns
+
+    argv = [sys.executable, "-m", "hil.bench.restbus_cyclic", str(signal_map), f"{duration_s:g}", bus]
+    p = (run_in_private_netns(argv, capture_output=True, text=True, timeout=duration_s + 120) if bus.startswith("udp_multicast")
+         else subprocess.run(argv, capture_output=True, text=True, timeout=duration_s + 120))  # fmt: skip
+    if p.returncode != 0:
+        raise HilError(f"bench: python-can's cyclic tasks failed ({p.returncode}): {(p.stderr.strip().splitlines() or [''])[-1]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
 def median(runs: list[dict]) -> dict:
     out = {}
     for name in runs[0]["messages"]:
@@ -56,12 +69,20 @@ def median(runs: list[dict]) -> dict:
 
 
 def table(report: dict) -> str:
+    """The node's figures and the baseline's, message by message; the ratio of their p99 deviations
+    from the cycle (how far the worst 1 % of periods stray), measured in the same invocation."""
     lines = [f"Median of {report['repeat']} real-time runs of {report['duration_s']:g} s simulated, {report['bus']}, "
-             f"{report['signal_map']} (`{report['command']}`, {report['date']}):", "",
-             "| message | cycle | frames | period p50 | period p99 | period max |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+             f"{report['signal_map']}, each followed by python-can's cyclic tasks on the same messages for as long "
+             f"(`{report['command']}`, {report['date']}):", "",
+             "| message | cycle | sender | frames | period p50 | period p99 | period max | p99 off the cycle, node / python-can |",
+             "|---|---:|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    nan = float("nan")
     for name, m in report["median"].items():
-        lines.append(f"| `{name}` | {m['cycle_ms']:g} ms | {m['frames']:.0f} | {m.get('p50_ms', float('nan')):.2f} ms | "
-                     f"{m.get('p99_ms', float('nan')):.2f} ms | {m.get('max_ms', float('nan')):.2f} ms |")  # fmt: skip
+        c = report["median_cyclic"].get(name, {})
+        off = abs(m.get("p99_ms", nan) - m["cycle_ms"]), abs(c.get("p99_ms", nan) - m["cycle_ms"])
+        for who, f, ratio in (("restbus node", m, f"{off[0] / off[1]:.2f}" if off[1] else "-"), ("python-can task", c, "")):
+            lines.append(f"| `{name}` | {m['cycle_ms']:g} ms | {who} | {f.get('frames', 0):.0f} | {f.get('p50_ms', nan):.2f} ms | "
+                         f"{f.get('p99_ms', nan):.2f} ms | {f.get('max_ms', nan):.2f} ms | {ratio} |")  # fmt: skip
     return "\n".join(lines)
 
 

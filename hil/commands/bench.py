@@ -133,22 +133,25 @@ def run_restbus(args: argparse.Namespace) -> int:
     import shlex
 
     from hil.bench.report import say
-    from hil.bench.restbus import median, restbus_once, table, write_docs
+    from hil.bench.restbus import cyclic_once, median, restbus_once, table, write_docs
     from hil.bus.codec import load_codec
     from hil.bus.dbc import shipped
 
     signal_map = args.signal_map or shipped("examples") / "supplier_ecu.toml"
     if not load_codec(None, signal_map).restbus_names():
         raise ConfigError("--signal-map", "restbus", "a map with a [restbus] that sends something", str(signal_map))
-    runs = []
+    runs, cyclic = [], []
     with tempfile.TemporaryDirectory(prefix="hil-bench-") as tmp:
-        for i in range(args.repeat):
+        for i in range(args.repeat):  # the node and its baseline take turns, repeat by repeat
             runs.append(restbus_once(args.scenario, args.duration, Path(tmp) / f"run{i}", signal_map, args.bus))
-            say(f"[{i + 1}/{args.repeat}] " + ", ".join(f"{n} p99 {m.get('p99_ms', float('nan')):.2f} ms" for n, m in runs[-1]["messages"].items()))
+            cyclic.append(cyclic_once(args.duration, signal_map, runs[-1]["bus"] or "udp_multicast"))
+            say(f"[{i + 1}/{args.repeat}] p99 node / python-can: " + ", ".join(
+                f"{n} {m.get('p99_ms', float('nan')):.2f} / {cyclic[-1]['messages'][n].get('p99_ms', float('nan')):.2f} ms"
+                for n, m in runs[-1]["messages"].items()))  # fmt: skip
     command = "hil " + shlex.join(getattr(args, "argv", ["bench", "--restbus"]))
     report = {"scenario": load_scenario(args.scenario).name, "repeat": args.repeat, "duration_s": args.duration, "bus": runs[0]["bus"],
               "signal_map": Path(signal_map).name, "command": command, "date": datetime.date.today().isoformat(),
-              "median": median(runs), "runs": runs}  # fmt: skip
+              "median": median(runs), "median_cyclic": median(cyclic), "runs": runs, "runs_cyclic": cyclic}  # fmt: skip
     if args.json == "-":
         print(json.dumps(report, indent=2))
         return 0
