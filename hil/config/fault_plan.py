@@ -194,16 +194,7 @@ def parse_faults(raw: Any, source: str) -> Faults:
         msg = r.name(e, f"{key}.message", tuple(names), "a message of the DBC")
         if any(m.message == msg for m in messages):
             r.fail(f"{key}.message", "one [[faults.message]] entry per message", msg)
-        messages.append(MessageFaults(
-            msg,
-            loss_probability=r.number(e, f"{key}.loss_probability", "[0, 1]", 0.0),
-            delay_s=r.number(e, f"{key}.delay_s", "[0, 10]", 0.0),
-            jitter_s=r.number(e, f"{key}.jitter_s", "[0, 10]", 0.0),
-            duplicate_probability=r.number(e, f"{key}.duplicate_probability", "[0, 1]", 0.0),
-            freeze_counter_from_s=r.number(e, f"{key}.freeze_counter_from_s", "[0, 600]", None),
-            corrupt_from_s=r.number(e, f"{key}.corrupt_from_s", "[0, 600]", None),
-            stop_s=r.number(e, f"{key}.stop_s", "[0, 600]", None),
-        ))  # fmt: skip
+        messages.append(_frame_faults(r, e, key, msg))
     signals: list[SignalFaults] = []
     for i, e in enumerate(r.entries(t.get("signal", []), "faults.signal")):
         key = f"faults.signal[{i}]"
@@ -234,6 +225,20 @@ def parse_faults(raw: Any, source: str) -> Faults:
     return Faults(seed, loss, stop, corrupt, corrupt_p, tuple(messages), tuple(signals), tuple(stops), _brakes(r, t), restbus)
 
 
+def _frame_faults(r: Reader, e: dict, key: str, msg: str) -> MessageFaults:
+    """The frame-fault keys of one [[faults.message]] (or [[faults.restbus]]) entry."""
+    return MessageFaults(
+        msg,
+        loss_probability=r.number(e, f"{key}.loss_probability", "[0, 1]", 0.0),
+        delay_s=r.number(e, f"{key}.delay_s", "[0, 10]", 0.0),
+        jitter_s=r.number(e, f"{key}.jitter_s", "[0, 10]", 0.0),
+        duplicate_probability=r.number(e, f"{key}.duplicate_probability", "[0, 1]", 0.0),
+        freeze_counter_from_s=r.number(e, f"{key}.freeze_counter_from_s", "[0, 600]", None),
+        corrupt_from_s=r.number(e, f"{key}.corrupt_from_s", "[0, 600]", None),
+        stop_s=r.number(e, f"{key}.stop_s", "[0, 600]", None),
+    )
+
+
 def _restbus(r: Reader, t: dict, messages: list, signals: list) -> tuple[tuple[str, str, str | None], ...]:
     """[[faults.restbus]] into the same frame and value faults as the rig's messages get; which
     messages and signals there are is the run's signal map's, checked by ``check_restbus``."""
@@ -252,16 +257,7 @@ def _restbus(r: Reader, t: dict, messages: list, signals: list) -> tuple[tuple[s
         if signal is not None:
             signals.append(SignalFaults(msg, str(signal), value=r.number(e, f"{key}.value", None),
                                         from_s=r.number(e, f"{key}.from_s", "[0, 600]", 0.0)))  # fmt: skip
-        frame = MessageFaults(
-            msg,
-            loss_probability=r.number(e, f"{key}.loss_probability", "[0, 1]", 0.0),
-            delay_s=r.number(e, f"{key}.delay_s", "[0, 10]", 0.0),
-            jitter_s=r.number(e, f"{key}.jitter_s", "[0, 10]", 0.0),
-            duplicate_probability=r.number(e, f"{key}.duplicate_probability", "[0, 1]", 0.0),
-            freeze_counter_from_s=r.number(e, f"{key}.freeze_counter_from_s", "[0, 600]", None),
-            corrupt_from_s=r.number(e, f"{key}.corrupt_from_s", "[0, 600]", None),
-            stop_s=r.number(e, f"{key}.stop_s", "[0, 600]", None),
-        )  # fmt: skip
+        frame = _frame_faults(r, e, key, msg)
         if frame != MessageFaults(msg):
             messages.append(frame)
         named.append((key, msg, None if signal is None else str(signal)))
