@@ -115,3 +115,17 @@ def _message(reader, pm: Message, entry) -> RestbusMessage:
                               value if name in values else name)  # fmt: skip
     return RestbusMessage(pm.name, pm.senders[0] if pm.senders else "", send_type, cycle_s, scheme, tuple(values.items()),
                           tuple(expect.items()))  # fmt: skip
+
+
+def rig_receivers(pm: Message, rig_node: dict[str, str]) -> Message:
+    """A restbus message as the supplier's DBC has it, its receivers under the rig's node names
+    where the map names them (the BSCU is the rig's BECU), so the rig's nodes take it."""
+    signals = [
+        Signal(name=s.name, start=s.start, length=s.length, byte_order=s.byte_order, is_signed=s.is_signed,
+               raw_initial=s.raw_initial, raw_invalid=s.raw_invalid, conversion=s.conversion, minimum=s.minimum,
+               maximum=s.maximum, unit=s.unit, comment=s.comment, receivers=[rig_node.get(r, r) for r in s.receivers])  # fmt: skip
+        for s in pm.signals
+    ]
+    return Message(frame_id=pm.frame_id, name=pm.name, length=pm.length, signals=signals, senders=list(pm.senders),
+                   cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
+                   dbc_specifics=pm.dbc, strict=True)  # fmt: skip

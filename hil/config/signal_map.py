@@ -65,7 +65,7 @@ from cantools.database.can import Database, Message, Signal
 from hil.bus import dbc as dbcmod
 from hil.bus.icd_rules import CRC_ALGORITHMS, EFF_FLAG, FD_LENGTHS, FRAME_BYTES, RIG_COUNTER_MODULO, E2EScheme, id_text
 from hil.bus.signals import COMMAND_MESSAGES, SENSOR_MESSAGES
-from hil.config.restbus import RestbusMessage, read_restbus
+from hil.config.restbus import RestbusMessage, read_restbus, rig_receivers
 from hil.errors import ConfigError
 
 # paired by their alive counter: the controller groups one period's sensors by it, the plant
@@ -402,7 +402,7 @@ class _Reader:
             messages.append(rig_msg if m is None else _logical_message(rig_msg, self.sup.get_message_by_name(m.physical), m))
         # the restbus's messages under their own names; their senders are nodes of the bus too
         rig_node = {sup: rig for rig, sup in self.nodes.items()}
-        sent = [_restbus_message(self.sup.get_message_by_name(r.name), rig_node) for r in restbus if r.sent]
+        sent = [rig_receivers(self.sup.get_message_by_name(r.name), rig_node) for r in restbus if r.sent]
         senders = {r.sender for r in restbus if r.sent}
         nodes = [*self.rig.nodes, *(n for n in self.sup.nodes if n.name in senders)]
         return Database(messages=messages + sent, nodes=nodes, buses=list(self.rig.buses), strict=True,
@@ -435,20 +435,6 @@ def _logical_message(rig_msg: Message, pm: Message, m: MessageMap) -> Message:
     ]
     # the supplier's frame format goes along: FD, its bit-rate switch (CANFD_BRS in dbc_specifics), a 29-bit id
     return Message(frame_id=pm.frame_id, name=rig_msg.name, length=pm.length, signals=signals, senders=list(rig_msg.senders),
-                   cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
-                   dbc_specifics=pm.dbc, strict=True)  # fmt: skip
-
-
-def _restbus_message(pm: Message, rig_node: dict[str, str]) -> Message:
-    """A restbus message as the supplier's DBC has it, its receivers under the rig's node names
-    where the map names them (the BSCU is the rig's BECU), so the rig's nodes take it."""
-    signals = [
-        Signal(name=s.name, start=s.start, length=s.length, byte_order=s.byte_order, is_signed=s.is_signed,
-               raw_initial=s.raw_initial, raw_invalid=s.raw_invalid, conversion=s.conversion, minimum=s.minimum,
-               maximum=s.maximum, unit=s.unit, comment=s.comment, receivers=[rig_node.get(r, r) for r in s.receivers])  # fmt: skip
-        for s in pm.signals
-    ]
-    return Message(frame_id=pm.frame_id, name=pm.name, length=pm.length, signals=signals, senders=list(pm.senders),
                    cycle_time=pm.cycle_time, comment=pm.comment, is_extended_frame=pm.is_extended_frame, is_fd=pm.is_fd,
                    dbc_specifics=pm.dbc, strict=True)  # fmt: skip
 
