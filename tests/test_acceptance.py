@@ -242,7 +242,9 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
     assert timed["unit"] == "ms" and 140.0 <= timed["measured"] <= 300.0, timed
     assert judged["no dtc confirmed but C1012"]["measured"] == 0 and judged["dtc cleared stays cleared"]["measured"] == 0, judged
     read = json.loads((out / "checks" / "ACC-11-1" / "run" / "dtcs.json").read_text())
-    assert [d["code"] for d in read["dtcs"]] == ["C1012"] and read["dtcs"][0]["snapshot"]["t_s"] > 3.0, read
+    # every DTC with anything to say (C1016 is listed untested, 0x50: the run has no restbus)
+    (lost,) = [d for d in read["dtcs"] if d["status"] & 0x2F]
+    assert lost["code"] == "C1012" and lost["snapshot"]["t_s"] > 3.0, read
 
 
 @pytest.mark.bus

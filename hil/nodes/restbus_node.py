@@ -25,7 +25,7 @@ from pathlib import Path
 from hil.bus.codec import RigCodec
 from hil.config.scenario import Scenario
 from hil.inject.injector import injector_for
-from hil.nodes.node import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log
+from hil.nodes.node import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
 
 REST = "REST"  # the node's name on the channel and in nodes/rest.json
 
@@ -48,6 +48,10 @@ class RestbusNode:
         self.every = {r.name: max(1, round(r.cycle_s / self.period)) for r in self.messages}
         self.periods = 0  # lockstep: the plant's periods seen
         self.t0: float | None = None  # real time: the plant's first WHEEL_SPEEDS is simulated time 0
+        # lockstep: no plant frame for this long and the rig is gone (real time: the aircraft's bus
+        # goes on whatever the plant does, until hil run stops it)
+        self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
+        self.abort_cause = ""
 
     def _send(self, name: str, announce: bool = False) -> None:
         self.node.send(name, self.values[name], announce=announce)
@@ -60,7 +64,7 @@ class RestbusNode:
         start = time.monotonic()
         due = {r.name: start for r in self.messages}
         going = self.realtime  # lockstep: announce on the wall clock until the plant says go
-        next_announce = start
+        next_announce = last_plant = start
         while not node.stopping and not ended:
             now = time.monotonic()
             if self.realtime:
@@ -82,9 +86,14 @@ class RestbusNode:
             dec = node.poll(min(wait, 0.05), None if self.realtime else self.periods * self.period)
             if dec is None:
                 if not going and now - start > self.startup_timeout_s:
-                    log("restbus", f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s")
+                    self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
+                elif going and not self.realtime and now - last_plant > self.lockstep_timeout_s:
+                    self.abort_cause = f"lockstep: no frames for {self.lockstep_timeout_s:g} s; the rig is gone"
+                if self.abort_cause:
+                    log("restbus", self.abort_cause)
                     break
                 continue
+            last_plant = now
             if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 2:  # STOPPED or later: the run is over
                 ended = True
             elif dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 1:
@@ -95,11 +104,11 @@ class RestbusNode:
                 if not self.realtime:
                     going = True
                     self._lockstep_period()
-        node.write_stats(self.out_dir, {"periods": self.periods, "ended_by_plant": ended,
+        node.write_stats(self.out_dir, {"periods": self.periods, "ended_by_plant": ended, "abort_cause": self.abort_cause,
                                         "restbus": {n: {"cycle_ms": self.codec.cycle_time_s(n) * 1e3} for n in names},
                                         "not_sent": {r.name: r.send_type for r in self.codec.restbus if not r.sent}})  # fmt: skip
         log("restbus", f"{sum(node.sent.values())} frames sent{' until the run ended' if ended else ''}")
-        return 0
+        return PEER_LOST_EXIT if self.abort_cause else 0
 
     def _lockstep_period(self) -> None:
         k = self.periods

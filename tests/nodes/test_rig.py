@@ -120,10 +120,12 @@ def test_the_rig_with_the_brake_ecu_keeps_the_runway_and_loses_nothing(ecu_run):
 def test_a_clean_lockstep_run_confirms_no_dtc_and_runs_every_monitor(ecu_run):
     """The emulated ECU's DTC memory as it left it (nodes/becu.json, hil.diag.ecu): on the
     study's runway, the whole stop, nothing confirmed, nothing pending, and every monitor ran
-    (the testNotCompleted bits, 0x10 and 0x40, cleared)."""
+    (the testNotCompleted bits, 0x10 and 0x40, cleared), but C1016's, the aircraft data's, which
+    a run without a restbus never tests (0x50: untested, as ISO 14229-1 has it)."""
     becu = json.loads((ecu_run / "nodes" / "becu.json").read_text())
     dtcs = becu["dtcs"]
-    assert set(dtcs) == {"C1012", "C1013", "C1014", "C1015"}, dtcs
+    assert set(dtcs) == {"C1012", "C1013", "C1014", "C1015", "C1016"}, dtcs
+    assert dtcs.pop("C1016")["status"] == 0x50, becu["dtcs"]
     said = {code: (f"{d['status']:#04x}", d["bits"]) for code, d in dtcs.items()}
     assert all(d["status"] & 0x2F == 0 for d in dtcs.values()), f"a DTC set on a clean run: {said}"
     assert all(d["status"] & 0x50 == 0 for d in dtcs.values()), f"a monitor that never ran: {said}"
