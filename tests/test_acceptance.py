@@ -251,8 +251,8 @@ def test_the_rigs_claims_in_real_time_time_the_fault_cases_safe_states_on_the_bu
 @pytest.mark.slow
 def test_a_failed_brake_and_a_lost_weight_on_wheels_are_each_their_dtc_in_lockstep(tmp_path):
     """``hil test acceptance --mode lockstep --only ACC-13,ACC-14``: the fault cases
-    brake-left-hydraulic-3s and restbus-wow-lost-3s, two 8 s lockstep runs with the ECU's DTCs
-    read at their end (about 25 s)."""
+    brake-left-hydraulic-3s and restbus-wow-lost-3s, two 5 s lockstep runs with the ECU's DTCs
+    read at their end (about 17 s)."""
     out = tmp_path / "out"
     p = hil("test", "acceptance", "--mode", "lockstep", "--only", "ACC-13,ACC-14", "--out", str(out), timeout=600)
     doc = json.loads((out / "verdicts.json").read_text())

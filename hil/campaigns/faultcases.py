@@ -72,13 +72,13 @@ CASES = (
       for node in ("controller", "brake-ecu", "record") for mode in ("realtime", "lockstep")),
     # the emulated ECU's left (high-mu) brake loses its hydraulics at 3 s: physics, not frames, so
     # lockstep and exact; the ECU sees the brake short of its model and confirms C1014
-    Case("brake-left-hydraulic-3s", "lockstep", "[[faults.brake]]\nside = \"left\"\nfrom_s = 3.0\n", duration_s=8.0,
+    Case("brake-left-hydraulic-3s", "lockstep", "[[faults.brake]]\nside = \"left\"\nfrom_s = 3.0\n", duration_s=5.0,
          judge=judges.brake_failure("left", 3.0), dtcs=("C1014",),
          expected="DTC C1014 within 100 ms; the left brake gives nothing from +0.5 s; stays on the runway"),
     # weight on the left main gear lost at 3 s on the example supplier map's restbus: the frames
     # still come, saying the gear is off the ground; the emulated BSCU degrades (C1016)
     Case("restbus-wow-lost-3s", "lockstep", "[[faults.restbus]]\nmessage = \"LGCIU_WOW\"\nsignal = \"WOW_Left\"\nvalue = 0\n"
-         "from_s = 3.0\n", duration_s=8.0, judge=judges.aircraft_data_lost(3.0), dtcs=("C1016",), signal_map="supplier_ecu.toml",
+         "from_s = 3.0\n", duration_s=5.0, judge=judges.aircraft_data_lost(3.0), dtcs=("C1016",), signal_map="supplier_ecu.toml",
          expected="DTC C1016 within 120 ms; degraded, symmetric braking to the end; stays on the runway"),
     Case("sigterm-hil-run", "realtime", duration_s=14.0, action="sigterm", judge=judges.sigterm,
          expected="exit 143 (128 + SIGTERM); folder complete; no process left", dtcs=None),

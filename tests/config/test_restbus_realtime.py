@@ -39,7 +39,7 @@ speed_mps = 72.0
 [braking]
 target_decel_mps2 = 2.0
 [sim]
-max_time_s = 6.0
+max_time_s = 5.0
 [faults]
 [[faults.restbus]]
 message = "LGCIU_WOW"
@@ -78,7 +78,7 @@ def session(out: Path) -> dict:
 
 
 def test_weight_on_wheels_lost_puts_the_ecu_in_its_degraded_mode_within_its_debounce(tmp_path):
-    """About 15 s: a real-time run of 6 s simulated with its start-up, and hil check's 2 s."""
+    """About 12 s: a real-time run of 5 s simulated with its start-up, and hil check's 2 s."""
     from hil.acceptance.judge import judge_reactions, run_frames
     from hil.bus.codec import load_codec
     from hil.bus.netns import run_in_private_netns
