@@ -90,7 +90,10 @@ def test_a_tester_polling_every_10_ms_leaves_brake_status_on_its_cycle(tmp_path)
             f"{res['requests_per_s']:.0f} requests/s; frames over 1.5 cycles apart {a['late']} / {b['late']}, {t['late']} with")  # fmt: skip
     print("\n" + said)
     assert res["ready"] == "READY" and all(x["rc"] == 0 for x in (a, b, t)), res
-    assert res["requests_per_s"] >= 150 and not res["tester_errors"], res  # two requests every 10 ms, each answered
+    # two requests every 10 ms (200/s) asked, each answered in turn, so the rate is the host's: the
+    # guard is that the ECU served more than one request per BRAKE_STATUS period, not the host's
+    # speed (a slow hour gave 147/s where 163/s is usual)
+    assert res["requests_per_s"] >= 110 and not res["tester_errors"], res
     assert res["uds_requests"] >= 0.9 * res["requests_per_s"] * CHECK_S, res  # the ECU answered them all (its own count)
     noise = abs(a["p99_ms"] - b["p99_ms"])
     assert abs(t["p99_ms"] - (a["p99_ms"] + b["p99_ms"]) / 2) <= 3 * noise + 1.0, said
