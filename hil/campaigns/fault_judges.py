@@ -274,7 +274,7 @@ def brake_failure(side: str, from_s: float, limit_s: float = 0.1):
         read = json.loads(path.read_text()) if path.exists() else {}
         snap = next((d.get("snapshot") for d in read.get("dtcs", []) if d["code"] == "C1014"), None)
         reaction = None if not snap else round(snap["t_s"] - from_s, 3)
-        left = _after(run.out / "timeseries.csv", f"brake_{side}_Nm", from_s + 0.5)
+        left = _after(run.out / "timeseries.csv", from_s + 0.5, lambda r: float(r[f"brake_{side}_Nm"]))
         row.update(injected=1, detected=int(snap is not None), reaction_s=reaction)
         _need(row, run.rc == 0, f"exit {run.rc}")
         _need(row, reaction is not None and 0.0 <= reaction <= limit_s, f"C1014 confirmed {reaction} s after the failure (limit {limit_s} s)")
@@ -297,7 +297,7 @@ def aircraft_data_lost(from_s: float, limit_s: float = 0.12):
         becu = run.nodes.get("becu", {})
         snap = (becu.get("dtcs", {}).get("C1016") or {}).get("snapshot")
         reaction = None if not snap else round(snap["t_s"] - from_s, 3)
-        worst = _after(run.out / "timeseries.csv", "brake_asymmetry", from_s + 0.5)
+        worst = _after(run.out / "timeseries.csv", from_s + 0.5, lambda r: abs(float(r["brake_left_Nm"]) - float(r["brake_right_Nm"])))
         row.update(injected=1, detected=int(snap is not None), reaction_s=reaction)
         _need(row, run.rc == 0, f"exit {run.rc}")
         _need(row, reaction is not None and 0.1 <= reaction <= limit_s, f"C1016 confirmed {reaction} s after (limit {limit_s} s)")
@@ -309,15 +309,12 @@ def aircraft_data_lost(from_s: float, limit_s: float = 0.12):
     return judge
 
 
-def _after(series: Path, column: str, from_s: float) -> float | None:
-    """The largest value of ``column`` in a run's timeseries.csv from ``from_s`` on (None: none
-    there); "brake_asymmetry": |left - right| applied torque."""
+def _after(series: Path, from_s: float, value) -> float | None:
+    """The largest ``value(row)`` over a run's timeseries.csv from ``from_s`` on (None: no row there)."""
     if not series.exists():
         return None
     with series.open() as fh:
-        rows = csv.DictReader(fh)
-        values = [abs(float(r["brake_left_Nm"]) - float(r["brake_right_Nm"])) if column == "brake_asymmetry" else float(r[column])
-                  for r in rows if float(r["t_s"]) >= from_s - 1e-9]  # fmt: skip
+        values = [value(r) for r in csv.DictReader(fh) if float(r["t_s"]) >= from_s - 1e-9]
     return round(max(values), 1) if values else None
 
 
