@@ -79,7 +79,7 @@ class RunPlan:
     controller_name: str = ""  # what outputs call the controller (a plugin's name, not its file); default: ``controller``
     verbose: bool = False  # each node's log lines on stderr as they come (--verbose)
     diag: str = ""  # "read" ("read-clear"): the brake ECU's DTCs read (and cleared, and read again) over UDS at the end
-    restbus: bool = False  # the restbus node too: the signal map's [restbus] (hil.nodes.restbus_node)
+    restbus: bool = False  # the signal map's [restbus] on the bus: its node in real time, the plant in lockstep (hil.nodes.restbus_node)
 
     @property
     def label(self) -> str:
@@ -97,7 +97,7 @@ def _argvs(plan: RunPlan, out: Path, run_id: str) -> tuple[list[str], dict[str, 
             argvs["brake-ecu"] += ["--linger", str(DIAG_LINGER_S)]
     if plan.controller != EXTERNAL:  # external: one started apart answers at the start barrier
         argvs["controller"] = ["controller", *common, "--controller", plan.controller, "--out", str(out / "nodes")]
-    if plan.restbus:
+    if plan.restbus and plan.mode == "realtime":  # in lockstep the plant sends it (hil.nodes.restbus_node)
         argvs["restbus"] = ["restbus", *common, "--out", str(out / "nodes")]
     # the plant takes BRAKE_STATUS from whichever ECU is on the bus: the rig's node or one apart
     argvs["plant"] = ["plant", *common, "--brakes", "ecu" if plan.brakes == EXTERNAL else plan.brakes, "--out", str(out),

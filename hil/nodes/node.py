@@ -75,10 +75,12 @@ class Heartbeat:
 class Node:
     def __init__(self, name: str, bus: can.BusABC, codec: RigCodec, config: SupervisionConfig = SupervisionConfig(),
                  *, sends: tuple[str, ...] = (), receives: tuple[str, ...] = (), sends_for: tuple[str, ...] = (),
-                 hears: tuple[str, ...] = ()):  # fmt: skip
+                 hears: tuple[str, ...] = (), own_socket: bool = True):  # fmt: skip
         """``sends_for``: other DBC nodes whose messages this node sends too; ``hears``: messages it
         takes though the DBC does not name it a receiver (the restbus node sends for the aircraft's
-        computers the rig stands in for, and follows the plant's periods and phase)."""
+        computers the rig stands in for, and follows the plant's periods and phase). Without
+        ``own_socket`` it only sends, on a bus another node reads (``echoes_of``), whose kernel
+        filter it leaves alone."""
         self.name = name
         self.bus = bus
         self.codec = codec
@@ -111,7 +113,7 @@ class Node:
         self.ranges = SignalRanges(codec.db)
         self.saturated: dict[str, int] = defaultdict(int)  # "MESSAGE.Signal" -> frames sent with it saturated
         self.stopping = False
-        self.kernel_filtered = self.drop_foreign_traffic()
+        self.kernel_filtered = self.drop_foreign_traffic() if own_socket else False
         # fault injection in this node's sending (the scenario's [faults]); see hil.inject.injector.
         # It works on frames and values before they reach the bus, so it works on every transport.
         self.faults = None
@@ -141,6 +143,12 @@ class Node:
             if self.bus.recv(0.0) is None:
                 break
         return True
+
+    def echoes_of(self, sibling: Node) -> None:
+        """``sibling`` sends on this node's bus object (the plant sends the restbus in lockstep):
+        what udp_multicast loops back of its frames is this node's own echo, not a foreign sender."""
+        self._tx_ids |= sibling._tx_ids
+        self._sent_data.update(sibling._sent_data)
 
     def reset_supervision(self, messages: tuple[str, ...] | None = None) -> None:
         """Fresh supervision for ``messages`` (default: every received message): the start

@@ -43,6 +43,7 @@ from hil.config.scenario import Scenario
 from hil.inject.injector import injector_for
 from hil.nodes.channel import say
 from hil.nodes.node import ANNOUNCE_PERIOD_S, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s, try_realtime_priority
+from hil.nodes.restbus_node import RestbusSender
 from hil.nodes.warmup import plant_first_step
 from hil.sil.loop import COLUMNS, end_reason, row
 from plant.aircraft import AircraftPlant
@@ -60,8 +61,10 @@ class PlantNode:
         recording: tuple[Path | None, str, str | None] | None = None, restbus: bool = False,
     ):  # fmt: skip
         self.scenario = scenario
-        # restbus: the run has a restbus node (hil.nodes.restbus_node), waited for at the barrier by its first message
+        # restbus: the run has one (hil.nodes.restbus_node): in real time a node of its own, waited
+        # for at the barrier by its first message; in lockstep the plant sends it (run_lockstep)
         self.restbus_sign = codec.restbus_names()[0] if restbus and codec.restbus_names() else None
+        self.rest: RestbusSender | None = None
         heard = () if self.restbus_sign is None else (self.restbus_sign,)
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),
                          receives=("RUDDER_CMD", "BRAKE_TORQUE_CMD", "CTRL_STATUS", "BRAKE_STATUS", *heard), hears=heard)  # fmt: skip
@@ -225,7 +228,7 @@ class PlantNode:
         """True once every peer is there (and, in lockstep, has heard "go"); False on a stop
         or the start-up limit, with ``abort_cause`` saying who is missing."""
         wanted = {m: ANNOUNCERS[m] for m in ("CTRL_STATUS", "BRAKE_STATUS") if m != "BRAKE_STATUS" or self.brakes == "ecu"}
-        if self.restbus_sign is not None:
+        if self.restbus_sign is not None and not lockstep:
             wanted[self.restbus_sign] = f"restbus ({self.restbus_sign})"
         heard: set[str] = set()
         start = time.monotonic()
@@ -273,10 +276,16 @@ class PlantNode:
             self._finish("aborted", out, 0.0)
             return "aborted"
         self.phase = Phase.ROLLING
+        if self.restbus_sign is not None:  # hil.nodes.restbus_node says why the plant sends it in lockstep
+            self.rest = RestbusSender(self.scenario, self.node.bus, self.node.codec, shared=True)
+            self.rest.node.run_id = self.node.run_id
+            self.node.echoes_of(self.rest.node)
         cmd, inputs, solve_s = Command(0.0, 0.0, 0.0, 0.0, mode=Mode.INIT), PlantInputs(), 0.0
         k = 0
         wall0 = time.perf_counter()
         while True:
+            if self.rest is not None:
+                self.rest.lockstep_period(k)  # before the sensor frames: in every queue ahead of their answers
             self._publish(out, k)
             if not self._await_commands(k, k * self.period):
                 reason = "aborted"
@@ -439,6 +448,8 @@ class PlantNode:
              "end_reason": reason, "abort_cause": self.abort_cause, "startup_s": self.startup_s,
              "periods": len(self.rows), "realtime_priority": self.realtime_priority},
         )  # fmt: skip
+        if self.rest is not None:
+            self.rest.write_stats(self.out_dir / "nodes", ended=reason != "aborted", abort_cause=self.abort_cause)
 
     def _write_run(self, reason: str, wall_s: float) -> None:
         table = np.array(self.rows, dtype=float)

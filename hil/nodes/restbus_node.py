@@ -1,14 +1,18 @@
-"""The restbus node (``hil restbus``): the rest of the aircraft's bus around the brake ECU, as the
+"""The restbus (``hil restbus``): the rest of the aircraft's bus around the brake ECU, as the
 signal map's ``[restbus]`` lists it (``hil.config.restbus``): weight on wheels, air data, the
 autobrake selection... each message at its cycle time, with its counter and CRC through the
 codec, and the scenario's faults through the same injector as every node's sending.
 
-Real time: the restbus is the aircraft's, up before the ECU is: it sends from its start, each
-message on its own grid of its cycle time (deadlines, not sleeps, so a late turn does not shift
-the grid), and the faults' simulated time runs from the plant's first WHEEL_SPEEDS. Lockstep:
-there is no wall clock to keep, so it announces on the wall clock until the plant says go, then
-sends on the plant's periods, period k's messages on WHEEL_SPEEDS k (simulated time k x period),
-those whose cycle divides it. It ends on the plant's end (PLANT_STATUS Phase >= STOPPED).
+Real time: the restbus node is the aircraft's, up before the ECU is: it sends from its start,
+each message on its own grid of its cycle time (deadlines, not sleeps, so a late turn does not
+shift the grid), and the faults' simulated time runs from the plant's first WHEEL_SPEEDS.
+
+Lockstep: the plant sends the restbus itself (``RestbusSender`` on the plant's bus), period k's
+messages (those whose cycle divides k x period) just before WHEEL_SPEEDS k. A node of its own
+would answer WHEEL_SPEEDS k in a race with the controller's BRAKE_TORQUE_CMD k, on which the ECU
+steps: on a loaded machine the ECU stepped before the restbus's frames came, judged them late,
+and went degraded in some runs and not in others (CI, 2026-12-24). Sent before the plant's
+sensor frames, they are in every receiver's queue before anything that answers those frames.
 
 Why not python-can's cyclic tasks (``send_periodic``, with a ``modifier_callback`` for the
 counter and CRC): the task sends whatever the callback leaves, so the injector could not drop
@@ -25,96 +29,82 @@ from pathlib import Path
 from hil.bus.codec import RigCodec
 from hil.config.scenario import Scenario
 from hil.inject.injector import injector_for
-from hil.nodes.node import ANNOUNCE_PERIOD_S, PEER_LOST_EXIT, STARTUP_TIMEOUT_S, Node, log, peer_timeout_s
+from hil.nodes.node import Node, log
 
 REST = "REST"  # the node's name on the channel and in nodes/rest.json
 
 
-class RestbusNode:
-    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, realtime: bool, out_dir: Path,
-                 startup_timeout_s: float = STARTUP_TIMEOUT_S):  # fmt: skip
+class RestbusSender:
+    """The restbus's sending, whoever runs it: a REST node with the map's messages, their
+    values and the scenario's faults, and its figures for nodes/rest.json. ``shared``: it
+    sends on another node's bus object (the plant's, in lockstep), which keeps its socket."""
+
+    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, hears: tuple[str, ...] = (), shared: bool = False):
         self.messages = [r for r in codec.restbus if r.sent]
-        names = tuple(r.name for r in self.messages)
-        plant = ("WHEEL_SPEEDS", "PLANT_STATUS")  # the plant's period and phase: the run's clock and its end
-        self.node = Node(REST, bus, codec, sends=names, receives=plant, sends_for=tuple({r.sender for r in self.messages}), hears=plant)
-        self.node.faults = injector_for(scenario.faults, REST, codec, messages=names)
+        self.names = tuple(r.name for r in self.messages)
+        self.node = Node(REST, bus, codec, sends=self.names, receives=hears, sends_for=tuple({r.sender for r in self.messages}),
+                         hears=hears, own_socket=not shared)  # fmt: skip
+        self.node.faults = injector_for(scenario.faults, REST, codec, messages=self.names)
         self.codec = codec
-        self.realtime = realtime
         self.period = scenario.control_period_s
-        self.out_dir = Path(out_dir)
-        self.startup_timeout_s = startup_timeout_s
         self.values = {r.name: dict(r.values) for r in self.messages}
         # lockstep: every how many plant periods each message goes (its cycle over the period)
         self.every = {r.name: max(1, round(r.cycle_s / self.period)) for r in self.messages}
-        self.periods = 0  # lockstep: the plant's periods seen
-        self.t0: float | None = None  # real time: the plant's first WHEEL_SPEEDS is simulated time 0
-        # lockstep: no plant frame for this long and the rig is gone (real time: the aircraft's bus
-        # goes on whatever the plant does, until hil run stops it)
-        self.lockstep_timeout_s = peer_timeout_s(codec, "WHEEL_SPEEDS", realtime=False)
-        self.abort_cause = ""
+        self.periods = 0  # lockstep: the plant's periods sent
 
-    def _send(self, name: str, announce: bool = False) -> None:
-        self.node.send(name, self.values[name], announce=announce)
+    def send(self, name: str) -> None:
+        self.node.send(name, self.values[name])
 
-    def run(self) -> int:
-        node = self.node
-        names = [r.name for r in self.messages]
-        log("restbus", f"sending {', '.join(f'{n} every {self.every[n] * self.period * 1e3:g} ms' for n in names)}")
-        ended = False
-        start = time.monotonic()
-        due = {r.name: start for r in self.messages}
-        going = self.realtime  # lockstep: announce on the wall clock until the plant says go
-        next_announce = last_plant = start
-        while not node.stopping and not ended:
-            now = time.monotonic()
-            if self.realtime:
-                for r in self.messages:
-                    if now >= due[r.name]:
-                        node.sim_time_s = 0.0 if self.t0 is None else now - self.t0
-                        self._send(r.name)
-                        due[r.name] += r.cycle_s
-                        if due[r.name] < now:  # a turn missed by more than a cycle: back onto the grid, not a burst
-                            due[r.name] += (now - due[r.name]) // r.cycle_s * r.cycle_s + r.cycle_s
-                node.send_due()
-                wait = max(0.0, min(due.values()) - time.monotonic())
-            else:
-                if not going and now >= next_announce:
-                    for n in names:
-                        self._send(n, announce=True)
-                    next_announce = now + ANNOUNCE_PERIOD_S
-                wait = 0.05
-            dec = node.poll(min(wait, 0.05), None if self.realtime else self.periods * self.period)
-            if dec is None:
-                if not going and now - start > self.startup_timeout_s:
-                    self.abort_cause = f"start-up: no frame from the plant within {self.startup_timeout_s:.0f} s"
-                elif going and not self.realtime and now - last_plant > self.lockstep_timeout_s:
-                    self.abort_cause = f"lockstep: no frames for {self.lockstep_timeout_s:g} s; the rig is gone"
-                if self.abort_cause:
-                    log("restbus", self.abort_cause)
-                    break
-                continue
-            last_plant = now
-            if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 2:  # STOPPED or later: the run is over
-                ended = True
-            elif dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 1:
-                going = True
-            elif dec.name == "WHEEL_SPEEDS":
-                if self.t0 is None:
-                    self.t0 = time.monotonic()
-                if not self.realtime:
-                    going = True
-                    self._lockstep_period()
-        node.write_stats(self.out_dir, {"periods": self.periods, "ended_by_plant": ended, "abort_cause": self.abort_cause,
-                                        "restbus": {n: {"cycle_ms": self.codec.cycle_time_s(n) * 1e3} for n in names},
-                                        "not_sent": {r.name: r.send_type for r in self.codec.restbus if not r.sent}})  # fmt: skip
-        log("restbus", f"{sum(node.sent.values())} frames sent{' until the run ended' if ended else ''}")
-        return PEER_LOST_EXIT if self.abort_cause else 0
-
-    def _lockstep_period(self) -> None:
-        k = self.periods
+    def lockstep_period(self, k: int) -> None:
+        """Period k's messages, at simulated time k x period."""
         self.node.sim_time_s = k * self.period
         for name, every in self.every.items():
             if k % every == 0:
-                self._send(name)
+                self.send(name)
         self.node.send_due()
-        self.periods += 1
+        self.periods = k + 1
+
+    def write_stats(self, out_dir: Path, ended: bool, abort_cause: str = "") -> None:
+        self.node.write_stats(out_dir, {"periods": self.periods, "ended_by_plant": ended, "abort_cause": abort_cause,
+                                        "restbus": {n: {"cycle_ms": self.codec.cycle_time_s(n) * 1e3} for n in self.names},
+                                        "not_sent": {r.name: r.send_type for r in self.codec.restbus if not r.sent}})  # fmt: skip
+        log("restbus", f"{sum(self.node.sent.values())} frames sent{' until the run ended' if ended else ''}")
+
+
+class RestbusNode:
+    """The real-time restbus node (``hil restbus``); in lockstep the plant sends the restbus."""
+
+    def __init__(self, scenario: Scenario, bus, codec: RigCodec, *, out_dir: Path):
+        # the plant's period and phase: the faults' clock and the run's end
+        self.sender = RestbusSender(scenario, bus, codec, hears=("WHEEL_SPEEDS", "PLANT_STATUS"))
+        self.node = self.sender.node
+        self.out_dir = Path(out_dir)
+        self.t0: float | None = None  # the plant's first WHEEL_SPEEDS is simulated time 0
+
+    def run(self) -> int:
+        node, messages = self.node, self.sender.messages
+        log("restbus", f"sending {', '.join(f'{r.name} every {r.cycle_s * 1e3:g} ms' for r in messages)}")
+        ended = False
+        start = time.monotonic()
+        due = {r.name: start for r in messages}
+        while not node.stopping and not ended:
+            now = time.monotonic()
+            for r in messages:
+                if now >= due[r.name]:
+                    node.sim_time_s = 0.0 if self.t0 is None else now - self.t0
+                    self.sender.send(r.name)
+                    due[r.name] += r.cycle_s
+                    if due[r.name] < now:  # a turn missed by more than a cycle: back onto the grid, not a burst
+                        due[r.name] += (now - due[r.name]) // r.cycle_s * r.cycle_s + r.cycle_s
+            node.send_due()
+            # the aircraft's bus goes on whatever the plant does: no time-out, until the run's end,
+            # hil run's SIGTERM or Ctrl-C
+            dec = node.poll(min(max(0.0, min(due.values()) - time.monotonic()), 0.05))
+            if dec is None:
+                continue
+            if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 2:  # STOPPED or later: the run is over
+                ended = True
+            elif dec.name == "WHEEL_SPEEDS" and self.t0 is None:
+                self.t0 = time.monotonic()
+        self.sender.write_stats(self.out_dir, ended)
+        return 0

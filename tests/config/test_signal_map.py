@@ -257,13 +257,20 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
     # the restbus (the map's [restbus]) was on the bus all along, sound, its counters consecutive, and
     # the emulated ECU never lacked it (so the run is SIL's, above)
     periods = json.loads((run_out / "nodes" / "rest.json").read_text())["periods"]
+    every = {name: round(codec.cycle_time_s(name) / 0.01) for name in codec.restbus_names()}
     for name in codec.restbus_names():
         mine = [d for d in decoded if d.name == name]
-        every = round(codec.cycle_time_s(name) / 0.01)
-        # in lockstep one frame every `every` plant periods, and the announcements before the start
-        assert len(mine) >= periods // every and all(d.counter is not None for d in mine), (name, len(mine), periods)
+        # in lockstep one frame every `every` plant periods from period 0 on, nothing before
+        assert len(mine) == (periods - 1) // every[name] + 1 and all(d.counter is not None for d in mine), (name, len(mine), periods)
         steps = {(b.counter - a.counter) % 16 for a, b in zip(mine, mine[1:], strict=False)}
         assert steps == {1}, (name, steps)
+    # the plant sends them, period k's just before WHEEL_SPEEDS k (hil.nodes.restbus_node): so the ECU
+    # has them when it steps period k, however the machine is loaded
+    wheel = [i for i, d in enumerate(decoded) if d.name == "WHEEL_SPEEDS"]
+    assert len(wheel) == periods, (len(wheel), periods)
+    for k, (a, b) in enumerate(zip([-1, *wheel], wheel, strict=False)):
+        got = sorted(d.name for d in decoded[a + 1 : b] if d.name in every)
+        assert got == sorted(n for n in every if k % every[n] == 0), (k, got)
     becu = json.loads((run_out / "nodes" / "becu.json").read_text())
     assert becu["degraded_periods"] == 0 and becu["aircraft_data_lacking"] == {}, {k: becu[k] for k in ("degraded_periods", "aircraft_data_lacking")}
     # its values are in the recording (the bus's entities, from bus.log) and in the MF4 (through bus.dbc)

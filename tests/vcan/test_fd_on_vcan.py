@@ -49,6 +49,6 @@ def test_an_fd_map_runs_on_vcan0_as_in_sil_and_hil_check_lists_its_fd_frames(tmp
         m = messages[name]
         assert m["frame"] == frame and m["frames"] > 50 and m["crc_errors"] == m["dlc_errors"] == 0, m
         assert any(line.startswith(name) and frame in line for line in stdout.splitlines()), stdout[-3000:]
-    # the restbus counts on from its announcements into the run (a rig node's counter starts again
-    # at period 0 in lockstep, which hil check counts once as a counter error)
+    # the plant sends the restbus in lockstep from period 0 on, nothing before (a rig node's counter
+    # starts again at period 0 after its announcements, which hil check counts once as a counter error)
     assert messages["LGCIU_WOW"]["counter_errors"] == 0, messages["LGCIU_WOW"]
