@@ -81,6 +81,13 @@ def walls(folder: Path) -> dict[str, float]:
     return out
 
 
+def in_all(wall: dict[str, float]) -> float:
+    """The passes' wall time end to end: the vcan tier's own wall overlaps the real-time pass
+    where ``vcan-beyond-realtime`` says what it took after it."""
+    overlapped = {"vcan"} if "vcan-beyond-realtime" in wall else set()
+    return sum(v for k, v in wall.items() if k not in overlapped)
+
+
 def summary(cases: list[Case], wall: dict[str, float], slowest: int = 12) -> str:
     lines = []
     for tier in PASSES:
@@ -91,6 +98,9 @@ def summary(cases: list[Case], wall: dict[str, float], slowest: int = 12) -> str
         took = f", {wall[tier]:.0f} s wall" if tier in wall else ""
         xfailed = f", {n['xfailed']} xfailed" if n["xfailed"] else ""
         lines.append(f"rig test: {tier} pass: {n['passed']} passed, {n['failed']} failed, {n['skipped']} skipped{xfailed}{took}")
+    if "vcan-beyond-realtime" in wall:
+        lines.append(f"rig test: the passes end to end {in_all(wall):.0f} s (the vcan tier beside the real-time pass, "
+                     f"{wall['vcan-beyond-realtime']:.0f} s after it)")  # fmt: skip
     skipped = [c for c in cases if c.outcome == "skipped"]
     for c in skipped:
         lines.append(f"rig test: skipped {c.file}::{c.name} ({c.tier}): {c.message}")
@@ -124,9 +134,11 @@ def table(cases: list[Case], wall: dict[str, float]) -> str:
             w = f"{wall[tier]:.0f} s wall" if tier in wall else "wall not recorded"
             lines.append(f"- {tier}: {sum(1 for c in cases if c.tier == tier)} tests, {totals[tier]:.0f} s of test time, {w}")
     if "vcan-prepare-wait" in wall:  # the VM's set-up runs beside the main suite: what was left of it after
-        lines.append(f"- the VM's set-up, still going after the real-time pass: {wall['vcan-prepare-wait']:.0f} s")
+        lines.append(f"- the VM's set-up, still going after the parallel pass: {wall['vcan-prepare-wait']:.0f} s")
+    if "vcan-beyond-realtime" in wall:  # the vcan tier runs beside the real-time pass: what it took after
+        lines.append(f"- the vcan tier, beside the real-time pass, went on {wall['vcan-beyond-realtime']:.0f} s after it")
     if wall:
-        lines.append(f"- `./rig test` in all: {sum(wall.values()):.0f} s of the passes' wall time")
+        lines.append(f"- `./rig test` in all: {in_all(wall):.0f} s of the passes' wall time")
     return "\n".join(lines)
 
 

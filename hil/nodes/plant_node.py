@@ -312,21 +312,31 @@ class PlantNode:
             needed = faults.awaited(self._needed, counter, t_s)
             before = {m: self._arrived(m) for m in needed}
         got: set[str] = set()
+
+        def take(dec) -> None:
+            if dec is not None and dec.name in needed and dec.counter == counter:
+                got.add(dec.name)
+            if faults is not None:
+                got.update(m for m in needed if self._arrived(m) > before[m])
+
         deadline = time.monotonic() + self.lockstep_timeout_s
         while len(got) < len(needed):
             if self.node.stopping:
                 self.abort_cause = "stopped"
                 return False
             if time.monotonic() > deadline:
-                # a dead peer: end the run as ABORTED, so the other nodes stop too
-                self.abort_cause = f"lockstep period {k}: {self._silent_senders(set(needed) - got)} within {self.lockstep_timeout_s:g} s"
-                log("plant", self.abort_cause + ": aborting")
-                return False
-            dec = self.node.poll(0.2, t_s)
-            if dec is not None and dec.name in needed and dec.counter == counter:
-                got.add(dec.name)
-            if faults is not None:
-                got.update(m for m in needed if self._arrived(m) > before[m])
+                # what waited in the socket first: a plant the host did not run for longer than
+                # the time-out (a loaded machine, a starved VM) finds its deadline passed before
+                # it has read the answers that came meanwhile
+                for dec in self.node.poll_all(t_s) or [None]:
+                    take(dec)
+                if len(got) < len(needed):
+                    # a dead peer: end the run as ABORTED, so the other nodes stop too
+                    self.abort_cause = f"lockstep period {k}: {self._silent_senders(set(needed) - got)} within {self.lockstep_timeout_s:g} s"
+                    log("plant", self.abort_cause + ": aborting")
+                    return False
+                break
+            take(self.node.poll(0.2, t_s))
         return True
 
     def _silent_senders(self, missing: set[str]) -> str:

@@ -162,7 +162,9 @@ def test_hil_check_opens_vcan0_by_pythoncans_own_options(tmp_path, capsys):
     """``hil check -i socketcan -c vcan0 -b 500000``, python-can's own bus options, called in this
     process (a process of its own costs a minute of the guest's CPU; hil record's are the
     lockstep run's BLF recorder, tests/vcan/conftest.py), while a bus of this test's own sends
-    BRAKE_STATUS on vcan0 every 10 ms until the check is done."""
+    BRAKE_STATUS on vcan0 every 10 ms until the check is done. A 3 s window, of which 0.2 s
+    gives the 20 frames: ./rig test runs the VM beside the real-time pass under SCHED_IDLE,
+    where the host may leave the guest without CPU for a second or two."""
     import json
     import threading
 
@@ -183,11 +185,11 @@ def test_hil_check_opens_vcan0_by_pythoncans_own_options(tmp_path, capsys):
     sender = threading.Thread(target=send)
     sender.start()
     try:
-        main(["check", *PYTHONCAN_OPTIONS, "--messages", "BRAKE_STATUS", "--duration", "0.8", "--json", str(tmp_path / "c.json")])
+        main(["check", *PYTHONCAN_OPTIONS, "--messages", "BRAKE_STATUS", "--duration", "3", "--json", str(tmp_path / "c.json")])
     finally:
         done.set()
         sender.join()
     said = capsys.readouterr().out
-    assert "socketcan:vcan0,bitrate=500000, 0.8 s" in said, said[-800:]
+    assert "socketcan:vcan0,bitrate=500000, 3 s" in said, said[-800:]
     got = json.loads((tmp_path / "c.json").read_text())["messages"]["BRAKE_STATUS"]
     assert got["frames"] >= 20 and got["crc_errors"] == 0 and got["counter_errors"] == 0, got
