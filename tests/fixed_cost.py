@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -26,8 +27,16 @@ from pathlib import Path
 from tests.conftest import REPO, short_scenario
 
 
-def one_run(tree: Path, scenario: Path, out: Path) -> float:
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)  # every descendant waited for: hil run and its nodes
+    return r.ru_utime + r.ru_stime
+
+
+def one_run(tree: Path, scenario: Path, out: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of one run: on a busy machine (the suite's parallel pass) the CPU is
+    what a run costs the others."""
     env = {**os.environ, "PYTHONPATH": str(tree)}  # that tree's packages before the installed (editable) one
+    cpu0 = _children_cpu_s()
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--scenario", str(scenario), "--controller", "lqr",
                         "--brakes", "ecu", "--out", str(out), "--force"], cwd=tree, env=env, capture_output=True, text=True,
@@ -35,7 +44,7 @@ def one_run(tree: Path, scenario: Path, out: Path) -> float:
     took = time.perf_counter() - t0
     if p.returncode != 0:
         raise SystemExit(f"hil run from {tree}: exit {p.returncode}\n{p.stderr[-2000:]}")
-    return took
+    return took, _children_cpu_s() - cpu0
 
 
 def main(argv: list[str]) -> int:
@@ -54,14 +63,17 @@ def main(argv: list[str]) -> int:
             for tree in (other, REPO):
                 subprocess.run([sys.executable, "-m", "hil.kernels.warm"], cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
                                check=True, capture_output=True)  # fmt: skip
-            times = {"other": [], "this": []}
+            times: dict[str, list[float]] = {"other": [], "this": []}
+            cpu: dict[str, list[float]] = {"other": [], "this": []}
             phases = []
             for k in range(args.repeat):
-                times["other"].append(one_run(other, scenario, tmp / "run-other"))
-                times["this"].append(one_run(REPO, scenario, tmp / "run-this"))
+                for name, tree in (("other", other), ("this", REPO)):
+                    wall_s, cpu_s = one_run(tree, scenario, tmp / f"run-{name}")
+                    times[name].append(wall_s)
+                    cpu[name].append(cpu_s)
                 phases.append(json.loads((tmp / "run-this" / "timing.json").read_text()).get("launcher_phases_s", {}))
-                print(f"repeat {k + 1}/{args.repeat}: {args.rev} {times['other'][-1]:.2f} s, this tree {times['this'][-1]:.2f} s",
-                      file=sys.stderr)  # fmt: skip
+                print(f"repeat {k + 1}/{args.repeat}: {args.rev} {times['other'][-1]:.2f} s ({cpu['other'][-1]:.2f} s CPU), "
+                      f"this tree {times['this'][-1]:.2f} s ({cpu['this'][-1]:.2f} s CPU)", file=sys.stderr)  # fmt: skip
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)], capture_output=True)
             shutil.rmtree(other, ignore_errors=True)
@@ -71,6 +83,9 @@ def main(argv: list[str]) -> int:
     print(f"  this tree: median {med['this']:.2f} s (min {min(times['this']):.2f}, max {max(times['this']):.2f})")
     print(f"  ratio this / {args.rev}: {med['this'] / med['other']:.2f} (median of the pairs: "
           f"{statistics.median(t / o for t, o in zip(times['this'], times['other'], strict=True)):.2f})")  # fmt: skip
+    cmed = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"  CPU (hil run and its nodes): {args.rev} median {cmed['other']:.2f} s, this tree {cmed['this']:.2f} s, "
+          f"ratio {cmed['this'] / cmed['other']:.2f}")  # fmt: skip
     keys = sorted({k for p in phases for k in p})
     print("  this tree's phases (medians, s): " + ", ".join(f"{k} {statistics.median(p.get(k, 0) for p in phases):.2f}" for k in keys))
     return 0

@@ -63,7 +63,7 @@ class RunView:
         their injector dropped, plus its duplicates, less sends the queue refused) minus the
         rig's frames in bus.log. Not counted: what is sent after the recorder's end-of-run
         frame (the plant repeats the end twice, the controller's FINISHED, in real time the
-        answers then in flight: see ``tail``). None when bus.log is missing."""
+        answers then in flight, in lockstep the last period's CTRL_STATUS: see ``tail``). None when bus.log is missing."""
         if not (self.out / "bus.log").exists():
             return None
         codec = self.codec or RigCodec()
@@ -74,6 +74,12 @@ class RunView:
                 logged[ids[frame_key(f)]] = logged.get(ids[frame_key(f)], 0) + 1
         ended = bool(self.frames) and _is_end(codec, self.frames[-1])
         realtime = self.metrics.get("mode") == "realtime"
+        # lockstep: the plant waits for the commands, not for CTRL_STATUS (it comes with every
+        # tenth answer, and a controller outside the rig need not send it), so that of the last
+        # period, where it has one, may follow the end (a 5 s run: period 500's, seen on CI)
+        every = round(codec.cycle_time_s("CTRL_STATUS") / codec.cycle_time_s("RUDDER_CMD"))
+        last = self.nodes.get("plant", {}).get("periods", 0) - 1
+        late_status = int(not realtime and last >= 0 and last % every == 0)
         lost = 0
         for st in self.nodes.values():
             for msg, n in st.get("sent", {}).items():
@@ -82,7 +88,7 @@ class RunView:
                 put += by.get("duplicate", 0) - st.get("tx_dropped", {}).get(msg, 0)
                 tail = 0
                 if ended:
-                    tail = {"PLANT_STATUS": 2, "CTRL_STATUS": 1}.get(msg, 0) + (1 if realtime and msg != "PLANT_STATUS" else 0)
+                    tail = {"PLANT_STATUS": 2, "CTRL_STATUS": 1 + late_status}.get(msg, 0) + (1 if realtime and msg != "PLANT_STATUS" else 0)
                 lost += max(0, put - logged.get(msg, 0) - tail)
         return lost
 

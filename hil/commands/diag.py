@@ -1,6 +1,6 @@
 """``hil diag``: a UDS tester (udsoncan on ISO-TP) for the ECU a diagnostic description names, on
 any bus the rig opens: the emulated brake ECU of a run, ``hil brake-ecu --serve``, or a real ECU
-on ``can0``. Exit 0 when the ECU answered, 1 when it did not (no answer within P2/P2*, a negative
+on ``can0``. Exit 0 when the ECU answered, 1 when it did not (no answer within the tester's wait or P2*, a negative
 response), 2 on bad input."""
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def add_subparser(sub, common) -> None:
         "the emulated brake ECU's, dbc/aog_diag.toml): 'dtc' lists its DTCs with their status bits and "
         "snapshots, 'clear' clears them, 'read' reads data identifiers, 'session' changes the diagnostic "
         "session. A table on stdout, or JSON with --json. Exit 0 when the ECU answered, 1 when it did not "
-        "(no answer within P2/P2*, a negative response, named), 2 on bad input. On udp_multicast it "
+        "(no answer within the tester's wait or P2*, a negative response, named), 2 on bad input. On udp_multicast it "
         "runs inside a private network namespace: start it in the namespace the ECU's bus is in.",
     )
     add_bus_argument(p, help="the bus the ECU is on")
@@ -67,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
         except DiagError as exc:
             print(f"hil diag: {exc}", file=sys.stderr, flush=True)
             return 1
+    if t.slowest_s > desc.p2_s * 1.5 and args.diag_command != "clear":  # a clear may take P2* (a pending answer first)
+        print(f"hil diag: the ECU's slowest answer took {t.slowest_s * 1e3:.0f} ms, over its P2 {desc.p2_s * 1e3:g} ms "
+              "(taken: the tester waits up to P2_client, hil.diag.client)", file=sys.stderr, flush=True)  # fmt: skip
     print(json.dumps(out, indent=2) if args.json else _table(args.diag_command, out), flush=True)
     return 0
 

@@ -1,11 +1,20 @@
 """The tester: udsoncan's client on can-isotp's stack, on any bus the rig opens, for the ECU the
 diagnostic description names (the emulated brake ECU, or a real one on ``can0``).
 
-Every failure is one ``DiagError`` line: no answer within P2 (or P2* after a response pending),
-a negative response by its code and name, an answer that is not one.
+Every failure is one ``DiagError`` line: no answer within the tester's wait (or P2* after a
+response pending), a negative response by its code and name, an answer that is not one.
+
+The wait is ISO 14229-2's P2_client_max, not the ECU's P2: the ECU's P2 (P2_server_max) plus
+what the bus and the host add (its delta P2). ``P2_CLIENT_S`` is udsoncan's default for it,
+1 s. An answer later than the ECU's P2 is taken, and how late the slowest was is said
+(``slowest_answer_ms``): a slow ECU is a finding, and a host that ran the tester late (the vcan
+tier's emulated CPU, under SCHED_IDLE beside the real-time tests, missed 75 ms twice) must not
+turn a read into "no answer".
 """
 
 from __future__ import annotations
+
+import time
 
 import can
 
@@ -14,6 +23,7 @@ from hil.diag.dtc import status_names
 from hil.diag.server import NRC, SNAPSHOT_DIDS, SNAPSHOT_RECORD, parse_snapshot
 from hil.errors import HilError
 
+P2_CLIENT_S = 1.0  # udsoncan.configs.default_client_config["p2_timeout"]
 SERVICE_NAMES = {0x10: "DiagnosticSessionControl", 0x11: "ECUReset", 0x14: "ClearDiagnosticInformation",
                  0x19: "ReadDTCInformation", 0x22: "ReadDataByIdentifier", 0x3E: "TesterPresent"}  # fmt: skip
 
@@ -30,7 +40,8 @@ class Tester:
     def __init__(self, bus: can.BusABC, desc: Description):
         self.bus, self.desc = bus, desc
         self._client = self._stack = None
-        self.retries = 0  # requests asked again after no answer within P2
+        self.retries = 0  # requests asked again after no answer within the wait
+        self.slowest_s = 0.0  # the longest a request took to its final answer (a pending answer between)
 
     def __enter__(self) -> Tester:
         import isotp
@@ -46,11 +57,16 @@ class Tester:
         codecs = {did.id: _codec(did.name, d) for did in d.dids}
         codecs.update({SNAPSHOT_DIDS[0]: ">H", SNAPSHOT_DIDS[1]: ">HH", SNAPSHOT_DIDS[2]: ">HH", SNAPSHOT_DIDS[3]: ">I"})
         # P2 and P2* from the description, and a whole request may take P2* besides its transfer
-        config.update(p2_timeout=d.p2_s * 1.5, p2_star_timeout=d.p2_star_s * 1.5, request_timeout=d.p2_star_s * 2 + 1.0,
+        config.update(p2_timeout=self.wait_s, p2_star_timeout=d.p2_star_s * 1.5, request_timeout=d.p2_star_s * 2 + 2 * self.wait_s,
                       data_identifiers=codecs, dtc_snapshot_did_size=2)  # fmt: skip
         self._client = Client(PythonIsoTpConnection(self._stack), config=config)
         self._client.open()
         return self
+
+    @property
+    def wait_s(self) -> float:
+        """How long the tester waits for an answer (P2_client_max): never less than 1.5 x the ECU's P2."""
+        return max(P2_CLIENT_S, self.desc.p2_s * 1.5)
 
     def __exit__(self, *exc) -> None:
         if self._client is not None:
@@ -109,21 +125,28 @@ class Tester:
         name = SERVICE_NAMES.get(sid, f"{sid:#04x}")
         try:
             try:
-                return call(self._client)
+                return self._timed(call)
             except ex.TimeoutException:
-                # no answer within P2: asked once more, as testers do (ISO 14229-2 lets the client
-                # repeat a request); a late answer to the first is dropped with the receive queue
+                # no answer within the wait: asked once more, as testers do (ISO 14229-2 lets the
+                # client repeat a request); a late answer to the first is dropped with the receive queue
                 self.retries += 1
-                return call(self._client)
+                return self._timed(call)
         except ex.NegativeResponseException as e:
             code = e.response.code
             raise DiagError(f"{name}: negative response {code:#04x} {NRC.get(code, e.response.code_name)}") from None
         except ex.TimeoutException:
             raise DiagError(f"{name}: no answer from {self.desc.request_id:#05x} on the response id {self.desc.response_id:#05x} "
-                            f"within P2 {self.desc.p2_s * 1e3:g} ms (P2* {self.desc.p2_star_s * 1e3:g} ms after a response pending), "
-                            "asked twice") from None
+                            f"within {self.wait_s * 1e3:g} ms (its P2 {self.desc.p2_s * 1e3:g} ms; P2* {self.desc.p2_star_s * 1e3:g} ms "
+                            "after a response pending), asked twice") from None
         except (ex.InvalidResponseException, ex.UnexpectedResponseException) as e:
             raise DiagError(f"{name}: an answer that is not one: {e}") from None
+
+
+    def _timed(self, call):
+        t0 = time.monotonic()
+        out = call(self._client)
+        self.slowest_s = max(self.slowest_s, time.monotonic() - t0)
+        return out
 
 
 def _codec(name: str, d: Description):
@@ -170,13 +193,16 @@ def read_for_run(bus_spec: str, *, clear: bool = False, desc: Description | None
 
     desc = desc or load_description()
     doc: dict = {"read_by": "hil diag's tester (UDS on ISO-TP), at the run's end", "ecu": f"{desc.request_id:#05x}", "mask": "0xff",
-                 "dtcs": [], "after_clear": None, "error": None}  # fmt: skip
+                 "dtcs": [], "after_clear": None, "error": None, "slowest_answer_ms": None, "p2_ms": desc.p2_s * 1e3}  # fmt: skip
     try:
         with open_bus(parse_bus_spec(bus_spec)) as bus, Tester(bus, desc) as t:
-            doc["dtcs"] = t.dtcs(0xFF)
-            if clear:
-                t.clear()
-                doc["after_clear"] = t.dtcs(0xFF, snapshots=False)
+            try:
+                doc["dtcs"] = t.dtcs(0xFF)
+                if clear:
+                    t.clear()
+                    doc["after_clear"] = t.dtcs(0xFF, snapshots=False)
+            finally:
+                doc["slowest_answer_ms"] = round(t.slowest_s * 1e3, 1)
     except (HilError, OSError) as exc:
         doc["error"] = str(exc)
     return doc

@@ -208,8 +208,11 @@ def _run_nodes(plan: RunPlan, nodes: list[NodeProcess], losses: Losses, stop: St
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "recordings").mkdir(exist_ok=True)
         folder.reserve(out)
+        # first what the nodes would each load, then the recorder: forked after it, the recorder
+        # too starts with python-can, cantools and the codec in memory (it had imported them
+        # itself, beside this: about a second of CPU on the host, 20 s in the vcan tier's VM)
+        _before_fork(plan)
         nodes.append(NodeProcess("record", recorder_argv, out / "logs", pass_fds=fds))
-        _before_fork(plan)  # while the recorder opens its bus
         nodes[0].wait_ready(plan.startup_timeout_s)
         if stop.signum:
             raise KeyboardInterrupt
