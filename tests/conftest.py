@@ -30,10 +30,20 @@ REPO = Path(__file__).resolve().parents[1]  # the checkout: tests/ sits at its t
 HIL = [sys.executable, "-m", "hil.cli"]  # hil as a user runs it, with this interpreter
 
 
-def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+# what draws plot.png unless told --no-plot: about 1.8 s of CPU a run (tests.fixed_cost's
+# phases, plot_s), paid by the other worker in a parallel pass that keeps both cores busy
+PLOTTING = ("run", "sil")
+
+
+def hil(*argv: str, timeout: float = 600, ok: bool = False, cwd: Path | None = None, env: dict | None = None,
+        plot: bool = False) -> subprocess.CompletedProcess:  # fmt: skip
     """``hil ARGV`` in a child process, run to its end. ``ok``: a non-zero exit fails the test
-    with the command, its output and, where ARGV names ``--out``, the tail of each node's log."""
+    with the command, its output and, where ARGV names ``--out``, the tail of each node's log.
+    ``hil run`` and ``hil sil`` get ``--no-plot`` unless ``plot``: the tests that judge the
+    figure (or its place among a run's files) ask for it."""
     _realtime_guard(argv)
+    if argv and argv[0] in PLOTTING and not plot and "--no-plot" not in argv:
+        argv = (*argv, "--no-plot")
     p = subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
     if ok and p.returncode != 0:
         pytest.fail(f"hil {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}\n{node_logs(argv)}")

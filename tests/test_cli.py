@@ -19,7 +19,7 @@ REQUIRED_KEYS = {
 
 @pytest.mark.slow
 def test_sil_writes_a_run_folder(tmp_path):
-    p = hil("sil", "--scenario", "paper-0.9-0.3", "--controller", "none", "--out", str(tmp_path / "run"))
+    p = hil("sil", "--scenario", "paper-0.9-0.3", "--controller", "none", "--out", str(tmp_path / "run"), plot=True)
     assert p.returncode == 0, p.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert REQUIRED_KEYS <= set(metrics), f"missing {REQUIRED_KEYS - set(metrics)}"

@@ -155,7 +155,7 @@ def test_a_command_past_the_stop_is_sent_clamped_and_flagged_not_failed(bad):
 def test_hil_sil_exits_1_with_the_folder_complete(bad, tmp_path):
     out = tmp_path / "run"
     p = hil("sil", "--scenario", str(short_scenario(tmp_path, 8.0)), "--controller", f"{bad}:RaisesAt5", "--out", str(out),
-            timeout=300)  # fmt: skip
+            timeout=300, plot=True)  # fmt: skip
     assert p.returncode == 1 and "controller_error" in p.stderr and "raises-at-5" in p.stderr, p.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "controller_error" and m["controller"] == "raises-at-5", m
@@ -167,7 +167,7 @@ def test_hil_sil_exits_1_with_the_folder_complete(bad, tmp_path):
 def test_a_plugin_that_raises_in_a_lockstep_run_ends_it_controller_error(bad, tmp_path):
     out = tmp_path / "run"
     p = hil("run", "--bus", "udp_multicast", "--mode", "lockstep", "--scenario", str(short_scenario(tmp_path, 8.0)),
-            "--controller", f"{bad}:RaisesAt5", "--brakes", "ecu", "--out", str(out), timeout=600)  # fmt: skip
+            "--controller", f"{bad}:RaisesAt5", "--brakes", "ecu", "--out", str(out), timeout=600, plot=True)  # fmt: skip
     assert p.returncode == 1, f"exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "controller_error" and "raises-at-5 at t = 5.00 s: RuntimeError: at row 42" in m["status_reason"], m

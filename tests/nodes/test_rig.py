@@ -26,14 +26,14 @@ pytestmark = [pytest.mark.bus, pytest.mark.slow]
 
 
 
-def hil_run(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return hil("run", "--bus", "udp_multicast", "--out", str(out), *args, timeout=timeout, ok=True)
+def hil_run(out: Path, *args: str, timeout: float = 600, plot: bool = False) -> subprocess.CompletedProcess:
+    return hil("run", "--bus", "udp_multicast", "--out", str(out), *args, timeout=timeout, ok=True, plot=plot)
 
 
 @pytest.fixture(scope="module")
 def ecu_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("rig") / "ecu"
-    hil_run(out, "--controller", "mpc", "--brakes", "ecu")
+    hil_run(out, "--controller", "mpc", "--brakes", "ecu", plot=True)
     return out
 
 

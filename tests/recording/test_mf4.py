@@ -74,7 +74,7 @@ def assert_same(run, dbc=DEFAULT_DBC) -> None:
 def test_a_runs_bus_mf4_decodes_to_its_bus_log_signal_for_signal(tmp_path):
     out = tmp_path / "run"
     hil("run", "--mode", "lockstep", "--controller", "lqr", "--scenario", str(short_scenario(tmp_path, 4.0)), "--out", str(out),
-        ok=True)  # fmt: skip
+        ok=True, plot=True)  # fmt: skip
     assert_same(out)
     import pyarrow.parquet as pq
     table = pq.read_table(out / "timeseries.parquet")
