@@ -37,7 +37,7 @@ def restbus_once(scenario: str, duration_s: float, out: Path, signal_map: Path, 
     codec = load_codec(None, signal_map)
     frames = run_frames(out / "bus.log", codec)
     per = {}
-    for name in codec.restbus_names():
+    for name in (n for n in codec.restbus_names() if not codec.is_event(n)):  # an on-change message has no period
         fid = codec.frame_id(name)
         ts = np.array([f.timestamp for f in frames if frame_key(f) == fid])
         periods = np.diff(ts) * 1e3

@@ -23,7 +23,7 @@ def measure(signal_map: str, duration_s: float, bus_text: str) -> dict:
     from hil.bus.transport import open_bus, parse_bus_spec
 
     codec = load_codec(None, signal_map)
-    sent = [r for r in codec.restbus if r.sent]
+    sent = [r for r in codec.restbus if r.cyclic]  # what a cyclic task can send
     ids = {codec.frame_id(r.name): r.name for r in sent}
     stamps: dict[str, list[float]] = {r.name: [] for r in sent}
     with open_bus(parse_bus_spec(bus_text)) as tx, open_bus(parse_bus_spec(bus_text)) as rx:

@@ -29,6 +29,7 @@ without a map costs what it did; a mapped scheme pays a few attribute reads per 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -140,8 +141,9 @@ class RigCodec:
             for rb in signal_map.restbus_sent:
                 self._where[rb.name] = Where(str(signal_map.dbc), rb.name)
         self._check_rig_messages()
+        events = set() if signal_map is None else {rb.name for rb in signal_map.restbus_sent if not rb.cyclic}
         self._specs: dict[str, Spec] = {
-            m.name: build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""))
+            m.name: build_spec(m, self._where[m.name], schemes.get(m.name), fixed.get(m.name), names.get(m.name, ""), m.name in events)
             for m in self.db.messages
         }
         self._check_value_signals()
@@ -207,6 +209,10 @@ class RigCodec:
     def restbus_names(self) -> tuple[str, ...]:
         """The messages the restbus sends (each a message of this codec, under its DBC name)."""
         return tuple(r.name for r in self.restbus if r.sent)
+
+    def is_event(self, name: str) -> bool:
+        """An on-change restbus message: no cycle time (``cycle_time_s`` inf), none to judge."""
+        return math.isinf(self._spec(name).cycle_s)
 
     def signal_names(self, name: str) -> tuple[str, ...]:
         """The signals a caller gives to ``encode``/``quantise`` (Counter and Crc excluded)."""

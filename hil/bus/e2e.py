@@ -135,8 +135,10 @@ class MessageSupervisor:
     """
 
     def __init__(self, cycle_s: float, config: SupervisionConfig | None = None, name: str = "message"):
-        if not (isinstance(cycle_s, (int, float)) and math.isfinite(cycle_s) and cycle_s > 0):
-            raise ConfigError(name, "cycle_s", "a finite cycle time > 0 s", cycle_s)
+        """``cycle_s`` inf: an event message (a restbus's on-change one), whose age is no error:
+        only its counter and CRC are supervised."""
+        if not (isinstance(cycle_s, (int, float)) and not math.isnan(cycle_s) and cycle_s > 0):
+            raise ConfigError(name, "cycle_s", "a cycle time > 0 s (inf for an event message)", cycle_s)
         self.name = name
         self.cycle_s = float(cycle_s)
         self.config = config or SupervisionConfig()

@@ -21,6 +21,7 @@ Per message, over the listening window:
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import can
@@ -50,9 +51,9 @@ class MessageReport:
     name: str
     physical: str
     frame_id: int
-    cycle_ms: float
+    cycle_ms: float | None  # None: an on-change (event) message, whose period is not judged
     frames: int
-    expected_frames: float
+    expected_frames: float | None
     period_ms: float | None  # mean, first to last frame
     rate_error_pct: float | None  # (mean period / cycle - 1) * 100
     jitter_p50_ms: float | None
@@ -145,11 +146,14 @@ class BusCheck:
             cycle_s = self.codec.cycle_time_s(name)
             e2e = self.codec.e2e(name)
             ts = np.asarray(st.times)
-            expected = self.config.duration_s / cycle_s
+            event = math.isinf(cycle_s)  # on change: any number of frames, at any time, is right
+            expected = None if event else self.config.duration_s / cycle_s
             period = rate_err = j50 = j99 = jmax = None
             late = 0
             problems = []
-            if ts.size < 2:
+            if event:
+                pass
+            elif ts.size < 2:
                 problems.append("missing" if ts.size == 0 else "1 frame only")
             else:
                 periods = np.diff(ts)
@@ -169,7 +173,8 @@ class BusCheck:
                     problems.append(f"{n} {label} errors")
             out.append(MessageReport(
                 name=name, physical=self.codec.physical_name(name), frame_id=self.codec.frame_id(name),
-                cycle_ms=cycle_s * 1e3, frames=int(ts.size), expected_frames=expected, period_ms=None if period is None else period * 1e3,
+                cycle_ms=None if event else cycle_s * 1e3, frames=int(ts.size), expected_frames=expected,
+                period_ms=None if period is None else period * 1e3,
                 rate_error_pct=rate_err, jitter_p50_ms=j50, jitter_p99_ms=j99, jitter_max_ms=jmax, crc_errors=crc,
                 dlc_errors=st.dlc, counter_errors=counter, decode_errors=st.decode, problems=tuple(problems),
                 frame=self.codec.frame_format(name), late_frames=late,
@@ -186,6 +191,10 @@ def listen(bus: can.BusABC, check: BusCheck, duration_s: float, clock, stop=lamb
             check.observe(msg)
 
 
+def _cycle(ms: float | None) -> str:
+    return "event" if ms is None else f"{ms:4.0f}ms"
+
+
 def _num(v: float | None, fmt: str) -> str:
     return "-" if v is None else format(v, fmt)
 
@@ -199,7 +208,7 @@ def table(report: CheckReport) -> str:
         jitter = "-" if m.jitter_p50_ms is None else f"{m.jitter_p50_ms:.2f}/{m.jitter_p99_ms:.2f}/{m.jitter_max_ms:.2f}"
         physical = "" if m.physical == m.name else m.physical
         lines.append(
-            f"{m.name:18s} {id_text(m.frame_id):>11s} {physical:12s} {m.frame:15s} {m.cycle_ms:4.0f}ms {m.frames:7d} "
+            f"{m.name:18s} {id_text(m.frame_id):>11s} {physical:12s} {m.frame:15s} {_cycle(m.cycle_ms):>6s} {m.frames:7d} "
             f"{_num(m.period_ms, '.3f'):>7s}ms {_num(m.rate_error_pct, '+.2f'):>6s}% {jitter:>22s} "
             f"{_num(m.crc_errors, 'd'):>4s} {_num(m.counter_errors, 'd'):>4s}  {'ok' if m.ok else 'FAIL: ' + '; '.join(m.problems)}"
         )  # fmt: skip

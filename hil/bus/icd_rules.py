@@ -185,11 +185,11 @@ def _check_e2e_range(where: Where, msg: Message, name: str | None, top: int) -> 
 
 
 def build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixed: dict | None = None,
-                physical_name: str = "") -> Spec:  # fmt: skip
+                physical_name: str = "", event: bool = False) -> Spec:  # fmt: skip
     """``scheme`` None: the rig's own ICD rules, checked here; a scheme from a signal map was
     checked against its DBC where the map was read (``hil.config.signal_map``), and only such a
     message may be CAN FD or have a 29-bit id. ``where`` names the file and the message in every
-    error."""
+    error. ``event``: a restbus's on-change message, without a cycle (``cycle_s`` inf)."""
     rig = scheme is None
     mapped_ok = not rig and (msg.length in FD_LENGTHS if msg.is_fd else msg.length == FRAME_BYTES)
     if (rig and (msg.is_extended_frame or msg.is_fd or msg.length != FRAME_BYTES)) or msg.is_multiplexed() or not (rig or mapped_ok):
@@ -211,7 +211,7 @@ def build_spec(msg: Message, where: Where, scheme: E2EScheme | None = None, fixe
         message=msg,
         frame_id=msg.frame_id | (EFF_FLAG if msg.is_extended_frame else 0),
         data_id=scheme.data_id,
-        cycle_s=dbcmod.cycle_time_s(msg, where.source),
+        cycle_s=math.inf if event else dbcmod.cycle_time_s(msg, where.source),
         counter_signal=scheme.counter_signal,
         crc_signal=scheme.crc_signal,
         value_names=tuple(s.name for s in values),

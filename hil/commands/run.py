@@ -145,7 +145,8 @@ def _restbus_lines(args, out: Path) -> None:
 
     rest, becu = read("rest.json"), read("becu.json")
     if rest:
-        cycles = ", ".join(f"{n} {c['cycle_ms']:g} ms" for n, c in rest.get("restbus", {}).items())
+        cycles = ", ".join(f"{n} {c['cycle_ms']:g} ms" if "cycle_ms" in c else f"{n} on change"
+                           for n, c in rest.get("restbus", {}).items())  # fmt: skip
         unsent = ", ".join(f"{n} ({k})" for n, k in rest.get("not_sent", {}).items())
         print(f"  {'restbus':22s} {sum(rest.get('sent', {}).values())} frames: {cycles}" + (f"; not sent: {unsent}" if unsent else ""))
     elif args.signal_map is not None and args.restbus == "off":

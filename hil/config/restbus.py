@@ -18,10 +18,12 @@ counter) or off its ``expect`` for longer than the DTC's debounce puts it in its
     expect = { WOW_Left = 1 }           # what the emulated ECU needs of it besides its validity
 
 Send types (``GenMsgSendType``, Cyclic where the DBC gives none): Cyclic messages go at their
-cycle time. The others (OnChange, OnRequest...) are listed, with their send type, and not sent:
-on-change traffic needs a cause to change, which no rig node gives yet, and nobody on the rig
-asks for on-request data. An entry for a message that is not the ECU's, or that a rig message
-is mapped onto, is an error naming the key.
+cycle time. OnChange messages go once when the restbus starts (the sender's state at power-up)
+and again whenever their values change, which on the rig is a ``[[faults.restbus]]`` value or
+bias taking effect (``hil.nodes.restbus_node``); receivers supervise their counter and CRC, not
+their age. The others (OnRequest, OnWrite...) are listed, with their send type, and not sent:
+nobody on the rig asks for them. An entry for a message that is not the ECU's, or that a rig
+message is mapped onto, is an error naming the key.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from cantools.database.can import Message, Signal
 from hil.bus.icd_rules import E2EScheme
 
 CYCLIC = "Cyclic"
+ON_CHANGE = "OnChange"
 RESTBUS_KEYS = ("ecu", "messages")
 ENTRY_KEYS = ("counter", "crc", "values", "expect")
 
@@ -44,7 +47,7 @@ class RestbusMessage:
 
     name: str
     sender: str  # the supplier DBC's node that would send it on the aircraft
-    send_type: str  # Cyclic; any other is listed and never sent
+    send_type: str  # Cyclic or OnChange are sent; any other is listed and never sent
     cycle_s: float  # Cyclic: the period; otherwise inf
     scheme: E2EScheme
     values: tuple[tuple[str, float], ...]  # every value signal (not counter, not CRC) and what it sends
@@ -52,6 +55,10 @@ class RestbusMessage:
 
     @property
     def sent(self) -> bool:
+        return self.send_type in (CYCLIC, ON_CHANGE)
+
+    @property
+    def cyclic(self) -> bool:
         return self.send_type == CYCLIC
 
 

@@ -39,7 +39,8 @@ class BrakeEcuNode:
         self.brake_capacity = scenario.faults.brake_capacity  # the scenario's brake failures, on the ECU's simulated time
         self.ecu = BrakeEcu(self.aircraft)
         # the rest of the aircraft's bus it needs, under a signal map with a [restbus] (hil.config.restbus)
-        self.restbus = [r for r in codec.restbus if r.sent]
+        # (the cyclic ones: an on-change message has no age to judge it by)
+        self.restbus = [r for r in codec.restbus if r.cyclic]
         self.node = Node("BECU", bus, codec, sends=("BRAKE_STATUS",),
                          receives=("BRAKE_TORQUE_CMD", "WHEEL_SPEEDS", "PLANT_STATUS", *(r.name for r in self.restbus)))  # fmt: skip
         self.degraded_periods = 0

@@ -63,7 +63,8 @@ class PlantNode:
         self.scenario = scenario
         # restbus: the run has one (hil.nodes.restbus_node): in real time a node of its own, waited
         # for at the barrier by its first message; in lockstep the plant sends it (run_lockstep)
-        self.restbus_sign = codec.restbus_names()[0] if restbus and codec.restbus_names() else None
+        cyclic = [r.name for r in codec.restbus if r.cyclic]
+        self.restbus_sign = cyclic[0] if restbus and cyclic else None
         self.rest: RestbusSender | None = None
         heard = () if self.restbus_sign is None else (self.restbus_sign,)
         self.node = Node("PLANT", bus, codec, sends=("WHEEL_SPEEDS", "INERTIAL", "RUNWAY_POSITION", "PLANT_STATUS"),

@@ -7,6 +7,10 @@ Real time: the restbus node is the aircraft's, up before the ECU is: it sends fr
 each message on its own grid of its cycle time (deadlines, not sleeps, so a late turn does not
 shift the grid), and the faults' simulated time runs from the plant's first WHEEL_SPEEDS.
 
+On-change messages (``GenMsgSendType`` OnChange) go once at the start, the sender's state at
+power-up, and again in the first period (or real-time turn) at or after each time a
+``[[faults.restbus]]`` value or bias of theirs takes effect: the only changes the rig makes.
+
 Lockstep: the plant sends the restbus itself (``RestbusSender`` on the plant's bus), period k's
 messages (those whose cycle divides k x period) just before WHEEL_SPEEDS k. A node of its own
 would answer WHEEL_SPEEDS k in a race with the controller's BRAKE_TORQUE_CMD k, on which the ECU
@@ -48,12 +52,25 @@ class RestbusSender:
         self.codec = codec
         self.period = scenario.control_period_s
         self.values = {r.name: dict(r.values) for r in self.messages}
-        # lockstep: every how many plant periods each message goes (its cycle over the period)
-        self.every = {r.name: max(1, round(r.cycle_s / self.period)) for r in self.messages}
+        self.cyclic = [r for r in self.messages if r.cyclic]
+        # lockstep: every how many plant periods each cyclic message goes (its cycle over the period)
+        self.every = {r.name: max(1, round(r.cycle_s / self.period)) for r in self.cyclic}
+        # on change: the simulated times it is sent at, the start and each change the faults make
+        signals = scenario.faults.signals if scenario.faults is not None else ()
+        self.changes = {r.name: sorted({0.0, *(f.from_s for f in signals if f.message == r.name and (f.value is not None or f.bias))})
+                        for r in self.messages if not r.cyclic}  # fmt: skip
         self.periods = 0  # lockstep: the plant's periods sent
 
     def send(self, name: str) -> None:
         self.node.send(name, self.values[name])
+
+    def send_changed(self, sim_s: float) -> None:
+        """The on-change messages with a change due by ``sim_s``, each once however many came."""
+        for name, times in self.changes.items():
+            if times and times[0] <= sim_s + 1e-9:
+                while times and times[0] <= sim_s + 1e-9:
+                    times.pop(0)
+                self.send(name)
 
     def lockstep_period(self, k: int) -> None:
         """Period k's messages, at simulated time k x period."""
@@ -61,12 +78,14 @@ class RestbusSender:
         for name, every in self.every.items():
             if k % every == 0:
                 self.send(name)
+        self.send_changed(k * self.period)
         self.node.send_due()
         self.periods = k + 1
 
     def write_stats(self, out_dir: Path, ended: bool, abort_cause: str = "") -> None:
         self.node.write_stats(out_dir, {"periods": self.periods, "ended_by_plant": ended, "abort_cause": abort_cause,
-                                        "restbus": {n: {"cycle_ms": self.codec.cycle_time_s(n) * 1e3} for n in self.names},
+                                        "restbus": {r.name: {"cycle_ms": r.cycle_s * 1e3} if r.cyclic else {"send_type": r.send_type}
+                                                    for r in self.messages},
                                         "not_sent": {r.name: r.send_type for r in self.codec.restbus if not r.sent}})  # fmt: skip
         log("restbus", f"{sum(self.node.sent.values())} frames sent{' until the run ended' if ended else ''}")
 
@@ -82,13 +101,16 @@ class RestbusNode:
         self.t0: float | None = None  # the plant's first WHEEL_SPEEDS is simulated time 0
 
     def run(self) -> int:
-        node, messages = self.node, self.sender.messages
-        log("restbus", f"sending {', '.join(f'{r.name} every {r.cycle_s * 1e3:g} ms' for r in messages)}")
+        node, messages = self.node, self.sender.cyclic
+        log("restbus", f"sending {', '.join(f'{r.name} every {r.cycle_s * 1e3:g} ms' for r in messages)}"
+                       + "".join(f", {n} on change" for n in self.sender.changes))  # fmt: skip
         ended = False
         start = time.monotonic()
         due = {r.name: start for r in messages}
         while not node.stopping and not ended:
             now = time.monotonic()
+            node.sim_time_s = 0.0 if self.t0 is None else now - self.t0
+            self.sender.send_changed(node.sim_time_s)
             for r in messages:
                 if now >= due[r.name]:
                     node.sim_time_s = 0.0 if self.t0 is None else now - self.t0
@@ -99,7 +121,7 @@ class RestbusNode:
             node.send_due()
             # the aircraft's bus goes on whatever the plant does: no time-out, until the run's end,
             # hil run's SIGTERM or Ctrl-C
-            dec = node.poll(min(max(0.0, min(due.values()) - time.monotonic()), 0.05))
+            dec = node.poll(min(max(0.0, min(due.values(), default=now + 0.05) - time.monotonic()), 0.05))
             if dec is None:
                 continue
             if dec.name == "PLANT_STATUS" and dec.values["Phase"] >= 2:  # STOPPED or later: the run is over

@@ -81,6 +81,10 @@ def test_a_healthy_bus_passes(signal_map):
     if signal_map is not None:  # the supplier's status has neither CRC nor counter: not judged, shown as "-"
         assert by["CTRL_STATUS"].crc_errors is None and by["CTRL_STATUS"].counter_errors is None
         assert by["WHEEL_SPEEDS"].physical == "WHL_SPD" and "WHL_SPD" in table(report)
+        # the restbus's on-change message: any number of frames is right, none here; no period to judge
+        brk = by["ACP_BRK_TEST"]
+        assert brk.ok and brk.frames == 0 and brk.cycle_ms is None and brk.expected_frames is None, brk
+        assert any(line.startswith("ACP_BRK_TEST") and " event " in line for line in table(report).splitlines()), table(report)
 
 
 def test_missing_late_corrupt_and_stuck_messages_are_violations():

@@ -131,6 +131,20 @@ def test_config_is_frozen_and_cycle_checked():
         SupervisionConfig().window_size = 8  # type: ignore[misc]
     with pytest.raises(ConfigError, match="RUDDER_CMD: cycle_s"):
         MessageSupervisor(0.0, name="RUDDER_CMD")
+    with pytest.raises(ConfigError, match="RUDDER_CMD: cycle_s"):
+        MessageSupervisor(float("nan"), name="RUDDER_CMD")
+
+
+def test_an_event_message_is_never_stale_but_its_counter_is_still_judged():
+    """cycle inf (a restbus's on-change message): no age limit, so one frame an hour later is as
+    fresh as the first; a repeated counter is still REPEATED and a bad CRC still an error."""
+    m = MessageSupervisor(float("inf"), name="ACP_BRK_TEST")
+    assert m.receive(0, True, True, 0.0) is S.OK
+    assert m.check(3600.0) is not S.NO_NEW_DATA and m.counts["no_new_data"] == 0
+    assert m.receive(1, True, True, 3600.0) is S.OK
+    assert m.receive(1, True, True, 3601.0) is S.REPEATED
+    assert m.receive(2, False, True, 3602.0) is S.ERROR
+    assert m.counts["no_new_data"] == 0 and m.counts["repeated"] == 1 and m.counts["crc"] == 1, m.counts
 
 
 def test_with_codec_frames():

@@ -26,11 +26,13 @@ SUPPLIER = cantools.database.load_file(shipped("examples") / "supplier_ecu.dbc",
 RESTBUS = {"LGCIU_WOW": 0.02, "ADIRU_AIR": 0.05, "ACP_AUTOBRK": 0.1}  # the BSCU's receptions no rig message maps, and their DBC cycles
 
 
-def test_the_restbus_is_every_cyclic_message_the_ecu_receives_that_no_rig_node_sends():
+def test_the_restbus_is_every_cyclic_and_on_change_message_the_ecu_receives_that_no_rig_node_sends():
     codec = load_codec(None, MAP)
-    assert {n: codec.cycle_time_s(n) for n in codec.restbus_names()} == RESTBUS
+    assert {n: codec.cycle_time_s(n) for n in codec.restbus_names() if not codec.is_event(n)} == RESTBUS
     by = {r.name: r for r in codec.restbus}
-    assert by["ACP_BRK_TEST"].send_type == "OnChange" and not by["ACP_BRK_TEST"].sent  # listed, not sent
+    # the on-change one is sent too, without a cycle (its receivers judge counter and CRC, not age)
+    assert by["ACP_BRK_TEST"].send_type == "OnChange" and by["ACP_BRK_TEST"].sent and not by["ACP_BRK_TEST"].cyclic
+    assert codec.is_event("ACP_BRK_TEST") and codec.restbus_names()[-1] == "ACP_BRK_TEST"
     received = {m.name for m in SUPPLIER.messages if "BSCU" in m.receivers}
     mapped = {m.physical for m in codec.signal_map.messages}
     assert set(by) == received - mapped, (set(by), received - mapped)
@@ -50,6 +52,9 @@ def test_a_restbus_frame_is_the_supplier_dbcs_with_its_counter_and_crc(counter):
         raw = phys.decode(bytes(frame.data), decode_choices=False)
         assert frame.arbitration_id == phys.frame_id and {k: raw[k] for k, _ in r.values} == dict(r.values), r.name
         e = r.scheme
+        if e.crc_signal is None and e.counter_signal is None:  # the on-change ACP_BRK_TEST has no E2E: its values alone
+            assert codec.decode(frame).reason is None, r.name
+            continue
         others = bytes(frame.data[: e.crc_byte] + frame.data[e.crc_byte + 1 :])
         assert raw[e.crc_signal] == crc8_j1850_bitwise(bytes([e.data_id & 0xFF, e.data_id >> 8]) + others), r.name
         assert raw[e.counter_signal] % 16 == counter and codec.decode(frame).reason is None, r.name
@@ -112,3 +117,62 @@ def test_without_the_restbus_the_emulated_ecu_is_degraded_from_the_start_and_the
     said = [line for line in p.stdout.splitlines() if "BRAKE ECU DEGRADED" in line or line.strip().startswith("restbus")]
     assert len(said) == 2 and "C1016" in said[1] and "LGCIU_WOW 201" in said[1], p.stdout[-2000:]
     assert not (out / "nodes" / "rest.json").exists()
+
+
+ON_CHANGE_SCENARIO = """name = "the crew asks for a brake test at 2 s, the autobrake set to RTO at 1 s"
+[surface]
+mu_left = 0.9
+mu_right = 0.3
+[initial]
+speed_mps = 72.0
+[braking]
+target_decel_mps2 = 2.0
+[sim]
+max_time_s = 5.0
+[faults]
+[[faults.restbus]]
+message = "ACP_BRK_TEST"
+signal = "BrkTest_Request"
+value = 1
+from_s = 2.0
+[[faults.restbus]]
+message = "ACP_AUTOBRK"
+signal = "ABRK_Mode"
+value = 4
+from_s = 1.0
+"""
+
+
+def test_an_on_change_message_goes_at_the_start_and_on_each_change_and_a_cyclic_one_at_its_cycle(tmp_path):
+    """The plant's lockstep restbus (``RestbusSender``) on python-can's virtual bus, read back by a
+    second bus on the channel: ACP_BRK_TEST (OnChange) in period 0 with its start value, then once
+    in the period its request is set (2 s: period 200), never between; ACP_AUTOBRK (100 ms) every
+    tenth period, its mode set from 1 s on without a frame more."""
+    import can
+
+    from hil.config.scenario import load_scenario
+    from hil.nodes.restbus_node import RestbusSender
+
+    (tmp_path / "s.toml").write_text(ON_CHANGE_SCENARIO)
+    scenario = load_scenario(str(tmp_path / "s.toml"))
+    codec = load_codec(None, MAP)
+    channel = f"rb-{tmp_path.name}"
+    seen: list[tuple[int, str, float]] = []
+    with can.Bus(interface="virtual", channel=channel) as tx, can.Bus(interface="virtual", channel=channel) as rx:
+        sender = RestbusSender(scenario, tx, codec, shared=True)
+        for k in range(300):
+            sender.lockstep_period(k)
+            while (f := rx.recv(0.0)) is not None:
+                d = codec.decode(f)
+                assert d.ok, (k, d)
+                if d.name == "ACP_BRK_TEST":
+                    seen.append((k, d.name, d.values["BrkTest_Request"]))
+                elif d.name == "ACP_AUTOBRK":
+                    seen.append((k, d.name, d.values["ABRK_Mode"]))
+    assert [s for s in seen if s[1] == "ACP_BRK_TEST"] == [(0, "ACP_BRK_TEST", 0), (200, "ACP_BRK_TEST", 1)], seen
+    autobrake = [s for s in seen if s[1] == "ACP_AUTOBRK"]
+    assert [k for k, _, _ in autobrake] == list(range(0, 300, 10)), autobrake
+    start = dict(next(r for r in codec.restbus if r.name == "ACP_AUTOBRK").values)["ABRK_Mode"]  # the map's MED
+    assert start != 4 and all(mode == (4 if k >= 100 else start) for k, _, mode in autobrake), autobrake
+    counts = sender.node.stats()["sent"]
+    assert counts["ACP_BRK_TEST"] == 2 and counts["ACP_AUTOBRK"] == 30, counts

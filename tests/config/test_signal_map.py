@@ -257,8 +257,8 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
     # the restbus (the map's [restbus]) was on the bus all along, sound, its counters consecutive, and
     # the emulated ECU never lacked it (so the run is SIL's, above)
     periods = json.loads((run_out / "nodes" / "rest.json").read_text())["periods"]
-    every = {name: round(codec.cycle_time_s(name) / 0.01) for name in codec.restbus_names()}
-    for name in codec.restbus_names():
+    every = {name: round(codec.cycle_time_s(name) / 0.01) for name in codec.restbus_names() if not codec.is_event(name)}
+    for name in every:
         mine = [d for d in decoded if d.name == name]
         # in lockstep one frame every `every` plant periods from period 0 on, nothing before
         assert len(mine) == (periods - 1) // every[name] + 1 and all(d.counter is not None for d in mine), (name, len(mine), periods)
@@ -269,8 +269,10 @@ def test_lockstep_rig_on_the_supplier_dbc_equals_sil_through_the_map(tmp_path):
     wheel = [i for i, d in enumerate(decoded) if d.name == "WHEEL_SPEEDS"]
     assert len(wheel) == periods, (len(wheel), periods)
     for k, (a, b) in enumerate(zip([-1, *wheel], wheel, strict=False)):
-        got = sorted(d.name for d in decoded[a + 1 : b] if d.name in every)
-        assert got == sorted(n for n in every if k % every[n] == 0), (k, got)
+        got = sorted(d.name for d in decoded[a + 1 : b] if d.name in codec.restbus_names())
+        # the on-change ACP_BRK_TEST once, in period 0: nothing changes it in this run
+        assert got == sorted([n for n in every if k % every[n] == 0] + (["ACP_BRK_TEST"] if k == 0 else [])), (k, got)
+    assert sum(d.name == "ACP_BRK_TEST" for d in decoded) == 1
     becu = json.loads((run_out / "nodes" / "becu.json").read_text())
     assert becu["degraded_periods"] == 0 and becu["aircraft_data_lacking"] == {}, {k: becu[k] for k in ("degraded_periods", "aircraft_data_lacking")}
     # its values are in the recording (the bus's entities, from bus.log) and in the MF4 (through bus.dbc)
