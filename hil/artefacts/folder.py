@@ -40,11 +40,12 @@ if TYPE_CHECKING:
 MARKER = ".hil-run.json"
 LOCK = ".hil-run.lock"
 RESERVE = ".hil-reserve"  # hil run's room for its last files (hil.nodes.launcher), removed as they are written
+RESTBUS_MAP = "restbus_map.toml"  # hil run --restbus DBC:NODE: the signal map it ran on (hil.config.restbus_dbc)
 WIRE_DBC = "bus.dbc"  # a mapped run's bus as it ran (the rig's names on the supplier's frames), in its bus.mf4
 RESERVE_BYTES = 1 << 20  # timing.json, metrics.json and plot.png take about 200 kB
 # everything a run (hil run, sil, compare, sweep-m) writes at the top of its folder
 OWNED = frozenset({
-    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "bus.mf4", WIRE_DBC, "timeseries.csv",
+    MARKER, RESERVE, "metrics.json", "timing.json", "bus.log", "bus.mf4", WIRE_DBC, RESTBUS_MAP, "timeseries.csv",
     "timeseries.parquet", "plot.png", "recording.rrd", "nodes", "logs",
     "recordings", "compare.md", "compare.png", "sweep_m.csv", "sweep_m.md", "sweep_m.png", "faults.json", "faults.md",
     "campaign.json", "cases", "results.parquet", "results.csv", "summary.md", "max_abs_lateral.png", "exit_share.png",

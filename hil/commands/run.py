@@ -19,6 +19,7 @@ from hil.commands._args import (MODES, add_bus_argument, add_controller_argument
                                controller_arg, private_netns)  # fmt: skip
 from hil.commands.sil import BRAKES_SAID, print_headline
 from hil.config.fault_plan import check_brakes, check_mode
+from hil.config.restbus_dbc import map_text, parse_restbus, write_map
 from hil.config.scenario import load_scenario
 from hil.errors import ConfigError
 from hil.kernels.warm import ensure_warm
@@ -63,9 +64,11 @@ def add_subparser(sub, common) -> None:
     p.add_argument("--diag", choices=("read", "read-clear"), default=None,
                    help="at the run's end, read the brake ECU's DTCs over UDS (the rig's own ECU, or an external one) "
                         "into dtcs.json; read-clear then clears them and reads again (docs/ecu.md#diagnostics-dtcs-over-uds)")  # fmt: skip
-    p.add_argument("--restbus", choices=("on", "off"), default="on",
-                   help="on (default): where the signal map has a [restbus], a restbus node sends the rest of the ECU's bus "
-                        "(weight on wheels, air data, autobrake...); off: none, as a bench without it (docs/bench.md)")  # fmt: skip
+    p.add_argument("--restbus", default="on", metavar="on|off|DBC[:NODE]",
+                   help="on (default): where the signal map has a [restbus], the rig sends the rest of the ECU's bus "
+                        "(weight on wheels, air data, autobrake...); off: none, as a bench without it; DBC[:NODE]: without "
+                        "a map, every message of the aircraft's DBC that NODE (the ECU under test, default BECU) receives "
+                        "and no rig node sends, on the rig's own ICD (the run writes restbus_map.toml; docs/bench.md)")  # fmt: skip
     p.add_argument("--no-plot", action="store_true",
                    help="skip plot.png (faster: on a slow PC the plot is the longest of the files written at the end)")  # fmt: skip
     p.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S, metavar="S",
@@ -94,6 +97,7 @@ def run(args) -> int:
     if args.diag and args.brakes == "internal":
         raise ConfigError("--diag", "diag", "--brakes ecu or external: the DTCs are the brake ECU's", f"--brakes {args.brakes}")
     scenario = load_scenario(args.scenario)
+    restbus_text = _restbus_map(args)
     codec = load_codec(args.dbc, args.signal_map)
     check_bus_scenario(scenario, codec)
     check_mode(scenario.faults, args.mode, scenario.source)  # faults a lockstep run cannot take
@@ -120,11 +124,13 @@ def run(args) -> int:
     ensure_warm()  # a first run on these sources compiles before its nodes start, and says so
     run_id = new_run_id()
     prepare(args.out, run_id=run_id, command=shlex.join(["hil", *args.argv]), force=args.force)
+    if restbus_text is not None:  # the nodes read the run's own copy: the folder says what it ran on
+        args.signal_map = write_map(restbus_text, args.out)
     plan = RunPlan(args.scenario, args.controller, bus, args.mode, args.brakes, args.out, args.dbc, args.duration,
                    startup_timeout_s=args.startup_timeout, start_delays=delays, signal_map=args.signal_map,
                    run_id=run_id, lock_fd=held_lock(args.out), live=live, plot=not args.no_plot, silent_s=args.silent_after,
                    controller_name=name, verbose=args.verbose, diag=args.diag or "",
-                   restbus=args.restbus == "on" and bool(codec.restbus_names()))  # fmt: skip
+                   restbus=args.restbus != "off" and bool(codec.restbus_names()))  # fmt: skip
     try:
         result = launch(plan)
     except RunFailed as failed:
@@ -132,6 +138,22 @@ def run(args) -> int:
         raise
     report(args, bus, result)
     return 0
+
+
+def _restbus_map(args) -> str | None:
+    """``--restbus DBC[:NODE]``: the map it stands for (``hil.config.restbus_dbc``), checked now
+    through a copy of it outside the run folder, which is not yet this run's; None for on/off."""
+    import tempfile
+
+    given = parse_restbus(args.restbus)
+    if given is None:
+        return None
+    if args.signal_map is not None:
+        raise ConfigError("--restbus", "DBC", "on or off with --signal-map (its [restbus] says what is sent)", args.restbus)
+    text = map_text(*given)
+    args.restbus_check = tempfile.TemporaryDirectory(prefix="hil-restbus-")  # lives as long as args
+    args.signal_map = write_map(text, Path(args.restbus_check.name))
+    return text
 
 
 def _restbus_lines(args, out: Path) -> None:

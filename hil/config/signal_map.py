@@ -197,12 +197,15 @@ class _Reader:
         dbc_path = (self.path.parent / self.string("dbc", data["dbc"])).resolve()
         self.sup = dbcmod.load_database(dbc_path)  # a bad DBC names that file
         self.nodes = self._nodes(self.table("nodes", data.get("nodes", {}), "a table of rig node = DBC node"))
-        messages = self.table("messages", data.get("messages"), "a table [messages.<rig message>]")
-        if not messages:
-            raise self.fail("messages", "at least one [messages.<rig message>] table", "none")
+        messages = self.table("messages", data.get("messages", {}), "a table [messages.<rig message>]")
+        if not messages and "restbus" not in data:
+            raise self.fail("messages", "at least one [messages.<rig message>] table (or a [restbus])", "none")
         maps = [self._message(name, entry) for name, entry in messages.items()]
         kept = tuple(n for n in self.rig_names if n not in messages)
-        self._check_ids(kept)
+        if messages:
+            self._check_ids(kept)
+        else:
+            self._rig_ids_taken()
         restbus = read_restbus(self, data["restbus"], self.sup, self.nodes, self.taken) if "restbus" in data else ()
         return SignalMap(self.path, dbc_path, tuple(self.nodes.items()), tuple(maps), kept, self._database(maps, restbus), restbus)
 
@@ -385,6 +388,15 @@ class _Reader:
         return tuple(out)
 
     # ------------------------------------------------------------------ the whole
+    def _rig_ids_taken(self) -> None:
+        """A map with a [restbus] and no [messages] (``hil run --restbus DBC:NODE`` writes one): the
+        rig keeps its own ICD, and a message of the aircraft's DBC on a rig message's id is that
+        rig message on the aircraft's bus, which the rig sends, so not the restbus's."""
+        rig_ids = {_key(m): m.name for m in self.rig.messages}
+        for m in self.sup.messages:
+            if _key(m) in rig_ids:
+                self.taken[m.name] = rig_ids[_key(m)]
+
     def _check_ids(self, kept: tuple[str, ...]) -> None:
         # mapped messages are distinct DBC messages (checked as read), so their ids differ
         sup_ids = {_key(m): m.name for m in self.sup.messages}

@@ -176,3 +176,53 @@ def test_an_on_change_message_goes_at_the_start_and_on_each_change_and_a_cyclic_
     assert start != 4 and all(mode == (4 if k >= 100 else start) for k, _, mode in autobrake), autobrake
     counts = sender.node.stats()["sent"]
     assert counts["ACP_BRK_TEST"] == 2 and counts["ACP_AUTOBRK"] == 30, counts
+
+
+AIRCRAFT = shipped("examples") / "aircraft_restbus.dbc"
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_a_restbus_from_an_aircraft_dbc_without_a_map_runs_on_the_rigs_own_icd(tmp_path):
+    """``hil run --restbus DBC:NODE`` (lockstep, 5 s): the rig's messages on dbc/aog.dbc's ids,
+    and every message of the aircraft's DBC that BSCU receives and no rig node sends (not its
+    WHEEL_SPEEDS, the rig's own id), at its cycle; the ECU never lacks them, so the run is SIL's;
+    the folder keeps the map it ran on (about 12 s: one lockstep run)."""
+    import can
+
+    from hil.config.scenario import load_scenario
+    from hil.sil.loop import run_sil
+    from tests.conftest import short_scenario
+    from tests.metrics_equal import metrics_differ
+
+    scenario, out = short_scenario(tmp_path, 5.0), tmp_path / "run"
+    p = hil("run", "--bus", "udp_multicast", "--mode", "lockstep", "--controller", "lqr", "--brakes", "ecu", "--scenario", str(scenario),
+            "--restbus", f"{AIRCRAFT}:BSCU", "--out", str(out), ok=True)  # fmt: skip
+    assert "ACP_BRK_TEST on change" in p.stdout, p.stdout[-1500:]
+    codec = load_codec(None, out / "restbus_map.toml")
+    assert codec.restbus_names() == ("LGCIU_WOW", "ADIRU_AIR", "ACP_AUTOBRK", "ACP_BRK_TEST"), codec.restbus_names()
+    assert codec.frame_id("WHEEL_SPEEDS") == load_codec().frame_id("WHEEL_SPEEDS") == 0x110
+    with can.LogReader(str(out / "bus.log")) as reader:
+        names = [codec.decode(f).name for f in reader]
+    periods = names.count("WHEEL_SPEEDS")
+    assert {n: names.count(n) for n in codec.restbus_names()} == {"LGCIU_WOW": (periods + 1) // 2, "ADIRU_AIR": (periods + 4) // 5,
+                                                                  "ACP_AUTOBRK": (periods + 9) // 10, "ACP_BRK_TEST": 1}, periods  # fmt: skip
+    becu = json.loads((out / "nodes" / "becu.json").read_text())
+    assert becu["degraded_periods"] == 0 and becu["aircraft_data_lacking"] == {}, becu["aircraft_data_lacking"]
+    sil = run_sil(load_scenario(str(scenario)), "lqr", brakes="ecu").metrics
+    diff = metrics_differ(sil, json.loads((out / "metrics.json").read_text()))
+    assert not diff, f"the run with a restbus from the aircraft's DBC differs from SIL in {diff}"
+
+
+@pytest.mark.parametrize("value, extra, words", [
+    ("no_such.dbc:BSCU", (), "--restbus: DBC: expected an existing DBC file"),
+    (f"{AIRCRAFT}:NOPE", (), "NODE: expected the ECU under test among the DBC's nodes (SIM, BSCU, LGCIU, ADIRU, ACP)"),
+    (f"{AIRCRAFT}", (), "expected the ECU under test among the DBC's nodes"),
+    (f"{AIRCRAFT}:BSCU", ("--signal-map", str(MAP)), "--restbus: DBC: expected on or off with --signal-map"),
+])  # fmt: skip
+def test_a_bad_restbus_dbc_is_one_line_and_exit_2_before_anything_runs(tmp_path, value, extra, words):
+    out = tmp_path / "run"
+    p = hil("run", "--restbus", value, *extra, "--out", str(out))
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and words in lines[0], (p.returncode, p.stderr)
+    assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
