@@ -119,28 +119,9 @@ def test_without_the_restbus_the_emulated_ecu_is_degraded_from_the_start_and_the
     assert not (out / "nodes" / "rest.json").exists()
 
 
-ON_CHANGE_SCENARIO = """name = "the crew asks for a brake test at 2 s, the autobrake set to RTO at 1 s"
-[surface]
-mu_left = 0.9
-mu_right = 0.3
-[initial]
-speed_mps = 72.0
-[braking]
-target_decel_mps2 = 2.0
-[sim]
-max_time_s = 5.0
-[faults]
-[[faults.restbus]]
-message = "ACP_BRK_TEST"
-signal = "BrkTest_Request"
-value = 1
-from_s = 2.0
-[[faults.restbus]]
-message = "ACP_AUTOBRK"
-signal = "ABRK_Mode"
-value = 4
-from_s = 1.0
-"""
+# the crew asks for a brake test at 2 s; the autobrake is set to RTO at 1 s
+ON_CHANGE_FAULTS = [{"message": "ACP_BRK_TEST", "signal": "BrkTest_Request", "value": 1, "from_s": 2.0},
+                    {"message": "ACP_AUTOBRK", "signal": "ABRK_Mode", "value": 4, "from_s": 1.0}]
 
 
 def test_an_on_change_message_goes_at_the_start_and_on_each_change_and_a_cyclic_one_at_its_cycle(tmp_path):
@@ -150,11 +131,10 @@ def test_an_on_change_message_goes_at_the_start_and_on_each_change_and_a_cyclic_
     tenth period, its mode set from 1 s on without a frame more."""
     import can
 
-    from hil.config.scenario import load_scenario
     from hil.nodes.restbus_node import RestbusSender
+    from tests.conftest import scenario as varied_scenario
 
-    (tmp_path / "s.toml").write_text(ON_CHANGE_SCENARIO)
-    scenario = load_scenario(str(tmp_path / "s.toml"))
+    scenario = varied_scenario(**{"sim.max_time_s": 5.0, "faults.restbus": ON_CHANGE_FAULTS})
     codec = load_codec(None, MAP)
     channel = f"rb-{tmp_path.name}"
     seen: list[tuple[int, str, float]] = []
