@@ -36,7 +36,7 @@ summary() { printf 'vcan tier: %s\n' "$*"; }
 now() { date +%s.%N; }
 elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
 
-# one part of the tier in the guest: a network namespace with lo and a vcan0 of its own, pytest
+# one half of the tier in the guest: a network namespace with lo and a vcan0 of its own, pytest
 # on the files given, its lines prefixed with the half's name
 half() {
     local out="$1" name="$2"
@@ -87,25 +87,20 @@ if [ "${1:-}" = "--guest" ]; then
     export HIL_VCAN_REQUIRED=1  # a skip in here is a failure: vcan0 is up by construction
     mkdir -p "$HOME"
     echo "@@pytest-start@@"
-    # Three parts at once, each in a network namespace of its own with a vcan0 of its own, so
-    # their runs never see each other's frames: the files that share the session's lockstep run,
-    # with the socket options' short tests beside them; the FD map's run; every other file, a new
-    # one too. Each of the three holds one long run, so the guest's two CPUs stay busy to the
-    # end: as two halves, the second (the FD run and the outside nodes' run) ran alone at the end
-    # (docs/testing.md, "Three parts at once").
+    # Two halves at once, each in a network namespace of its own with a vcan0 of its own, so
+    # their runs never see each other's frames: the guest has two CPUs, which one pytest at a
+    # time left partly idle (the tier 609 -> 484 s; docs/testing.md). The files that share the
+    # session's lockstep run stay together, with the socket options' short tests beside them (the
+    # halves then take about as long); every other file, a new one too, goes to the second.
     first=(tests/vcan/test_lockstep_on_vcan.py tests/vcan/test_faults_on_vcan.py tests/vcan/test_replay_on_vcan.py
            tests/vcan/test_socket_options_on_vcan.py)
-    second=(tests/vcan/test_fd_on_vcan.py)
     half "$out" a "${first[@]}" &
     pid_a=$!
-    half "$out" b "${second[@]}" &
+    half "$out" b "${first[@]/#/--ignore=}" tests/vcan &
     pid_b=$!
-    half "$out" c "${first[@]/#/--ignore=}" "${second[@]/#/--ignore=}" tests/vcan &
-    pid_c=$!
     wait "$pid_a"; status_a=$?
     wait "$pid_b"; status_b=$?
-    wait "$pid_c"; status_c=$?
-    "$py" - "$out/junit.xml" "$out/junit-a.xml" "$out/junit-b.xml" "$out/junit-c.xml" <<'PYEOF'
+    "$py" - "$out/junit.xml" "$out/junit-a.xml" "$out/junit-b.xml" <<'PYEOF'
 import sys, xml.etree.ElementTree as ET
 merged = ET.Element("testsuites")
 for path in sys.argv[2:]:
@@ -117,9 +112,9 @@ for path in sys.argv[2:]:
     merged.extend([root] if root.tag == "testsuite" else list(root))
 ET.ElementTree(merged).write(sys.argv[1], encoding="utf-8", xml_declaration=True)
 PYEOF
-    status=$(( status_a != 0 ? status_a : status_b != 0 ? status_b : status_c ))
+    status=$(( status_a != 0 ? status_a : status_b ))
     echo "$status" >"$out/status"
-    echo "@@pytest-end@@ status $status (parts: $status_a, $status_b, $status_c)"
+    echo "@@pytest-end@@ status $status (halves: $status_a, $status_b)"
     exit "$status"
 fi
 
@@ -274,7 +269,7 @@ timeout_s=$(( budget_s - ($(date +%s) - T_START) ))
 # QEMU's 9p server holds a descriptor for each file the guest has open: an ordinary user's
 # default soft limit (1024) ran out in the guest's imports ("Too many open files")
 ulimit -Sn "$(ulimit -Hn)" 2>/dev/null || true
-say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 3 GiB; limit ${timeout_s} s); results in $out"
+say "booting $kver in a micro-VM (QEMU TCG, 2 CPUs, 2 GiB; limit ${timeout_s} s); results in $out"
 t_boot=$(now)
 stamp="$out/.stamps"
 : >"$stamp"
@@ -300,7 +295,7 @@ timeout --kill-after=20 "$timeout_s" "${mount_ns[@]}" sh -c '
     mount --bind "$1" /usr/lib/udev/rules.d || exit 70
     shift
     exec "$@"' sh "$rules" \
-    vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 3G --user root \
+    vng --force-9p --disable-kvm --qemu-opts='-cpu max' --cpus 2 --memory 2G --user root \
         --run "$vmlinux" --rwdir="$out" --rodir=/tmp/hil-venv="$here/.venv" --exec "$here/tests/vcan/run-in-vm.sh --guest $out" \
     >"$fifo_dir/console" 2>&1 </dev/null &
 vm=$!
