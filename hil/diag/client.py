@@ -8,7 +8,7 @@ The wait is ISO 14229-2's P2_client_max, not the ECU's P2: the ECU's P2 (P2_serv
 what the bus and the host add (its delta P2). ``P2_CLIENT_S`` is udsoncan's default for it,
 1 s. An answer later than the ECU's P2 is taken, and how late the slowest was is said
 (``slowest_answer_ms``): a slow ECU is a finding, and a host that ran the tester late (the vcan
-tier's emulated CPU, under SCHED_IDLE beside the real-time tests, missed 75 ms twice) must not
+tier's emulated CPU, given only the host's idle CPU, missed 75 ms twice) must not
 turn a read into "no answer".
 """
 

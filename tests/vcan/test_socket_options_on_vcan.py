@@ -163,8 +163,8 @@ def test_hil_check_opens_vcan0_by_pythoncans_own_options(tmp_path, capsys):
     process (a process of its own costs a minute of the guest's CPU; hil record's are the
     lockstep run's BLF recorder, tests/vcan/conftest.py), while a bus of this test's own sends
     BRAKE_STATUS on vcan0 every 10 ms until the check is done. A 3 s window, of which 0.2 s
-    gives the 20 frames: ./rig test runs the VM beside the real-time pass under SCHED_IDLE,
-    where the host may leave the guest without CPU for a second or two."""
+    gives the 20 frames: on a busy host (tried: the VM beside the real-time pass) the guest may
+    be left without CPU for a second or two."""
     import json
     import threading
 
