@@ -8,7 +8,6 @@ measure the rig's software and the host, not a CAN bus: there is no arbitration.
 from __future__ import annotations
 
 import json
-import math
 from collections import defaultdict
 from pathlib import Path
 
@@ -50,7 +49,7 @@ def bus_timing(frames: list[can.Message], codec: RigCodec) -> dict:
         seen = by_id.get(codec.frame_id(name), [])
         cycle = codec.cycle_time_s(name)
         ts = np.array([m.timestamp for m in seen])
-        event = math.isinf(cycle)  # an on-change restbus message: no rate to hold it to
+        event = codec.is_event(name)  # an on-change restbus message: no rate to hold it to
         entry = {"seen_on_bus": len(seen), "cycle_ms": None if event else cycle * 1e3}
         if ts.size >= 2 and not event:
             span = ts[-1] - ts[0]

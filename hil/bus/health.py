@@ -21,7 +21,6 @@ Per message, over the listening window:
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import can
@@ -146,13 +145,13 @@ class BusCheck:
             cycle_s = self.codec.cycle_time_s(name)
             e2e = self.codec.e2e(name)
             ts = np.asarray(st.times)
-            event = math.isinf(cycle_s)  # on change: any number of frames, at any time, is right
+            event = self.codec.is_event(name)  # on change: any number of frames, at any time, is right
             expected = None if event else self.config.duration_s / cycle_s
             period = rate_err = j50 = j99 = jmax = None
             late = 0
             problems = []
             if event:
-                pass
+                pass  # neither missing nor late: only its CRC and counter below
             elif ts.size < 2:
                 problems.append("missing" if ts.size == 0 else "1 frame only")
             else:

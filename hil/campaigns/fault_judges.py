@@ -19,6 +19,7 @@ from pathlib import Path
 from hil.artefacts.timing import read_log
 from hil.bus.codec import RigCodec, frame_key
 from hil.config.fault_plan import SENSOR_MESSAGES as SENSORS
+from hil.inject.injector import status_every
 from hil.nodes.node import REALTIME_PEER_CYCLES
 
 CYCLE_S = 0.01  # the rig DBC's sensor cycle (the campaign runs on it)
@@ -77,9 +78,8 @@ class RunView:
         # lockstep: the plant waits for the commands, not for CTRL_STATUS (it comes with every
         # tenth answer, and a controller outside the rig need not send it), so that of the last
         # period, where it has one, may follow the end (a 5 s run: period 500's, seen on CI)
-        every = round(codec.cycle_time_s("CTRL_STATUS") / codec.cycle_time_s("RUDDER_CMD"))
         last = self.nodes.get("plant", {}).get("periods", 0) - 1
-        late_status = int(not realtime and last >= 0 and last % every == 0)
+        late_status = int(not realtime and last >= 0 and last % status_every(codec) == 0)
         lost = 0
         for st in self.nodes.values():
             for msg, n in st.get("sent", {}).items():

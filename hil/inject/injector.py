@@ -75,7 +75,7 @@ class FaultInjector:
         self._accepted_at: dict[str, tuple[int, float]] = {}
         self._ecu_mirror = MessageSupervisor(codec.cycle_time_s("BRAKE_TORQUE_CMD"), SupervisionConfig())
         self._answers = 0  # the controller's answers so far, predicted
-        self._status_every = round(codec.cycle_time_s("CTRL_STATUS") / codec.cycle_time_s("RUDDER_CMD"))
+        self._status_every = status_every(codec)
 
     @property
     def active(self) -> bool:
@@ -247,6 +247,12 @@ class FaultInjector:
         status = ("CTRL_STATUS",) if self._answers % self._status_every == 0 else ()
         self._answers += 1
         return tuple(m for m in needed if m != "BRAKE_STATUS" or ecu_answers) + status
+
+
+def status_every(codec) -> int:
+    """The controller adds CTRL_STATUS to every this-many-th answer (hil.nodes.controller_node):
+    its cycle over the commands'."""
+    return round(codec.cycle_time_s("CTRL_STATUS") / codec.cycle_time_s("RUDDER_CMD"))
 
 
 def _copy(frame: can.Message, data: bytes | bytearray | None = None) -> can.Message:

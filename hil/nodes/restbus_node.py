@@ -67,9 +67,9 @@ class RestbusSender:
     def send_changed(self, sim_s: float) -> None:
         """The on-change messages with a change due by ``sim_s``, each once however many came."""
         for name, times in self.changes.items():
-            if times and times[0] <= sim_s + 1e-9:
-                while times and times[0] <= sim_s + 1e-9:
-                    times.pop(0)
+            due = sum(t <= sim_s + 1e-9 for t in times)  # sorted: the first ``due`` have come
+            if due:
+                del times[:due]
                 self.send(name)
 
     def lockstep_period(self, k: int) -> None:
